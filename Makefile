@@ -11,17 +11,23 @@ DERIVE := PYTHONHASHSEED=0 $(BIN)/python -m derive
 
 all: test
 
-$(STAMP): pyproject.toml
+# The kernels are compiled into the package when it is built, so the stamp depends on
+# what is compiled: a new `make derive` rebuilds the editable install on the next target.
+KERNEL_SOURCES := setup.py dualarm/_kcall.c generated/manifest.json $(wildcard generated/*.c)
+
+$(STAMP): pyproject.toml $(KERNEL_SOURCES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test,derive]'
 	touch $(STAMP)
 
 venv: $(STAMP)
 
-## derive: regenerate generated/ (C kernels, manifest.json, equations.md) from derive/
+## derive: regenerate generated/ (C kernels, manifest.json, equations.md) from derive/,
+## then rebuild the compiled kernels of the editable install
 derive: $(STAMP)
 	$(DERIVE) --out generated
+	$(MAKE) venv
 
 ## test: lint, check generated/ is what derive writes, run the test suite
 test: $(STAMP)

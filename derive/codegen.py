@@ -24,6 +24,11 @@ from .kernels import Kernel, build_kernels, derive_symbolic
 PINNED = {"sympy": "1.14.0", "casadi": "3.8.2"}
 COMMAND = "make derive"
 DERIVE_DIR = Path(__file__).resolve().parent
+#: generated/ ships inside the package as ``dualarm.generated`` (package data).
+PACKAGE_DOC = (
+    '"""What `make derive` wrote: C kernels, manifest.json, equations.md '
+    '(package data of dualarm; the kernels are compiled into dualarm._kernels)."""\n'
+)
 
 
 def check_versions() -> None:
@@ -109,6 +114,7 @@ def write_generated(out_dir: Path) -> dict:
         }
         (stage / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         (stage / "equations.md").write_text(equations_markdown(dv, manifest))
+        (stage / "__init__.py").write_text(PACKAGE_DOC)
         if out_dir.exists():
             shutil.rmtree(out_dir)
         shutil.move(str(stage), str(out_dir))

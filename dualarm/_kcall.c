@@ -8,7 +8,11 @@
  * and finiteness; outputs are freshly allocated (matrices Fortran-ordered, so
  * CasADi's column-major result needs no transpose; scalars become floats).
  *
- * Built and imported at run time by dualarm/kernels.py (fastcall_module()).
+ * Compiled when the package is built (setup.py), linked together with every
+ * generated kernel into one extension module, dualarm._kernels; imported by
+ * dualarm/kernels.py only after the file has been checked against the SHA-256
+ * recorded at build time.  DUALARM_MANIFEST_SHA256 (a -D define) is the hash of
+ * the manifest.json the kernels were compiled from.
  *
  * Reentrancy: every input is converted and every output allocated before the
  * shared work arrays are touched; from filling them to the end of eval no
@@ -854,7 +858,7 @@ Kernel_get_work_sizes(Kernel *k, void *closure)
 static PyObject *
 Kernel_repr(Kernel *k)
 {
-    return PyUnicode_FromFormat("<_kcall.Kernel %U%R -> %R>", k->name, k->arg_names,
+    return PyUnicode_FromFormat("<dualarm._kernels.Kernel %U%R -> %R>", k->name, k->arg_names,
                                 k->out_shapes);
 }
 
@@ -888,7 +892,7 @@ PyDoc_STRVAR(Kernel_doc,
 
 static PyTypeObject KernelType = {
     PyVarObject_HEAD_INIT(NULL, 0)
-    .tp_name = "_kcall.Kernel",
+    .tp_name = "dualarm._kernels.Kernel",
     .tp_basicsize = sizeof(Kernel),
     .tp_dealloc = (destructor)Kernel_dealloc,
     .tp_vectorcall_offset = offsetof(Kernel, vectorcall),
@@ -904,15 +908,19 @@ static PyTypeObject KernelType = {
     .tp_new = Kernel_new,
 };
 
+#ifndef DUALARM_MANIFEST_SHA256
+#error "build with -DDUALARM_MANIFEST_SHA256=\"<hex>\" (setup.py does)"
+#endif
+
 static struct PyModuleDef kcall_module = {
     PyModuleDef_HEAD_INIT,
-    .m_name = "_kcall",
-    .m_doc = "Minimal-overhead caller for CasADi-generated C kernels.",
+    .m_name = "dualarm._kernels",
+    .m_doc = "The generated kernels and a minimal-overhead caller for them.",
     .m_size = -1,
 };
 
 PyMODINIT_FUNC
-PyInit__kcall(void)
+PyInit__kernels(void)
 {
     PyObject *m;
     import_array();
@@ -922,6 +930,10 @@ PyInit__kcall(void)
     Py_INCREF(&KernelType);
     if (PyModule_AddObject(m, "Kernel", (PyObject *)&KernelType) < 0) {
         Py_DECREF(&KernelType);
+        Py_DECREF(m);
+        return NULL;
+    }
+    if (PyModule_AddStringConstant(m, "MANIFEST_SHA256", DUALARM_MANIFEST_SHA256) < 0) {
         Py_DECREF(m);
         return NULL;
     }

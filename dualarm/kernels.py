@@ -1,11 +1,16 @@
-"""Compile, verify and call the C kernels in ``generated/``.
+"""Verify and call the compiled kernels.
 
-``derive/`` writes one CasADi-generated C file per kernel plus ``manifest.json``.
-This module checks that what is on disk is what the manifest describes, compiles
-each file once into a per-user cache (keyed by content, flags and compiler), checks
-the compiled library against the manifest through :mod:`ctypes`, and hands out
-``_kcall.Kernel`` callables: a small CPython extension (``_kcall.c``, compiled the
-same way) that calls a kernel with well under a microsecond of overhead.
+``derive/`` writes one CasADi-generated C file per kernel plus ``manifest.json`` into
+``generated/``, which ships inside the package as ``dualarm.generated``. When the
+package is built (``setup.py``), every kernel is compiled and linked together with the
+call shim ``_kcall.c`` into one extension module, ``dualarm._kernels``, and a build
+record with the file's SHA-256 is written beside it. Nothing is compiled at run time.
+
+Before the extension is loaded, its bytes are checked against the build record; once
+loaded, the manifest hash compiled into it is checked against the manifest that ships
+with the package, and every kernel's inputs, outputs and shapes (read through
+:mod:`ctypes`) against its manifest entry. ``KernelLibrary.bind`` then hands out
+``Kernel`` callables, which call a kernel with well under a microsecond of overhead.
 
 Typical use::
 
@@ -17,15 +22,10 @@ This module never imports SymPy or CasADi.
 
 Environment
 -----------
-DUALARM_GENERATED
-    Directory holding the kernels (default: ``<repo>/generated``).
-DUALARM_CACHE
-    Build cache (default: ``$XDG_CACHE_HOME/dualarm`` or ``~/.cache/dualarm``).
-CC
-    C compiler command (default: ``cc``).
 DUALARM_ALLOW_STALE_DERIVE
     Set to ``1`` to skip the check that ``generated/`` was written from the current
-    ``derive/`` sources. For developers in the middle of editing ``derive/`` only.
+    ``derive/`` sources (made only in a source checkout). For developers in the middle
+    of editing ``derive/`` only.
 """
 
 from __future__ import annotations
@@ -33,16 +33,11 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import importlib.machinery
+import importlib.resources
 import importlib.util
 import json
 import os
-import platform
-import shlex
-import shutil
-import subprocess
 import sys
-import sysconfig
-import tempfile
 import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -52,21 +47,25 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from . import _buildrecord
+
 __all__ = [
+    "EXTENSION",
     "Kernel",
     "KernelError",
     "KernelLibrary",
-    "build_shared",
-    "cache_dir",
     "derive_sources_sha256",
-    "fastcall_module",
+    "extension_module",
+    "extension_path",
     "generated_dir",
     "load_manifest",
 ]
 
 MANIFEST_FORMAT = 1
+#: The extension module holding every compiled kernel and the call shim.
+EXTENSION = "dualarm._kernels"
 _REMEDY = "run `make derive`"
-_STDERR_TAIL = 4000
+_REBUILD = "rebuild the package: `make venv` in a checkout, else `pip install --force-reinstall`"
 
 
 class KernelError(RuntimeError):
@@ -143,34 +142,40 @@ class Kernel(Protocol):
 
 
 def generated_dir() -> Path:
-    """Directory holding the generated kernels and ``manifest.json``.
+    """Directory holding the generated kernels, ``manifest.json`` and ``equations.md``.
 
     Returns
     -------
     Path
-        ``$DUALARM_GENERATED`` if set, else ``<repo>/generated``.
+        The package data directory ``dualarm.generated`` (``generated/`` of a source
+        checkout for an editable install).
     """
-    env = os.environ.get("DUALARM_GENERATED")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parents[1] / "generated"
+    root = importlib.resources.files("dualarm.generated")
+    if not isinstance(root, Path):  # a zip import: not how this package is installed
+        raise KernelError(f"dualarm.generated is not a directory ({root!r})", remedy=_REBUILD)
+    return root
 
 
-def cache_dir() -> Path:
-    """Directory for compiled kernels.
+def extension_path() -> Path:
+    """The compiled kernels: the file of the extension module ``dualarm._kernels``.
+
+    Found without importing it, so that it can be checked first.
 
     Returns
     -------
     Path
-        ``$DUALARM_CACHE`` if set, else ``$XDG_CACHE_HOME/dualarm``, else
-        ``~/.cache/dualarm``.
+
+    Raises
+    ------
+    KernelError
+        If the package was installed without its compiled kernels.
     """
-    env = os.environ.get("DUALARM_CACHE")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    base = Path(xdg) if xdg else Path.home() / ".cache"
-    return base / "dualarm"
+    spec = importlib.util.find_spec(EXTENSION)
+    if spec is None or not spec.origin:
+        raise KernelError(
+            f"the compiled kernels ({EXTENSION}) are not installed", remedy=_REBUILD
+        )
+    return Path(spec.origin)
 
 
 # --------------------------------------------------------------------------- manifest
@@ -267,20 +272,24 @@ def load_manifest(gen_dir: Path | None = None) -> dict[str, Any]:
     ------
     KernelError
         If the manifest is missing or malformed, or if ``gen_dir.parent / "derive"``
-        exists and its sources no longer hash to ``manifest["derive_sha256"]``
-        (skipped when ``DUALARM_ALLOW_STALE_DERIVE=1``).
+        exists (a source checkout) and its sources no longer hash to
+        ``manifest["derive_sha256"]`` (skipped when ``DUALARM_ALLOW_STALE_DERIVE=1``).
     """
-    gen_dir = Path(gen_dir) if gen_dir is not None else generated_dir()
+    return _read_manifest(Path(gen_dir) if gen_dir is not None else generated_dir())[0]
+
+
+def _read_manifest(gen_dir: Path) -> tuple[dict[str, Any], str]:
+    """The checked manifest of `gen_dir` and the SHA-256 of its bytes."""
     path = gen_dir / "manifest.json"
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise KernelError(f"{path} not found: the kernels have not been generated") from None
     except OSError as exc:
         raise KernelError(f"{path} cannot be read: {exc}") from exc
     try:
-        manifest = json.loads(text)
-    except json.JSONDecodeError as exc:
+        manifest = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise KernelError(f"{path} is not valid JSON: {exc}") from exc
     _validate_manifest(path, manifest)
 
@@ -290,232 +299,55 @@ def load_manifest(gen_dir: Path | None = None) -> dict[str, Any]:
             raise KernelError(
                 "generated/ is stale: derive/ changed since it was written; run `make derive`"
             )
-    return manifest
+    return manifest, hashlib.sha256(raw).hexdigest()
 
 
-# --------------------------------------------------------------------------- building
+# --------------------------------------------------------------------------- extension
+
+_EXTENSION: ModuleType | None = None
+_EXTENSION_LOCK = threading.Lock()
 
 
-def _compiler() -> tuple[list[str], str]:
-    """The compiler command and an identity string for the cache key (no subprocess)."""
-    cmd = shlex.split(os.environ.get("CC") or "cc")
-    if not cmd:
-        raise KernelError("CC is set but empty; set CC to a C compiler")
-    ident = [" ".join(cmd), platform.machine(), sys.platform]
-    for i, word in enumerate(cmd):
-        found = shutil.which(word)
-        if found is None:
-            if i == 0:
-                raise KernelError(
-                    f"C compiler {cmd[0]!r} not found; install one (e.g. gcc) or set CC"
-                )
-            continue
-        real = os.path.realpath(found)
-        st = os.stat(real)
-        ident.append(f"{real}:{st.st_size}:{st.st_mtime_ns}")
-    return cmd, "|".join(ident)
-
-
-@dataclass
-class _Build:
-    """One pending compilation: ``cmd`` writes ``tmp``, which then replaces ``out``."""
-
-    out: Path
-    tmp: Path
-    cmd: list[str]
-    label: str
-
-    def start(self) -> subprocess.Popen[bytes]:
-        try:
-            return subprocess.Popen(
-                self.cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL
-            )
-        except OSError as exc:
-            self.tmp.unlink(missing_ok=True)
-            raise KernelError(f"cannot run the C compiler {self.cmd[0]!r}: {exc}") from exc
-
-    def finish(self, returncode: int, output: bytes) -> Path:
-        if returncode != 0:
-            self.tmp.unlink(missing_ok=True)
-            tail = output.decode("utf-8", "replace")[-_STDERR_TAIL:]
-            raise KernelError(
-                f"compiling {self.label} failed (exit {returncode}): {shlex.join(self.cmd)}\n"
-                f"{tail}\n(the generated C should always compile)"
-            )
-        os.chmod(self.tmp, 0o755)
-        os.replace(self.tmp, self.out)  # atomic: concurrent builders all end up valid
-        return self.out
-
-    def run(self) -> Path:
-        proc = self.start()
-        output, _ = proc.communicate()
-        return self.finish(proc.returncode, output)
-
-
-def _cpu_id() -> str:
-    """The CPU model and its instruction-set flags: ``-march=native`` code must not be
-    reused on another CPU (virtual machines often report one generic model name)."""
+def _verified(shared: Path) -> dict[str, Any]:
+    """The build record of `shared`, after checking the file against it."""
     try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        return platform.machine() + " " + platform.processor()
-    keys = ("model name", "Model", "CPU part", "flags", "Features")
-    seen = {}
-    for line in lines:
-        key = line.split(":", 1)[0].strip()
-        if key in keys and key not in seen:
-            seen[key] = line.split(":", 1)[1].strip()
-    return platform.machine() + " " + " | ".join(f"{k}={v}" for k, v in sorted(seen.items()))
+        return _buildrecord.verify(shared)
+    except ValueError as exc:
+        raise KernelError(f"refusing to load the compiled kernels: {exc}", _REBUILD) from None
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def _plan_build(
-    source: bytes, name: str, extra_flags: Sequence[str], kind: str, key_extra: str
-) -> tuple[Path, _Build | None]:
-    """Cache location for `source`, and the build to run if it is not there yet."""
-    if kind == "kernel":
-        suffix, libs = ".so", ["-lm"]
-    elif kind == "extension":
-        suffix, libs = importlib.machinery.EXTENSION_SUFFIXES[0], []
-    else:
-        raise ValueError(f"kind must be 'kernel' or 'extension', got {kind!r}")
-    cmd, ident = _compiler()
-    # -march=native: the cache is per machine, and the key includes the CPU (below).
-    flags = ["-O3", "-march=native", "-fPIC", "-shared", *extra_flags]
-    if kind == "extension" and sys.platform == "darwin":
-        flags += ["-undefined", "dynamic_lookup"]
-    h = hashlib.sha256()
-    for part in (
-        source,
-        "\0".join(flags).encode(),
-        ident.encode(),
-        _cpu_id().encode(),
-        kind.encode(),
-        key_extra.encode(),
-    ):
-        h.update(part)
-        h.update(b"\0\0")
-    stem = Path(name).stem
-    out_dir = cache_dir() / h.hexdigest()
-    out = out_dir / f"{stem}{suffix}"
-    if out.is_file():
-        return out, None
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        src = out_dir / Path(name).name
-        # Compile a private copy of exactly the bytes that were hashed (and checked).
-        _atomic_write(src, source)
-        fd, tmp = tempfile.mkstemp(dir=out_dir, prefix=f".{stem}.", suffix=suffix)
-        os.close(fd)
-    except OSError as exc:
-        raise KernelError(
-            f"cannot write to the build cache {out_dir}: {exc}",
-            remedy="set DUALARM_CACHE to a writable directory",
-        ) from exc
-    build_cmd = [*cmd, *flags, "-o", tmp, str(src), *libs]
-    return out, _Build(out=out, tmp=Path(tmp), cmd=build_cmd, label=name)
-
-
-def _read_source(c_path: Path) -> bytes:
-    try:
-        return Path(c_path).read_bytes()
-    except OSError as exc:
-        raise KernelError(f"{c_path} cannot be read: {exc}") from exc
-
-
-def build_shared(
-    c_path: Path,
-    extra_flags: Sequence[str] = (),
-    kind: str = "kernel",
-    *,
-    key_extra: str = "",
-) -> Path:
-    """Compile a C file into a shared object in the build cache, or reuse it.
-
-    The object goes to ``cache_dir()/<sha256>/<stem><suffix>``, the hash covering
-    the source bytes, the flags, the compiler's identity, `kind` and `key_extra`.
-    It is compiled into a temporary file in that directory and moved into place
-    with :func:`os.replace`, so processes building at once never see a partial file.
-
-    Parameters
-    ----------
-    c_path : Path
-        C source file.
-    extra_flags : sequence of str
-        Flags added after ``-O2 -fPIC -shared``.
-    kind : {"kernel", "extension"}
-        ``"kernel"``: a ``.so`` linked with ``-lm``. ``"extension"``: a CPython
-        extension module (suffix ``importlib.machinery.EXTENSION_SUFFIXES[0]``).
-    key_extra : str
-        More text for the cache key (versions of headers the build depends on).
-
-    Returns
-    -------
-    Path
-        The shared object.
-
-    Raises
-    ------
-    KernelError
-        If the source cannot be read, no compiler is found or compilation fails
-        (the message carries the tail of the compiler's output).
-    """
-    c_path = Path(c_path)
-    out, build = _plan_build(_read_source(c_path), c_path.name, extra_flags, kind, key_extra)
-    return out if build is None else build.run()
-
-
-_KCALL: ModuleType | None = None
-_KCALL_LOCK = threading.Lock()
-
-
-def _plan_kcall() -> tuple[Path, _Build | None]:
-    """Cache location of the ``_kcall`` extension, and its build if not there yet."""
-    src = Path(__file__).with_name("_kcall.c")
-    flags = [f"-I{sysconfig.get_paths()['include']}", f"-I{np.get_include()}"]
-    key = "|".join(
-        (
-            sys.version,
-            sys.implementation.cache_tag or "",
-            np.__version__,
-            importlib.machinery.EXTENSION_SUFFIXES[0],
-        )
-    )
-    return _plan_build(_read_source(src), src.name, flags, "extension", key)
-
-
-def fastcall_module() -> ModuleType:
-    """The ``_kcall`` extension, compiled on first use and memoized per process.
+def extension_module() -> ModuleType:
+    """The extension ``dualarm._kernels``, checked against its build record, then loaded
+    (once per process).
 
     Returns
     -------
     module
-        ``_kcall``, whose ``Kernel`` type calls a kernel through vectorcall.
+        Its ``Kernel`` type calls a kernel through vectorcall; ``MANIFEST_SHA256`` is the
+        hash of the manifest its kernels were compiled from.
+
+    Raises
+    ------
+    KernelError
+        If it is missing, or its size or SHA-256 differs from the build record.
     """
-    global _KCALL
-    with _KCALL_LOCK:
-        if _KCALL is None:
-            path, build = _plan_kcall()
-            if build is not None:
-                path = build.run()
-            loader = importlib.machinery.ExtensionFileLoader("_kcall", str(path))
-            spec = importlib.util.spec_from_file_location("_kcall", path, loader=loader)
-            if spec is None:
-                raise KernelError(f"cannot import {path}")
-            module = importlib.util.module_from_spec(spec)
-            loader.exec_module(module)
-            _KCALL = module
-        return _KCALL
+    global _EXTENSION
+    with _EXTENSION_LOCK:
+        if _EXTENSION is None:
+            path = extension_path()
+            _verified(path)
+            module = sys.modules.get(EXTENSION)
+            if module is None:
+                loader = importlib.machinery.ExtensionFileLoader(EXTENSION, str(path))
+                spec = importlib.util.spec_from_file_location(EXTENSION, path, loader=loader)
+                if spec is None:
+                    raise KernelError(f"cannot import {path}", remedy=_REBUILD)
+                module = importlib.util.module_from_spec(spec)
+                loader.exec_module(module)
+                sys.modules[EXTENSION] = module
+            _EXTENSION = module
+        return _EXTENSION
+
 
 
 # --------------------------------------------------------------------------- library
@@ -576,23 +408,48 @@ class _Loaded:
 
 
 class KernelLibrary:
-    """The kernels of one generated directory.
+    """The compiled kernels and their manifest.
 
     Parameters
     ----------
     gen_dir : Path, optional
-        Generated directory; default :func:`generated_dir`.
+        Directory of ``manifest.json``; default :func:`generated_dir` (the manifest that
+        ships with the package).
+    shared : Path, optional
+        The shared object holding the compiled kernels; default :func:`extension_path`
+        (the package's extension). Another one (a developer's build of other kernels)
+        is accepted on the same terms: a build record beside it whose SHA-256 matches
+        the file and whose manifest hash matches `gen_dir`'s manifest.
 
     Raises
     ------
     KernelError
-        See :func:`load_manifest`.
+        See :func:`load_manifest`; also if the shared object is missing, damaged
+        (size or SHA-256 differ from its build record) or was compiled from another
+        manifest (the message says how to rebuild).
     """
 
-    def __init__(self, gen_dir: Path | None = None) -> None:
+    def __init__(self, gen_dir: Path | None = None, shared: Path | None = None) -> None:
         self.gen_dir = Path(gen_dir) if gen_dir is not None else generated_dir()
-        self.manifest = load_manifest(self.gen_dir)
+        self.manifest, self.manifest_sha256 = _read_manifest(self.gen_dir)
         self._kernels: dict[str, dict[str, Any]] = self.manifest["kernels"]
+        self.shared = Path(shared) if shared is not None else extension_path()
+        record = _verified(self.shared)
+        if record["manifest_sha256"] != self.manifest_sha256:
+            raise KernelError(
+                f"the compiled kernels {self.shared} were built from another manifest "
+                f"(SHA-256 {record['manifest_sha256'][:16]}...) than "
+                f"{self.gen_dir / 'manifest.json'} ({self.manifest_sha256[:16]}...): "
+                "generated/ changed since the package was built",
+                remedy=_REBUILD,
+            )
+        self._shim = extension_module()
+        if shared is None and self._shim.MANIFEST_SHA256 != self.manifest_sha256:
+            raise KernelError(
+                f"{self.shared} holds kernels of manifest {self._shim.MANIFEST_SHA256[:16]}..., "
+                f"not {self.manifest_sha256[:16]}...",
+                remedy=_REBUILD,
+            )
         self._loaded: dict[str, _Loaded] = {}
         self._lock = threading.Lock()
 
@@ -629,81 +486,13 @@ class KernelLibrary:
                 f"(it has: {', '.join(self._kernels) or 'none'})"
             ) from None
 
-    def _checked_source(self, kernel_name: str) -> tuple[Path, bytes]:
-        entry = self._entry(kernel_name)
-        c_path = self.gen_dir / entry["file"]
-        if not c_path.is_file():
-            raise KernelError(f"{c_path} is missing (listed in the manifest)")
-        source = _read_source(c_path)
-        digest = hashlib.sha256(source).hexdigest()
-        if digest != entry["sha256"]:
-            raise KernelError(
-                f"{c_path} does not match the manifest (SHA-256 {digest[:16]}..., expected "
-                f"{entry['sha256'][:16]}...): edited or stale; run `make derive`"
-            )
-        return c_path, source
-
-    def prebuild(self) -> dict[str, Path]:
-        """Compile every kernel not yet in the cache, in parallel.
-
-        Up to ``os.cpu_count()`` compilers run at once; the ``_kcall`` extension is
-        built alongside if needed.
-
-        Returns
-        -------
-        dict
-            Kernel name -> shared object path.
-
-        Raises
-        ------
-        KernelError
-            If a C file does not match the manifest or does not compile (raised after
-            every started compiler has finished).
-        """
-        paths: dict[str, Path] = {}
-        pending: list[_Build] = []
-        if _KCALL is None:
-            _, build = _plan_kcall()
-            if build is not None:
-                pending.append(build)
-        for name in self._kernels:
-            c_path, source = self._checked_source(name)
-            paths[name], build = _plan_build(source, c_path.name, (), "kernel", "")
-            if build is not None:
-                pending.append(build)
-        limit = max(1, os.cpu_count() or 1)
-        errors: list[KernelError] = []
-        running: list[tuple[_Build, subprocess.Popen[bytes]]] = []
-        while pending or running:
-            while pending and len(running) < limit:
-                build = pending.pop(0)
-                try:
-                    running.append((build, build.start()))
-                except KernelError as exc:
-                    errors.append(exc)
-            if not running:
-                continue
-            build, proc = running.pop(0)
-            output, _ = proc.communicate()
-            try:
-                build.finish(proc.returncode, output)
-            except KernelError as exc:
-                errors.append(exc)
-        if errors:
-            raise errors[0]
-        return paths
-
     def _load(self, kernel_name: str) -> _Loaded:
         with self._lock:
             loaded = self._loaded.get(kernel_name)
             if loaded is None:
                 entry = self._entry(kernel_name)
-                c_path, source = self._checked_source(kernel_name)
-                out, build = _plan_build(source, c_path.name, (), "kernel", "")
-                if build is not None:
-                    out = build.run()
-                lib = _load_cdll(out, entry["symbol"])
-                loaded = _verify(lib, entry, c_path)
+                lib = _load_cdll(self.shared, entry["symbol"])
+                loaded = _verify(lib, entry, self.shared)
                 self._loaded[kernel_name] = loaded
             return loaded
 
@@ -728,8 +517,8 @@ class KernelLibrary:
         Raises
         ------
         KernelError
-            If the C file is missing or differs from the manifest, does not compile,
-            or the compiled kernel disagrees with the manifest.
+            If the compiled kernel disagrees with its manifest entry (name, inputs,
+            outputs, shapes).
         ValueError
             If `p` has the wrong shape or a non-finite element.
         """
@@ -747,8 +536,7 @@ class KernelLibrary:
         if bad.size:
             raise ValueError(f"p: element {bad[0]} is {p_arr[bad[0]]}")
         loaded = self._load(kernel_name)
-        kcall = fastcall_module()
-        return kcall.Kernel(
+        return self._shim.Kernel(
             kernel_name,
             loaded.eval_addr,
             loaded.work_addr,
@@ -761,7 +549,7 @@ class KernelLibrary:
         )
 
 
-def _verify(lib: ctypes.CDLL, entry: dict[str, Any], c_path: Path) -> _Loaded:
+def _verify(lib: ctypes.CDLL, entry: dict[str, Any], shared: Path) -> _Loaded:
     """Check a loaded kernel library against its manifest entry."""
     sym = entry["symbol"]
 
@@ -769,12 +557,12 @@ def _verify(lib: ctypes.CDLL, entry: dict[str, Any], c_path: Path) -> _Loaded:
         try:
             f = getattr(lib, sym + suffix)
         except AttributeError:
-            raise KernelError(f"{c_path}: symbol {sym + suffix} not found") from None
+            raise KernelError(f"{shared}: symbol {sym + suffix} not found", _REBUILD) from None
         f.restype, f.argtypes = restype, argtypes
         return f
 
     def fail(what: str) -> KernelError:
-        return KernelError(f"{c_path}: {what}; generated/ is inconsistent")
+        return KernelError(f"{shared}: {what}; the build is inconsistent", _REBUILD)
 
     ll, pll = ctypes.c_longlong, ctypes.POINTER(ctypes.c_longlong)
     for suffix in ("_casadi_int_size", "_casadi_real_size"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import subprocess
@@ -13,6 +14,7 @@ import pytest
 from conftest import Q_CAPTURE
 
 import dualarm
+from dualarm import _buildrecord
 from dualarm import kernels as kernels_mod
 
 REPO = Path(__file__).resolve().parents[1]
@@ -102,40 +104,41 @@ def test_other_parameters_change_the_numbers_without_rederive():
     assert M_h[0, 0] - M_l[0, 0] == pytest.approx(50.0, rel=1e-12)
 
 
-def _copy_generated(tmp_path: Path) -> Path:
-    gen = tmp_path / "generated"
-    shutil.copytree(kernels_mod.generated_dir(), gen)
-    return gen
+def _copy_build(tmp_path: Path) -> tuple[Path, Path]:
+    """Copies of the package's manifest directory and of its compiled kernels (with the
+    build record)."""
+    gen = shutil.copytree(kernels_mod.generated_dir(), tmp_path / "generated")
+    ext = kernels_mod.extension_path()
+    so = tmp_path / ext.name
+    shutil.copy2(ext, so)
+    shutil.copy2(_buildrecord.record_path(ext), _buildrecord.record_path(so))
+    return gen, so
 
 
-def test_flipped_byte_in_generated_c_is_refused(tmp_path, monkeypatch):
-    gen = _copy_generated(tmp_path)
-    target = gen / "dualarm_mass_matrix.c"
-    data = bytearray(target.read_bytes())
-    i = data.index(b"casadi_f0")
-    data[i + 3] ^= 0x01
-    target.write_bytes(bytes(data))
-    monkeypatch.setenv("DUALARM_CACHE", str(tmp_path / "cache"))
-    lib = kernels_mod.KernelLibrary(gen)
-    with pytest.raises(kernels_mod.KernelError, match=r"dualarm_mass_matrix\.c.*make derive"):
-        lib.bind("mass_matrix", dualarm.Params.paper().as_vector())
-    # An untouched kernel of the same directory still loads.
-    lib.bind("hand_poses", dualarm.Params.paper().as_vector())
+def test_flipped_byte_in_the_compiled_kernels_is_refused(tmp_path):
+    gen, so = _copy_build(tmp_path)
+    kernels_mod.KernelLibrary(gen, so).bind("hand_poses", dualarm.Params.paper().as_vector())
+    data = bytearray(so.read_bytes())
+    data[data.index(b"dualarm_mass_matrix") + 3] ^= 0x01
+    so.write_bytes(bytes(data))
+    with pytest.raises(kernels_mod.KernelError, match="damaged or replaced") as info:
+        kernels_mod.KernelLibrary(gen, so)
+    assert "make venv" in str(info.value)
 
 
-def test_missing_kernel_and_manifest_mismatch_are_refused(tmp_path, monkeypatch):
-    monkeypatch.setenv("DUALARM_CACHE", str(tmp_path / "cache"))
-    gen = _copy_generated(tmp_path)
-    (gen / "dualarm_bias.c").unlink()
-    lib = kernels_mod.KernelLibrary(gen)
-    with pytest.raises(kernels_mod.KernelError, match=r"dualarm_bias\.c.*make derive"):
-        lib.bind("bias", dualarm.Params.paper().as_vector())
+def test_manifest_mismatch_is_refused(tmp_path):
+    gen, so = _copy_build(tmp_path)
     manifest = json.loads((gen / "manifest.json").read_text())
     manifest["kernels"]["hand_poses"]["outputs"][0]["shape"] = [7]
     (gen / "manifest.json").write_text(json.dumps(manifest))
-    lib = kernels_mod.KernelLibrary(gen)
-    with pytest.raises(kernels_mod.KernelError, match="make derive"):
+    with pytest.raises(kernels_mod.KernelError, match="built from another manifest"):
+        kernels_mod.KernelLibrary(gen, so)
+    digest = hashlib.sha256((gen / "manifest.json").read_bytes()).hexdigest()
+    _buildrecord.write_record(so, digest)  # a consistent record of the wrong build
+    lib = kernels_mod.KernelLibrary(gen, so)
+    with pytest.raises(kernels_mod.KernelError, match="hand_poses|output 0"):
         lib.bind("hand_poses", dualarm.Params.paper().as_vector())
+    lib.bind("mass_matrix", dualarm.Params.paper().as_vector())  # the others still load
 
 
 def test_runtime_import_leaves_sympy_and_casadi_out():
@@ -149,13 +152,3 @@ def test_runtime_import_leaves_sympy_and_casadi_out():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO)
     assert out.returncode == 0, out.stdout + out.stderr
-
-
-def test_unwritable_cache_says_what_to_do(tmp_path, monkeypatch):
-    blocker = tmp_path / "not-a-dir"
-    blocker.write_text("")
-    monkeypatch.setenv("DUALARM_CACHE", str(blocker / "cache"))
-    lib = kernels_mod.KernelLibrary()
-    with pytest.raises(kernels_mod.KernelError, match="DUALARM_CACHE") as info:
-        lib.bind("hand_poses", dualarm.Params.paper().as_vector())
-    assert "make derive" not in str(info.value)

@@ -1,24 +1,27 @@
-"""dualarm.kernels: compile, verify and call CasADi-generated kernels.
+"""dualarm.kernels: verify and call compiled CasADi kernels.
 
-Builds a throwaway generated/ directory with CasADi (no derive/ sibling, so the
-derive hash is not checked except where a test adds one).
+Builds a throwaway generated/ directory with CasADi, compiles it the way setup.py does
+(a shared object with a build record beside it) and loads it through
+``KernelLibrary(gen, shared=...)`` (no derive/ sibling, so the derive hash is not
+checked except where a test adds one).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import multiprocessing
 import os
 import shutil
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from dualarm import _buildrecord
 from dualarm import kernels as K
 
 REPO = Path(__file__).resolve().parents[1]
@@ -98,21 +101,40 @@ def _write_gen(gen: Path) -> dict[str, ca.Function]:
     return funcs
 
 
+def _compile(gen: Path) -> Path:
+    """Compile every C file of `gen` into one shared object with its build record."""
+    so = gen.parent / f"{gen.name}{sysconfig.get_config_var('SHLIB_SUFFIX') or '.so'}"
+    cmd = [os.environ.get("CC", "cc"), "-O1", "-fPIC", "-shared", "-o", str(so)]
+    subprocess.run([*cmd, *sorted(map(str, gen.glob("*.c"))), "-lm"], check=True)
+    _record(so, gen)
+    return so
+
+
+def _record(so: Path, gen: Path) -> None:
+    """(Re)write the build record of `so` for the manifest now in `gen`."""
+    digest = hashlib.sha256((gen / "manifest.json").read_bytes()).hexdigest()
+    _buildrecord.write_record(so, digest)
+
+
 @pytest.fixture(scope="module")
 def env(tmp_path_factory):
     root = tmp_path_factory.mktemp("kernels")
     gen = root / "generated"
     funcs = _write_gen(gen)
+    so = _compile(gen)
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("DUALARM_GENERATED", str(gen))
-        mp.setenv("DUALARM_CACHE", str(root / "cache"))
         mp.delenv("DUALARM_ALLOW_STALE_DERIVE", raising=False)
-        yield {"root": root, "gen": gen, "funcs": funcs, "lib": K.KernelLibrary()}
+        yield {"root": root, "gen": gen, "so": so, "funcs": funcs, "lib": K.KernelLibrary(gen, so)}
 
 
-def _copy_gen(env, dest: Path) -> Path:
-    shutil.copytree(env["gen"], dest)
-    return dest
+def _copy_build(env, dest: Path) -> tuple[Path, Path]:
+    """A copy of env's generated/ and of its shared object with the record."""
+    dest.mkdir()
+    gen = shutil.copytree(env["gen"], dest / "generated")
+    so = dest / env["so"].name
+    shutil.copy2(env["so"], so)
+    shutil.copy2(_buildrecord.record_path(env["so"]), _buildrecord.record_path(so))
+    return gen, so
 
 
 def _edit_manifest(gen: Path, edit) -> None:
@@ -129,9 +151,7 @@ def _close(a, b) -> None:
 # --------------------------------------------------------------------------- results
 
 
-def test_defaults_follow_environment(env):
-    assert K.generated_dir() == env["gen"]
-    assert K.cache_dir() == env["root"] / "cache"
+def test_names_and_info(env):
     assert env["lib"].names() == ["vec", "mat", "mv"]
     assert env["lib"].info("mat")["outputs"] == [{"name": "M", "shape": [2, 3]}]
 
@@ -274,26 +294,54 @@ def test_no_reference_leaks(env):
 # --------------------------------------------------------------------------- integrity
 
 
-def test_flipped_byte_is_detected(env, tmp_path):
-    gen = _copy_gen(env, tmp_path / "generated")
-    c = gen / "dualarm_vec.c"
-    data = bytearray(c.read_bytes())
+def test_flipped_byte_in_the_shared_object_is_refused_before_loading(env, tmp_path):
+    gen, so = _copy_build(env, tmp_path / "flip")
+    data = bytearray(so.read_bytes())
     data[len(data) // 2] ^= 0x01
-    c.write_bytes(bytes(data))
-    lib = K.KernelLibrary(gen)
-    with pytest.raises(K.KernelError, match="make derive") as info:
-        lib.bind("vec", np.ones(2))
-    assert "dualarm_vec.c" in str(info.value) and "edited or stale" in str(info.value)
-    with pytest.raises(K.KernelError, match="make derive"):
-        lib.prebuild()
-    lib.bind("mat", np.ones(3))  # the others still load
+    so.write_bytes(bytes(data))
+    with pytest.raises(K.KernelError, match="damaged or replaced") as info:
+        K.KernelLibrary(gen, so)
+    assert so.name in str(info.value) and "rebuild" in str(info.value)
+    assert str(so) not in K._CDLLS  # never loaded
 
 
-def test_missing_c_file(env, tmp_path):
-    gen = _copy_gen(env, tmp_path / "generated")
-    (gen / "dualarm_mat.c").unlink()
-    with pytest.raises(K.KernelError, match=r"dualarm_mat\.c.*missing.*make derive"):
-        K.KernelLibrary(gen).bind("mat", np.ones(3))
+def test_truncated_or_unrecorded_shared_object_is_refused(env, tmp_path):
+    gen, so = _copy_build(env, tmp_path / "trunc")
+    so.write_bytes(so.read_bytes()[:4096])
+    with pytest.raises(K.KernelError, match=r"4096 bytes, the build record says"):
+        K.KernelLibrary(gen, so)
+    _buildrecord.record_path(so).unlink()
+    with pytest.raises(K.KernelError, match="no build record"):
+        K.KernelLibrary(gen, so)
+    _buildrecord.record_path(so).write_text("{}")
+    with pytest.raises(K.KernelError, match="not a build record"):
+        K.KernelLibrary(gen, so)
+
+
+def test_a_planted_library_is_refused(env, tmp_path):
+    """Another shared object put in place of the recorded one (its own record kept)."""
+    gen, so = _copy_build(env, tmp_path / "plant")
+    planted = tmp_path / "plant.c"
+    planted.write_text("int dualarm_vec(void) { return 0; }\n")
+    subprocess.run(["cc", "-shared", "-fPIC", "-o", str(so), str(planted)], check=True)
+    with pytest.raises(K.KernelError, match="damaged or replaced|bytes, the build record"):
+        K.KernelLibrary(gen, so)
+
+
+def test_shared_object_from_another_manifest_is_refused(env, tmp_path):
+    gen, so = _copy_build(env, tmp_path / "other")
+    _edit_manifest(gen, lambda m: m["kernels"]["vec"].update(doc="edited"))
+    with pytest.raises(K.KernelError, match="built from another manifest") as info:
+        K.KernelLibrary(gen, so)
+    assert "rebuild" in str(info.value)
+
+
+def test_c_files_are_not_needed_at_run_time(env, tmp_path):
+    gen, so = _copy_build(env, tmp_path / "noc")
+    for c in gen.glob("*.c"):
+        c.unlink()
+    m = K.KernelLibrary(gen, so).bind("mat", np.ones(3))([1.0, 2.0], 0.5)
+    _close(m, [[1.0, 6.0, 11.0], [2.5, 7.5, 12.5]])
 
 
 @pytest.mark.parametrize(
@@ -306,11 +354,13 @@ def test_missing_c_file(env, tmp_path):
     ],
 )
 def test_manifest_mismatch_is_detected(env, tmp_path, edit, message):
-    gen = _copy_gen(env, tmp_path / "generated")
+    """A build record that matches a manifest describing other kernels than were built."""
+    gen, so = _copy_build(env, tmp_path / "mismatch")
     _edit_manifest(gen, lambda m: edit(m["kernels"]["vec"]))
+    _record(so, gen)
     with pytest.raises(K.KernelError, match=message) as info:
-        K.KernelLibrary(gen).bind("vec", np.ones(2))
-    assert "make derive" in str(info.value)
+        K.KernelLibrary(gen, so).bind("vec", np.ones(2))
+    assert "rebuild" in str(info.value)
 
 
 def test_missing_and_invalid_manifest(tmp_path):
@@ -338,76 +388,20 @@ def test_derive_hash_and_stale_check(env, tmp_path, monkeypatch):
     expect = hashlib.sha256(b"b.py\0B = 2\n\0sub/a.py\0A = 1\n\0").hexdigest()
     assert K.derive_sources_sha256(derive) == expect
 
-    gen = _copy_gen(env, tmp_path / "generated")
+    gen, so = _copy_build(env, tmp_path / "stale")
     _edit_manifest(gen, lambda m: m.update(derive_sha256=expect))
+    _record(so, gen)
+    shutil.move(derive, gen.parent / "derive")
+    derive = gen.parent / "derive"
     K.load_manifest(gen)
     (derive / "sub" / "a.py").write_bytes(b"A = 3\n")
     with pytest.raises(K.KernelError) as info:
-        K.KernelLibrary(gen)
+        K.KernelLibrary(gen, so)
     assert str(info.value) == (
         "generated/ is stale: derive/ changed since it was written; run `make derive`"
     )
     monkeypatch.setenv("DUALARM_ALLOW_STALE_DERIVE", "1")
-    K.KernelLibrary(gen).bind("vec", np.ones(2))
-
-
-# --------------------------------------------------------------------------- building
-
-
-def test_compiler_error_carries_output(tmp_path):
-    bad = tmp_path / "broken.c"
-    bad.write_text("int f(void) { return undeclared_thing; }\n")
-    with pytest.raises(K.KernelError, match="undeclared_thing") as info:
-        K.build_shared(bad, (), "kernel")
-    assert "make derive" in str(info.value)
-    assert not [p for p in K.cache_dir().rglob("*.so*") if "broken" in p.name]
-
-
-def test_build_is_cached(env):
-    c = env["gen"] / "dualarm_vec.c"
-    first = K.build_shared(c)
-    mtime = first.stat().st_mtime_ns
-    assert K.build_shared(c) == first and first.stat().st_mtime_ns == mtime
-    assert first.parent.parent == K.cache_dir() and first.name == "dualarm_vec.so"
-    assert K.build_shared(c, ["-DX=1"]) != first
-
-
-def test_prebuild(env, tmp_path, monkeypatch):
-    monkeypatch.setenv("DUALARM_CACHE", str(tmp_path / "cache"))
-    paths = K.KernelLibrary(env["gen"]).prebuild()
-    assert sorted(paths) == ["mat", "mv", "vec"]
-    assert all(p.is_file() and tmp_path in p.parents for p in paths.values())
-
-
-def _child_build(gen: str, cache: str, barrier, queue) -> None:
-    os.environ["DUALARM_GENERATED"] = gen
-    os.environ["DUALARM_CACHE"] = cache
-    from dualarm import kernels
-
-    lib = kernels.KernelLibrary()
-    barrier.wait(timeout=60)
-    k = lib.bind("mat", np.array([1.0, 2.0, 3.0]))
-    queue.put(k([0.5, -0.25], 0.125).tolist())
-
-
-def test_concurrent_builds_in_two_processes(env, tmp_path):
-    ctx = multiprocessing.get_context("spawn")
-    barrier, queue = ctx.Barrier(2), ctx.Queue()
-    cache = tmp_path / "fresh-cache"
-    procs = [
-        ctx.Process(target=_child_build, args=(str(env["gen"]), str(cache), barrier, queue))
-        for _ in range(2)
-    ]
-    for proc in procs:
-        proc.start()
-    results = [queue.get(timeout=120) for _ in procs]
-    for proc in procs:
-        proc.join(timeout=60)
-        assert proc.exitcode == 0
-    expect = env["lib"].bind("mat", np.array([1.0, 2.0, 3.0]))([0.5, -0.25], 0.125)
-    for r in results:
-        _close(np.array(r), expect)
-    assert not list(cache.rglob(".*"))  # no temporary files left behind
+    K.KernelLibrary(gen, so).bind("vec", np.ones(2))
 
 
 def test_no_sympy_or_casadi_imported():
@@ -436,7 +430,7 @@ def _step_matrices(seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def step_env(env):
-    """Step kernels in a second generated/ directory (built into env's cache)."""
+    """Step kernels in a second generated/ directory, compiled like env's."""
     gen = env["root"] / "generated-step"
     gen.mkdir()
     entries = {}
@@ -475,7 +469,7 @@ def step_env(env):
     (gen / "manifest.json").write_text(json.dumps(manifest, indent=1))
     a, b = _step_matrices()
     p_step = np.concatenate([a.ravel(order="F"), b])
-    return {"lib": K.KernelLibrary(gen), "A": a, "b": b, "p": p_step}
+    return {"lib": K.KernelLibrary(gen, _compile(gen)), "A": a, "b": b, "p": p_step}
 
 
 def _python_rollout(k, x0, n, *inputs):

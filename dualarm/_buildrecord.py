@@ -1,0 +1,154 @@
+"""The build record of a compiled kernel library: written when it is built, checked
+before it is loaded.
+
+``setup.py`` compiles the generated kernels (and the call shim) into one shared
+object and writes, beside it, ``<file>.build.json``::
+
+    {"format": 1, "file": "_kernels.cpython-311-x86_64-linux-gnu.so",
+     "sha256": "<hex of the shared object>", "bytes": 1234567,
+     "manifest_sha256": "<hex of the manifest.json it was compiled from>", ...}
+
+The runtime hashes the shared object and compares before it is ever loaded, so a
+truncated, bit-flipped or swapped file is refused instead of crashing the process or
+computing wrong numbers.
+
+Standard library only: ``setup.py`` loads this file by path, before the package (and
+NumPy) can be imported.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+FORMAT = 1
+SUFFIX = ".build.json"
+
+
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """Hex SHA-256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def record_path(shared: str | os.PathLike[str]) -> Path:
+    """Where the build record of `shared` lives: ``<shared>.build.json`` beside it.
+
+    Parameters
+    ----------
+    shared : path-like
+        The shared object.
+
+    Returns
+    -------
+    Path
+    """
+    shared = Path(shared)
+    return shared.with_name(shared.name + SUFFIX)
+
+
+def write_record(shared: str | os.PathLike[str], manifest_sha256: str, **extra: Any) -> Path:
+    """Write the build record of a freshly built shared object (atomically).
+
+    Parameters
+    ----------
+    shared : path-like
+        The shared object just built.
+    manifest_sha256 : str
+        Hex SHA-256 of the ``manifest.json`` its kernels were compiled from.
+    **extra
+        More JSON-serialisable facts about the build (compiler, flags).
+
+    Returns
+    -------
+    Path
+        The record written.
+    """
+    shared = Path(shared)
+    record = {
+        "format": FORMAT,
+        "file": shared.name,
+        "sha256": file_sha256(shared),
+        "bytes": shared.stat().st_size,
+        "manifest_sha256": manifest_sha256,
+        **extra,
+    }
+    out = record_path(shared)
+    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(json.dumps(record, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out
+
+
+def verify(shared: str | os.PathLike[str]) -> dict[str, Any]:
+    """Check a shared object against its build record, without loading it.
+
+    Parameters
+    ----------
+    shared : path-like
+        The shared object.
+
+    Returns
+    -------
+    dict
+        The record.
+
+    Raises
+    ------
+    ValueError
+        If the record is missing or malformed, or the file's size or SHA-256 differs
+        from it (the message names the file and both hashes).
+    """
+    shared = Path(shared)
+    rec_path = record_path(shared)
+    try:
+        record = json.loads(rec_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{shared}: no build record ({rec_path.name} missing)") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{rec_path}: unreadable build record: {exc}") from None
+    keys = ("file", "sha256", "bytes", "manifest_sha256")
+    if not isinstance(record, dict) or record.get("format") != FORMAT or any(
+        k not in record for k in keys
+    ):
+        raise ValueError(f"{rec_path}: not a build record of format {FORMAT}")
+    if record["file"] != shared.name:
+        raise ValueError(f"{rec_path}: records {record['file']!r}, not {shared.name!r}")
+    try:
+        size = shared.stat().st_size
+    except OSError as exc:
+        raise ValueError(f"{shared}: cannot be read: {exc.strerror}") from None
+    if size != record["bytes"]:
+        raise ValueError(
+            f"{shared}: {size} bytes, the build record says {record['bytes']} (damaged)"
+        )
+    digest = file_sha256(shared)
+    if digest != record["sha256"]:
+        raise ValueError(
+            f"{shared}: SHA-256 {digest[:16]}..., the build record says "
+            f"{record['sha256'][:16]}... (damaged or replaced)"
+        )
+    return record

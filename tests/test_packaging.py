@@ -1,0 +1,154 @@
+"""The wheel: compiled kernels inside, no SymPy/CasADi, runs anywhere without a compiler.
+
+Builds a wheel of this checkout, installs it into a fresh virtual environment (its
+third-party dependencies borrowed from the test environment by a ``.pth`` line, so
+nothing is downloaded, while the editable install of this checkout stays invisible),
+and runs it from an unrelated folder with every compiler hidden.
+"""
+
+from __future__ import annotations
+
+import base64
+import csv
+import hashlib
+import io
+import json
+import os
+import subprocess
+import sys
+import sysconfig
+import venv
+import zipfile
+from email.parser import Parser
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("wheel")
+    cmd = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation"]
+    subprocess.run([*cmd, "-w", str(out), str(REPO)], check=True, cwd=REPO)
+    (whl,) = out.glob("dualarm-*.whl")
+    return whl
+
+
+@pytest.fixture(scope="module")
+def installed(wheel, tmp_path_factory) -> Path:
+    """A fresh venv holding only the wheel (dependencies via a .pth line)."""
+    root = tmp_path_factory.mktemp("venv") / "v"
+    venv.EnvBuilder(with_pip=False).create(root)
+    site = Path(
+        subprocess.run(
+            [
+                root / "bin" / "python",
+                "-c",
+                "import sysconfig; print(sysconfig.get_path('purelib'))",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
+    (site / "borrowed_deps.pth").write_text(sysconfig.get_path("purelib") + "\n")
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(root / "bin" / "python"), "install",
+         "-q", "--no-deps", "--no-index", str(wheel)],
+        check=True,
+    )  # fmt: skip
+    return root
+
+
+def _hidden_compiler_env(home: Path, venv_root: Path) -> dict[str, str]:
+    """Only the venv on PATH, CC pointing nowhere, a fresh HOME: no compiler, no cache."""
+    return {
+        "PATH": str(venv_root / "bin"),
+        "HOME": str(home),
+        "CC": str(home / "no-such-compiler"),
+        "LANG": "C.UTF-8",
+        "MPLBACKEND": "Agg",
+    }
+
+
+def _run(venv_root: Path, cwd: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [str(venv_root / "bin" / "dualarm"), *args],
+        cwd=cwd, env=_hidden_compiler_env(cwd, venv_root), capture_output=True, text=True,
+        timeout=300,
+    )  # fmt: skip
+
+
+def test_wheel_carries_the_compiled_kernels_and_their_record(wheel):
+    with zipfile.ZipFile(wheel) as z:
+        names = set(z.namelist())
+        (ext,) = [n for n in names if n.startswith("dualarm/_kernels.") and n.endswith(".so")]
+        record = json.loads(z.read(ext + ".build.json"))
+        assert record["sha256"] == hashlib.sha256(z.read(ext)).hexdigest()
+        manifest = z.read("dualarm/generated/manifest.json")
+        assert record["manifest_sha256"] == hashlib.sha256(manifest).hexdigest()
+        assert manifest == (REPO / "generated" / "manifest.json").read_bytes()
+        assert "dualarm/generated/equations.md" in names
+        # the wheel's own RECORD agrees (pip checks it at install)
+        dist_record = next(n for n in names if n.endswith(".dist-info/RECORD"))
+        rows = {r[0]: r[1] for r in csv.reader(io.StringIO(z.read(dist_record).decode()))}
+        digest = base64.urlsafe_b64encode(hashlib.sha256(z.read(ext)).digest()).rstrip(b"=")
+        assert rows[ext] == "sha256=" + digest.decode()
+
+
+def test_wheel_does_not_pull_sympy_or_casadi(wheel):
+    with zipfile.ZipFile(wheel) as z:
+        meta = next(n for n in z.namelist() if n.endswith(".dist-info/METADATA"))
+        requires = Parser().parsestr(z.read(meta).decode()).get_all("Requires-Dist")
+    unconditional = [r.split(";")[0].strip() for r in requires if ";" not in r]
+    assert {"numpy", "scipy", "matplotlib"} <= {
+        r.split(">")[0].split("=")[0] for r in unconditional
+    }
+    for heavy in ("sympy", "casadi"):
+        reqs = [r for r in requires if r.lower().startswith(heavy)]
+        assert reqs and all('extra == "derive"' in r for r in reqs), reqs
+
+
+def test_installed_wheel_runs_from_anywhere_without_a_compiler(installed, tmp_path):
+    where = _run(installed, tmp_path, "--version")
+    assert where.returncode == 0 and where.stdout.startswith("dualarm "), where.stderr
+    code = (
+        "import dualarm, dualarm.kernels as k; print(dualarm.__file__); print(k.extension_path())"
+    )
+    py = subprocess.run(
+        [str(installed / "bin" / "python"), "-c", code],
+        cwd=tmp_path, env=_hidden_compiler_env(tmp_path, installed),
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert all(Path(line).is_relative_to(installed) for line in py.stdout.split()), py.stdout
+    run = _run(installed, tmp_path, "run", "--out", "paper", "--no-figures")
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((tmp_path / "paper" / "summary.json").read_text())
+    assert summary["energy_lost_J"] == pytest.approx(0.5156, abs=5e-5)
+    assert not list(tmp_path.glob(".cache*")) and not (tmp_path / ".cache").exists()
+
+
+def test_damaged_installed_kernels_are_refused_cleanly(installed, tmp_path):
+    (ext,) = installed.glob("lib/python*/site-packages/dualarm/_kernels.*.so")
+    original = ext.read_bytes()
+    damaged = bytearray(original)
+    damaged[len(damaged) // 3] ^= 0x10
+    try:
+        ext.write_bytes(bytes(damaged))
+        run = _run(installed, tmp_path, "run", "--out", "paper", "--no-figures")
+    finally:
+        ext.write_bytes(original)
+    assert run.returncode == 2
+    assert run.stderr.startswith("dualarm: error: ") and run.stderr.count("\n") == 1, run.stderr
+    assert "damaged or replaced" in run.stderr and "Traceback" not in run.stderr
+    assert not (tmp_path / "paper").exists()
+
+
+def test_editable_checkout_uses_the_package_data_resources():
+    import dualarm.kernels as k
+
+    assert (k.generated_dir() / "manifest.json").is_file()
+    assert k.extension_path().parent == REPO / "dualarm"
+    assert os.path.samefile(k.generated_dir(), REPO / "generated")
