@@ -31,7 +31,7 @@ derive: $(STAMP)
 
 ## test: lint, check generated/ is what derive writes, run the test suite
 test: $(STAMP)
-	$(BIN)/ruff check derive dualarm tests bench
+	$(BIN)/ruff check derive dualarm tests bench setup.py
 	$(BIN)/python -m pytest
 
 ## run: the paper's capture scenario into out/paper/

@@ -13,7 +13,7 @@ from .impact import CaptureError, CaptureResult, capture, capture_kkt
 from .kernels import KernelError
 from .model import ClosureError, Model, load_model
 from .params import PARAM_NAMES, Params
-from .results import load_result, save_result
+from .results import ResultError, load_result, save_result
 from .scenario import Scenario
 from .simulate import Result, simulate, simulate_many
 
@@ -26,6 +26,7 @@ __all__ = [
     "ControllerConfig",
     "FuzzyHinfController",
     "Result",
+    "ResultError",
     "Scenario",
     "capture",
     "capture_kkt",

@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +65,7 @@ def record_path(shared: str | os.PathLike[str]) -> Path:
 
 
 def write_record(shared: str | os.PathLike[str], manifest_sha256: str, **extra: Any) -> Path:
-    """Write the build record of a freshly built shared object (atomically).
+    """Write the build record of a freshly built shared object.
 
     Parameters
     ----------
@@ -92,14 +91,8 @@ def write_record(shared: str | os.PathLike[str], manifest_sha256: str, **extra: 
         **extra,
     }
     out = record_path(shared)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(json.dumps(record, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    # A plain write: a torn record fails verify() and is refused, never trusted.
+    out.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n", encoding="utf-8")
     return out
 
 

@@ -1,27 +1,85 @@
-"""Command line: ``dualarm run [SCENARIO.toml] --out DIR`` and ``dualarm inspect``."""
+"""Command line: ``dualarm run [SCENARIO.toml] [--out DIR]``, ``dualarm inspect``,
+``dualarm --version``.
+
+Every failure ends with one line ``dualarm: error: <what>`` on stderr and exit status 2,
+without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130. A run
+writes its files into a staging directory moved into place at the end
+(:func:`dualarm.fsio.staged_directory`), so a failed run leaves ``--out`` as it was.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import re
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .kernels import KernelError
 
+if TYPE_CHECKING:
+    from .scenario import Scenario
+    from .simulate import Result
 
-def _write_text_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+#: Exit status of a refused input or a failed run, and of an interrupt.
+EXIT_ERROR = 2
+EXIT_INTERRUPT = 130
+#: Longest default output directory name taken from a scenario name.
+MAX_NAME = 100
+
+
+class RunFailed(Exception):
+    """A run that failed after its partial result was written (``--keep-partial``)."""
+
+
+def version() -> str:
+    """The installed distribution's version, else ``dualarm.__version__``."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
     try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+        return dist_version("dualarm")
+    except PackageNotFoundError:
+        from . import __version__
+
+        return __version__
+
+
+def safe_component(name: str) -> str:
+    """``name`` as one safe path component: characters outside ``[A-Za-z0-9._-]``
+    become ``_``; never empty, ``.`` or ``..``; at most :data:`MAX_NAME` characters.
+
+    Parameters
+    ----------
+    name : str
+        A scenario name (any text).
+
+    Returns
+    -------
+    str
+    """
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", name)[:MAX_NAME]
+    return "scenario" if set(safe) <= {"."} else safe
+
+
+def default_out(scenario: Scenario) -> Path:
+    """``out/<scenario name>``: where ``dualarm run`` writes without ``--out``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Its ``name``, made a safe path component by :func:`safe_component`.
+
+    Returns
+    -------
+    Path
+    """
+    return Path("out") / safe_component(scenario.name)
 
 
 def format_summary(summary: dict) -> str:
@@ -29,8 +87,9 @@ def format_summary(summary: dict) -> str:
     il, ir = summary["impulse_left_hand"], summary["impulse_right_hand"]
     st = summary["state_at_t_control"]
     fin = summary["final_state"]
+    name = summary["scenario"]
     lines = [
-        f"scenario: {summary['scenario']}",
+        f"scenario: {name if name.isprintable() else repr(name)}",
         "impact (target on hands, inertial frame):",
         f"  left  hand  Px = {il['Px_Ns']:+.4f} N s  Py = {il['Py_Ns']:+.4f} N s  "
         f"Mz = {il['Mz_Nms']:+.4f} N m s  |P| = {il['norm_Ns']:.4f} N s",
@@ -52,26 +111,89 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def cmd_run(args: argparse.Namespace) -> int:
-    from .results import check_writable, save_result
-    from .scenario import Scenario
+def _simulate(scenario: Scenario, keep_partial: bool) -> tuple[Result, float, str | None]:
+    """``(result, wall time, None)``, or with ``keep_partial`` for a run that diverged
+    ``(the run up to its last good sample, wall time, the error)``.
+
+    Raises
+    ------
+    RunFailed
+        The run diverged (with nothing to keep): the error, the last good state.
+    """
     from .simulate import simulate
 
-    scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
-    out = check_writable(Path(args.out))  # fail before the run, not after
     t0 = time.perf_counter()
-    result = simulate(scenario)
-    elapsed = time.perf_counter() - t0
-    save_result(result, out / "result.h5")
-    summary = result.summary()
-    summary["wall_time_s"] = elapsed
-    _write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    written = [out / "result.h5", out / "summary.json"]
-    if not args.no_figures:
+    try:
+        with np.errstate(all="ignore"):  # a diverging run is reported, not warned about
+            result = simulate(scenario)
+    except (FloatingPointError, ValueError) as exc:
+        partial = getattr(exc, "partial", None)
+        if partial is None:
+            raise
+        last = ", ".join(f"{v:.6g}" for v in partial.qf[-1])
+        message = f"{exc}; last good state at t = {partial.t[-1]:.6g} s: qf = [{last}]"
+        if not keep_partial:
+            raise RunFailed(f"{message} (--keep-partial writes the run up to there)") from None
+        return partial, time.perf_counter() - t0, message
+    return result, time.perf_counter() - t0, None
+
+
+def _write(out: Path, name: str, write: Any) -> Any:
+    """``write()``; an ``OSError`` (e.g. a full disk) becomes one that names ``name``."""
+    try:
+        return write()
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise ValueError(f"--out {out}: cannot write {name} ({reason})") from None
+
+
+def _write_outputs(
+    result: Result, summary: dict, stage: Path, out: Path, figures: bool
+) -> list[Path]:
+    """Write result.h5, summary.json and (``figures``) the PNG figures into ``stage``;
+    return their final paths in ``out``."""
+    from .fsio import atomic_write_text
+    from .results import RESULT_NAME, save_result
+
+    _write(out, RESULT_NAME, lambda: save_result(result, stage / RESULT_NAME))
+    text = json.dumps(summary, indent=2, ensure_ascii=False) + "\n"
+    _write(out, "summary.json", lambda: atomic_write_text(stage / "summary.json", text))
+    names = [RESULT_NAME, "summary.json"]
+    if figures:
         from .model import load_model
         from .plots import write_figures
 
-        written += write_figures(result, load_model(scenario.params), out)
+        model = load_model(result.scenario.params)
+        pngs = _write(out, "the figures", lambda: write_figures(result, model, stage))
+        names += [png.name for png in pngs]
+    return [out / name for name in names]
+
+
+def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
+    """:meth:`Result.summary` with the wall time and the ``partial`` marker (and, for a
+    partial run, the ``error``)."""
+    summary = result.summary()
+    summary["wall_time_s"] = elapsed
+    summary["partial"] = failure is not None
+    if failure is not None:
+        summary["error"] = failure
+    return summary
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from .fsio import staged_directory
+    from .scenario import Scenario
+
+    scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
+    out = args.out if args.out is not None else default_out(scenario)
+    with staged_directory(out, what="--out") as stage:  # fails before the run, not after
+        result, elapsed, failure = _simulate(scenario, args.keep_partial)
+        summary = _summary(result, elapsed, failure)
+        figures = failure is None and not args.no_figures
+        written = _write_outputs(result, summary, stage, out, figures)
+    if failure is not None:
+        raise RunFailed(f"{failure}; the run up to t = {result.t[-1]:.6g} s is in {out} "
+                        "(summary.json: \"partial\": true)")
     print(format_summary(summary))
     print(f"simulated {scenario.n_steps} RK4 steps in {elapsed:.2f} s; wrote:")
     for path in written:
@@ -80,7 +202,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from .kernels import cache_dir, generated_dir
+    from .kernels import generated_dir
     from .model import load_model
     from .params import UNITS, Params
 
@@ -91,7 +213,7 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     print(f"generated: {gen} (by `{manifest.get('generated_by', 'make derive')}`, "
           f"tools {manifest['tools']})")
     print(f"equations: {gen / 'equations.md'}")
-    print(f"kernel cache: {cache_dir()}")
+    print(f"compiled kernels: {model.kernels.shared} (verified against its build record)")
     print()
     print(model.summary())
     print()
@@ -107,11 +229,18 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dualarm",
         description="Capture dynamics and post-capture control of a dual-arm space robot.",
     )
+    parser.add_argument("--version", action="version", version=f"dualarm {version()}")
+    parser.add_argument("--debug", action="store_true",
+                        help="on an error, show the traceback instead of one line")
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate a capture scenario (default: the paper's)")
     run.add_argument("scenario", nargs="?", type=Path, help="scenario TOML file")
-    run.add_argument("--out", required=True, type=Path, help="output directory")
+    run.add_argument("--out", type=Path,
+                     help="output directory (default: out/<scenario name>)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--keep-partial", action="store_true",
+                     help="if the run diverges, write its result up to there (marked "
+                     "partial in summary.json) instead of nothing")
     run.set_defaults(func=cmd_run)
     ins = sub.add_parser("inspect", help="print the kernels, parameters and equations file")
     ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's)")
@@ -119,13 +248,84 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def one_line(text: str) -> str:
+    """``text`` on one line: line breaks become ``"; "``, control characters ``?``.
+
+    Parameters
+    ----------
+    text : str
+        A message, e.g. an exception's.
+
+    Returns
+    -------
+    str
+    """
+    parts = [part.strip() for part in text.splitlines()]
+    return re.sub(r"[\x00-\x1f\x7f]", "?", "; ".join(p for p in parts if p))
+
+
+def describe(exc: BaseException) -> str:
+    """What went wrong, for the one error line (an unexpected exception type is named).
+
+    Parameters
+    ----------
+    exc : BaseException
+
+    Returns
+    -------
+    str
+        One line.
+    """
+    if isinstance(exc, OSError) and exc.strerror:
+        text = f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
+    elif isinstance(exc, MemoryError):
+        text = "out of memory"
+    else:
+        text = str(exc) or type(exc).__name__
+    expected = (ValueError, OSError, ArithmeticError, KernelError, RunFailed, MemoryError)
+    if not isinstance(exc, expected):
+        text = f"{type(exc).__name__}: {text} (--debug shows the traceback)"
+    return one_line(text)
+
+
+def _exit_status(exc: SystemExit) -> int:
+    code = exc.code
+    return code if isinstance(code, int) else (0 if code is None else EXIT_ERROR)
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """The ``dualarm`` command.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        Exit status: 0, 2 (bad usage, refused input or failed run: one line
+        ``dualarm: error: ...`` on stderr), 130 (interrupted).
+    """
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # --help, --version, bad usage (argparse printed it)
+        return _exit_status(exc)
     try:
         return args.func(args)
-    except (ValueError, KernelError, FloatingPointError) as exc:
-        print(f"dualarm: error: {exc}", file=sys.stderr)
-        return 2
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("dualarm: error: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPT
+    except BrokenPipeError:  # `dualarm inspect | head`: the reader left, nothing to say
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as exc:
+        if args.debug:
+            raise
+        print(f"dualarm: error: {describe(exc)}", file=sys.stderr)
+        return EXIT_ERROR
 
 
 if __name__ == "__main__":

@@ -60,7 +60,7 @@ import scipy.linalg
 
 from . import law
 from .params import Params
-from .validate import array, number, table
+from .validate import array, number, show, table
 
 #: Controlled coordinates: indices into qf, and their names.
 CONTROLLED = (2, 3, 4, 5)
@@ -75,6 +75,13 @@ def _positive(field_name: str, value: Any) -> float:
 
 def _matrix(field_name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     return array(field_name, value, shape, readonly=True)
+
+
+def _flat(value: Any, n: int | None = None) -> bool:
+    """Whether ``value`` is a flat list (of ``n`` entries), no entry itself a sequence."""
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+        return False
+    return not any(isinstance(v, (list, tuple, np.ndarray)) for v in value)
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,7 +156,7 @@ class ControllerConfig:
         object.__setattr__(self, "K", K)
         lam = _positive("controller.lam", self.lam)
         rho = _positive("controller.rho", self.rho)
-        if 2 * rho**2 <= lam:
+        if 2 * rho * rho <= lam:
             raise ValueError(
                 f"controller.rho: the Riccati equation (31) has a stabilizing solution only "
                 f"when 2 rho^2 > lambda; got rho = {rho!r}, lambda = {lam!r}"
@@ -161,7 +168,9 @@ class ControllerConfig:
         object.__setattr__(self, "Q", Q)
         object.__setattr__(self, "eta", number("controller.eta", self.eta, 0.0, strict=False))
         if self.rules not in ("paper", "grid"):
-            raise ValueError(f"controller.rules: expected 'paper' or 'grid', got {self.rules!r}")
+            raise ValueError(
+                f"controller.rules: expected 'paper' or 'grid', got {show(self.rules)}"
+            )
         object.__setattr__(self, "centres", _matrix("controller.centres", self.centres, (3, 5)))
         widths = _matrix("controller.widths", self.widths, (3, 5))
         if np.any(widths <= 0):
@@ -180,9 +189,13 @@ class ControllerConfig:
             object.__setattr__(self, "torque_limit", lim)
         for flag in ("use_fuzzy", "use_robust"):
             if not isinstance(getattr(self, flag), bool):
-                raise ValueError(f"controller.{flag}: expected true or false")
+                raise ValueError(
+                    f"controller.{flag}: expected true or false, got {show(getattr(self, flag))}"
+                )
         if not isinstance(self.nominal, Params):
-            raise ValueError("controller.nominal: expected a parameter table")
+            raise ValueError(
+                f"controller.nominal: expected a parameter table, got {show(self.nominal)}"
+            )
         blend = number("controller.blend_time", self.blend_time, 0.0, strict=False)
         object.__setattr__(self, "blend_time", blend)
 
@@ -210,17 +223,10 @@ class ControllerConfig:
         """
         table("controller", data, sorted(f.name for f in cls.__dataclass_fields__.values()))
         kw = dict(data)
-        if "K" in kw:
-            K = np.array(kw["K"], dtype=object)
-            if K.shape == (2,):
-                kw["K"] = [list(kw["K"])] * 4
-        if "Z" in kw:
-            Z = np.asarray(kw["Z"], dtype=object)
-            if Z.ndim == 1:
-                try:
-                    kw["Z"] = np.diag(np.asarray(kw["Z"], dtype=float))
-                except (TypeError, ValueError):
-                    raise ValueError(f"controller.Z: expected numbers, got {kw['Z']!r}") from None
+        if "K" in kw and _flat(kw["K"], 2):
+            kw["K"] = [list(kw["K"])] * 4
+        if "Z" in kw and _flat(kw["Z"]):
+            kw["Z"] = np.diag(array("controller.Z", kw["Z"], (6,)))
         if "nominal" in kw:
             kw["nominal"] = Params.from_mapping(kw["nominal"], where="controller.nominal")
         return cls(**kw)
@@ -293,13 +299,21 @@ def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
     Raises
     ------
     ValueError
-        When :math:`2\rho^2 \le \lambda`.
+        When :math:`2\rho^2 \le \lambda`, or the equation has no stabilizing solution
+        (gains, ``lam``, ``rho``, ``Q`` out of any useful range).
     """
     Ak = np.array([[0.0, 1.0], [-K[0], -K[1]]])
-    r_inv = 2.0 / lam - 1.0 / rho**2
+    r_inv = 2.0 / lam - 1.0 / (rho * rho)
     if r_inv <= 0:
         raise ValueError(f"rho: need 2 rho^2 > lambda, got rho = {rho}, lambda = {lam}")
-    P = scipy.linalg.solve_continuous_are(Ak, B_DI, Q, np.array([[1.0 / r_inv]]))
+    try:
+        P = scipy.linalg.solve_continuous_are(Ak, B_DI, Q, np.array([[1.0 / r_inv]]))
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise ValueError(
+            f"controller: the Riccati equation (31) has no stabilizing solution for "
+            f"K = {np.asarray(K).tolist()}, lam = {lam!r}, rho = {rho!r}, "
+            f"Q = {np.asarray(Q).tolist()} ({exc})"
+        ) from None
     return 0.5 * (P + P.T)
 
 
@@ -326,7 +340,7 @@ def riccati_residual(P: np.ndarray, K: np.ndarray, lam: float, rho: float, Q: np
         :math:`P A_k + A_k^T P - (2/\lambda - 1/\rho^2) P B B^T P + Q`.
     """
     Ak = np.array([[0.0, 1.0], [-K[0], -K[1]]])
-    r_inv = 2.0 / lam - 1.0 / rho**2
+    r_inv = 2.0 / lam - 1.0 / (rho * rho)
     res = P @ Ak + Ak.T @ P - r_inv * P @ B_DI @ B_DI.T @ P + Q
     return float(np.abs(res).max())
 

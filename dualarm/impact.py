@@ -223,7 +223,7 @@ def capture(
     ------
     CaptureError
         Hands farther than ``tol`` from the grasp points, right arm off the solver
-        branch, singular ``G_R`` or ``J_m``.
+        branch, singular ``G_R``, ``J_m`` or ``Mbar``.
     ValueError
         Wrong shapes, NaN or inf.
     """
@@ -235,7 +235,13 @@ def capture(
     Dm = model.target_mass_matrix()
     Ut, Tm = model.velocity_maps(qf)
     Mbar = Ut.T @ D @ Ut + Tm.T @ Dm @ Tm
-    dqf_plus = np.linalg.solve(Mbar, Ut.T @ (D @ dq) + Tm.T @ (Dm @ dqm))
+    try:
+        dqf_plus = np.linalg.solve(Mbar, Ut.T @ (D @ dq) + Tm.T @ (Dm @ dqm))
+    except np.linalg.LinAlgError as exc:
+        raise CaptureError(
+            f"params: the closed chain's inertia Mbar at the capture is singular ({exc}); "
+            "check the masses and inertias"
+        ) from None
     dq_plus = Ut @ dqf_plus
     dqm_plus = Tm @ dqf_plus
     impulse = _impulse(model, q, qm, D @ (dq_plus - dq), Dm @ (dqm_plus - dqm))

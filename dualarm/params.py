@@ -32,9 +32,32 @@ UNITS: dict[str, str] = {
 }
 
 
+#: Largest TOML file read [bytes]: a parameter or scenario file is a few kB.
+MAX_TOML_BYTES = 16 * 2**20
+
+
+def _read_text(path: Path, what: str) -> str:
+    """The file's UTF-8 text; a ``ValueError`` naming ``what`` and ``path`` otherwise."""
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_TOML_BYTES + 1)
+    except OSError as exc:
+        raise ValueError(f"{what} {path}: {exc.strerror or exc}") from None
+    if len(data) > MAX_TOML_BYTES:
+        raise ValueError(f"{what} {path}: larger than {MAX_TOML_BYTES // 2**20} MiB, "
+                         "not a scenario or parameter file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(
+            f"{what} {path}: not UTF-8 text (byte 0x{data[exc.start]:02x} at offset "
+            f"{exc.start}); TOML files are UTF-8"
+        ) from None
+
+
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """Parse a TOML file; a missing, unreadable or malformed file is a ``ValueError``
-    naming ``what`` and the path.
+    """Parse a TOML file; a missing, unreadable, non-UTF-8 or malformed file is a
+    ``ValueError`` naming ``what`` and the path.
 
     Parameters
     ----------
@@ -49,13 +72,14 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         The parsed document.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ValueError(f"{what} {path}: {exc.strerror}") from None
+    text = _read_text(path, what)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{what} {path}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{what} {path}: invalid TOML: nested too deeply") from None
+    except ValueError as exc:  # e.g. an integer of more than 4300 digits
         raise ValueError(f"{what} {path}: invalid TOML: {exc}") from None
 
 

@@ -11,7 +11,6 @@ a controller carries a dashed vertical line at ``t_control`` ("controller on").
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,6 +24,8 @@ import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
+
+from .fsio import atomic_path  # noqa: E402
 
 if TYPE_CHECKING:
     from .model import Model
@@ -79,14 +80,11 @@ def _rate(x: np.ndarray, t: np.ndarray) -> np.ndarray:
 def _save(fig: Figure, out_dir: Path, name: str) -> Path:
     """Save ``fig`` atomically as ``out_dir / name`` and close it."""
     path = out_dir / name
-    tmp = out_dir / f".{Path(name).stem}.tmp.png"
     try:
-        fig.savefig(tmp, dpi=DPI, format="png")
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=DPI, format="png")
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

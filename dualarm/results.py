@@ -7,8 +7,8 @@ Layout of a file written by :func:`save_result`::
     /timeseries/<name>     one dataset per Result array; attrs: units, description
     /capture/<name>        CaptureResult arrays; attrs on the group: energies [J]
 
-The file is written to a temporary name in the target directory and renamed into place,
-so a crash never leaves a half-written result.
+The file is written to a temporary name in the target directory and renamed into place
+(:func:`dualarm.fsio.atomic_path`), so a crash never leaves a half-written result.
 """
 
 from __future__ import annotations
@@ -22,12 +22,22 @@ from pathlib import Path
 
 import numpy as np
 
+from .fsio import atomic_path
 from .impact import CaptureResult
 from .scenario import Scenario
 from .simulate import Result
 
 FORMAT = "dualarm-result"
 FORMAT_VERSION = 1
+#: Name of the result file in an output directory of ``dualarm run``.
+RESULT_NAME = "result.h5"
+
+
+
+
+class ResultError(ValueError):
+    """A result file that cannot be read: missing, damaged, or not a dualarm result."""
+
 
 SERIES = {
     "t": ("s", "time since the impact"),
@@ -98,6 +108,34 @@ def check_writable(directory: Path) -> Path:
     return directory
 
 
+def _write_hdf5(result: Result, path: Path) -> None:
+    """Write ``result`` into a new HDF5 file at ``path`` (not atomic; see :func:`save_result`)."""
+    import h5py
+
+    from . import __version__
+
+    with h5py.File(path, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["format_version"] = FORMAT_VERSION
+        f.attrs["dualarm_version"] = __version__
+        f.attrs["git_revision"] = git_revision()
+        f.attrs["created_utc"] = datetime.now(UTC).isoformat(timespec="seconds")
+        f.attrs["scenario_toml"] = result.scenario.to_toml()
+        f.attrs["parameters_json"] = json.dumps(result.scenario.params.as_dict())
+        ts = f.create_group("timeseries")
+        for name, (units, doc) in SERIES.items():
+            ds = ts.create_dataset(name, data=getattr(result, name))
+            ds.attrs["units"] = units
+            ds.attrs["description"] = doc
+        cg = f.create_group("capture")
+        for name, units in CAPTURE_ARRAYS.items():
+            ds = cg.create_dataset(name, data=getattr(result.capture, name))
+            ds.attrs["units"] = units
+        for name in CAPTURE_SCALARS:
+            cg.attrs[name] = getattr(result.capture, name)
+        cg.attrs["energy_units"] = "J"
+
+
 def save_result(result: Result, path: str | Path) -> Path:
     """Write ``result`` to an HDF5 file at ``path`` (atomically).
 
@@ -112,39 +150,28 @@ def save_result(result: Result, path: str | Path) -> Path:
     -------
     Path
         The written file.
-    """
-    import h5py
 
+    Raises
+    ------
+    OSError
+        When the file cannot be written (e.g. the disk is full); ``path`` is then
+        unchanged and no temporary file is left.
+    """
     path = Path(path)
     check_writable(path.parent)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    from . import __version__
+    with atomic_path(path) as tmp:
+        _write_hdf5(result, tmp)
+    return path
 
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT
-            f.attrs["format_version"] = FORMAT_VERSION
-            f.attrs["dualarm_version"] = __version__
-            f.attrs["git_revision"] = git_revision()
-            f.attrs["created_utc"] = datetime.now(UTC).isoformat(timespec="seconds")
-            f.attrs["scenario_toml"] = result.scenario.to_toml()
-            f.attrs["parameters_json"] = json.dumps(result.scenario.params.as_dict())
-            ts = f.create_group("timeseries")
-            for name, (units, doc) in SERIES.items():
-                ds = ts.create_dataset(name, data=getattr(result, name))
-                ds.attrs["units"] = units
-                ds.attrs["description"] = doc
-            cg = f.create_group("capture")
-            for name, units in CAPTURE_ARRAYS.items():
-                ds = cg.create_dataset(name, data=getattr(result.capture, name))
-                ds.attrs["units"] = units
-            for name in CAPTURE_SCALARS:
-                cg.attrs[name] = getattr(result.capture, name)
-            cg.attrs["energy_units"] = "J"
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+
+def _result_file(path: Path) -> Path:
+    """The result file ``path`` names: itself, or ``result.h5`` in a directory."""
+    if path.is_dir():
+        if not (path / RESULT_NAME).is_file():
+            raise ResultError(f"result {path}: a directory without {RESULT_NAME}")
+        return path / RESULT_NAME
+    if not path.exists():
+        raise ResultError(f"result {path}: no such file or directory")
     return path
 
 
@@ -154,7 +181,8 @@ def load_result(path: str | Path) -> Result:
     Parameters
     ----------
     path : str or Path
-        The result file.
+        The result file, or the output directory of ``dualarm run`` holding it as
+        ``result.h5``.
 
     Returns
     -------
@@ -163,31 +191,49 @@ def load_result(path: str | Path) -> Result:
 
     Raises
     ------
-    ValueError
-        When the file cannot be read, is not a dualarm result file or has another
+    ResultError
+        (a ``ValueError``) When the path is neither a file nor such a directory, the
+        file cannot be read, is damaged, is not a dualarm result file or has another
         ``format_version``.
     """
     import h5py
 
-    path = Path(path)
+    path = _result_file(Path(path))
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
-        raise ValueError(f"result file {path}: cannot read ({exc})") from None
+        raise ResultError(f"result file {path}: not an HDF5 file, or damaged ({exc})") from None
     with f:
-        if f.attrs.get("format") != FORMAT:
-            raise ValueError(f"result file {path}: not a dualarm result file")
-        version = int(f.attrs["format_version"])
-        if version != FORMAT_VERSION:
-            raise ValueError(f"result file {path}: format_version {version}, expected "
-                             f"{FORMAT_VERSION}")
-        scenario = Scenario.from_mapping(tomllib.loads(str(f.attrs["scenario_toml"])))
-        arrays = {name: np.array(f["timeseries"][name]) for name in SERIES}
-        cg = f["capture"]
-        cap = CaptureResult(
-            **{name: np.array(cg[name]) for name in CAPTURE_ARRAYS},
-            **{name: float(cg.attrs[name]) for name in CAPTURE_SCALARS},
-        )
+        try:
+            _check_format(f, path)
+            return _read(f)
+        except ResultError:
+            raise
+        except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError) as exc:
+            raise ResultError(
+                f"result file {path}: damaged ({type(exc).__name__}: {exc})"
+            ) from None
+
+
+def _check_format(f, path: Path) -> None:
+    """Refuse a file that is not a dualarm result of this format version."""
+    if f.attrs.get("format") != FORMAT:
+        raise ResultError(f"result file {path}: not a dualarm result file")
+    version = f.attrs.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ResultError(f"result file {path}: format_version {version}, expected "
+                          f"{FORMAT_VERSION}")
+
+
+def _read(f) -> Result:
+    """The :class:`Result` in an open, format-checked result file."""
+    scenario = Scenario.from_mapping(tomllib.loads(str(f.attrs["scenario_toml"])))
+    arrays = {name: np.array(f["timeseries"][name]) for name in SERIES}
+    cg = f["capture"]
+    cap = CaptureResult(
+        **{name: np.array(cg[name]) for name in CAPTURE_ARRAYS},
+        **{name: float(cg.attrs[name]) for name in CAPTURE_SCALARS},
+    )
     return Result(capture=cap, scenario=scenario, **arrays)
 
 

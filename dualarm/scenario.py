@@ -26,10 +26,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
-from .control import ControllerConfig
+from .control import ControllerConfig, FuzzyBasis
 from .params import Params, read_toml
-from .validate import array, number
+from .validate import array, number, show
 
 DEG = math.pi / 180.0
 #: Which entries of each vector are angles (converted from degrees for ``*_deg`` keys).
@@ -40,6 +41,47 @@ ANGULAR = {
     "qf_desired": (2, 3, 4, 5),
 }
 SIZES = {"q_capture": 9, "dq_robot": 9, "dq_target": 3, "qf_desired": 6}
+#: Keys every scenario file holds (``*_deg`` variants for the vectors).
+REQUIRED = ("q_capture", "dq_robot", "dq_target", "t_control", "t_end", "dt")
+#: Floats a run records per sample besides the adaptive weights: the arrays of
+#: :class:`dualarm.simulate.Result` (t 1, qf 6, dqf 6, q 9, qm 3, tau 7, qf_desired 6,
+#: momentum 3, energy 1, closure 1, mass_centre 2).
+RECORD_FLOATS = 45
+#: Largest result a scenario may ask for [bytes] (the paper's run: 6.8 MB).
+MAX_RESULT_BYTES = 4 * 2**30
+
+
+def bytes_per_sample(controller: ControllerConfig | None) -> int:
+    """Memory of one recorded sample of a run [bytes]: :data:`RECORD_FLOATS` float64
+    values plus the controller's adaptive weights (4 per fuzzy rule).
+
+    Parameters
+    ----------
+    controller : ControllerConfig or None
+
+    Returns
+    -------
+    int
+    """
+    if controller is None:
+        return 8 * RECORD_FLOATS
+    rules = FuzzyBasis(controller.centres, controller.widths, controller.rules).n_rules
+    return 8 * (RECORD_FLOATS + 4 * rules)
+
+
+def _check_steps(t_end: float, dt: float, controller: ControllerConfig | None) -> None:
+    """Refuse a run whose result would not fit in :data:`MAX_RESULT_BYTES`, before
+    anything is allocated."""
+    steps = t_end / dt
+    per = bytes_per_sample(controller)
+    limit = MAX_RESULT_BYTES // per - 1
+    if not steps <= limit:  # also inf
+        raise ValueError(
+            f"dt: {steps:.3g} steps for t_end = {t_end:g} s at dt = {dt:g} s would need "
+            f"~{(steps + 1) * per / 1e9:.3g} GB of results ({per} bytes per step); the limit "
+            f"is {limit:.3g} steps ({MAX_RESULT_BYTES / 1e9:.3g} GB of results, "
+            "dualarm.scenario.MAX_RESULT_BYTES): use a larger dt or a shorter t_end"
+        )
 
 
 def _vector(name: str, value: Any, n: int) -> np.ndarray:
@@ -96,6 +138,19 @@ class Scenario:
             object.__setattr__(self, key, _vector(key, getattr(self, key), SIZES[key]))
         if self.qf_desired is not None:
             object.__setattr__(self, "qf_desired", _vector("qf_desired", self.qf_desired, 6))
+        if self.controller is not None and not isinstance(self.controller, ControllerConfig):
+            raise ValueError(
+                "controller: expected ControllerConfig or None, got "
+                f"{type(self.controller).__name__}"
+            )
+        if not isinstance(self.name, str):
+            raise ValueError(f"name: expected a string, got {show(self.name)}")
+        self._check_times()
+        self._check_capture_pose()
+
+    def _check_times(self) -> None:
+        """Validate and store ``dt``, ``t_end``, ``t_control`` (before anything is
+        allocated: the number of steps is bounded)."""
         dt = number("dt", self.dt)
         if dt <= 0:
             raise ValueError(f"dt: must be > 0 s, got {dt!r}")
@@ -105,20 +160,19 @@ class Scenario:
         t_control = number("t_control", self.t_control)
         if t_control < 0:
             raise ValueError(f"t_control: must be >= 0 s, got {t_control!r}")
+        _check_steps(t_end, dt, self.controller)
         steps = round(t_end / dt)
         if abs(steps * dt - t_end) > 1e-9 * max(1.0, t_end):
             raise ValueError(f"t_end: must be a whole number of steps dt = {dt!r}, got {t_end!r}")
+        if self.controller is not None and t_end < t_control:
+            raise ValueError(
+                f"t_end: the run ends at t_end = {t_end!r} s, before the controller starts at "
+                f"t_control = {t_control!r} s; shorten t_control, or drop the controller "
+                "(no [controller] table) for a run without control"
+            )
         object.__setattr__(self, "dt", dt)
         object.__setattr__(self, "t_end", t_end)
         object.__setattr__(self, "t_control", t_control)
-        if self.controller is not None and not isinstance(self.controller, ControllerConfig):
-            raise ValueError(
-                "controller: expected ControllerConfig or None, got "
-                f"{type(self.controller).__name__}"
-            )
-        if not isinstance(self.name, str):
-            raise ValueError(f"name: expected a string, got {self.name!r}")
-        self._check_capture_pose()
 
     def _check_capture_pose(self) -> None:
         from .model import ClosureError, load_model
@@ -178,7 +232,7 @@ class Scenario:
             Naming the missing, unknown or invalid key.
         """
         if not isinstance(data, dict):
-            raise ValueError(f"scenario: expected a table, got {data!r}")
+            raise ValueError(f"scenario: expected a table, got {show(data)}")
         data = dict(data)
         kw: dict[str, Any] = {}
         for key in ("q_capture", "dq_robot", "dq_target", "qf_desired"):
@@ -191,13 +245,12 @@ class Scenario:
                 kw[key] = arr
             elif key in data:
                 kw[key] = data.pop(key)
-        required = ("q_capture", "dq_robot", "dq_target", "t_control", "t_end", "dt")
         for key in ("t_control", "t_end", "dt", "name"):
             if key in data:
                 kw[key] = data.pop(key)
-        missing = [k for k in required if k not in kw]
+        missing = [k for k in REQUIRED if k not in kw]
         if missing:
-            raise ValueError(f"{missing[0]}: missing (a scenario needs {', '.join(required)})")
+            raise ValueError(f"{missing[0]}: missing (a scenario needs {', '.join(REQUIRED)})")
         if "params" in data:
             kw["params"] = Params.from_mapping(data.pop("params"), where="params")
         if "controller" in data:
@@ -225,7 +278,13 @@ class Scenario:
         ValueError
             When the file cannot be read or parsed, or a key does not validate.
         """
-        return cls.from_mapping(read_toml(path, "scenario file"))
+        data = read_toml(path, "scenario file")
+        if not data:
+            raise ValueError(
+                f"scenario file {path}: empty (no keys; a scenario needs "
+                f"{', '.join(REQUIRED)})"
+            )
+        return cls.from_mapping(data)
 
     def as_mapping(self) -> dict[str, Any]:
         """The scenario as plain data (SI units), the inverse of :meth:`from_mapping`."""
@@ -246,64 +305,9 @@ class Scenario:
         return out
 
     def to_toml(self) -> str:
-        """TOML text that :meth:`from_toml` reads back to an equal scenario (floats are
-        written with ``repr``, which round-trips exactly)."""
-        return dump_toml(self.as_mapping())
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, (int, float)):
-        value = float(value)
-        if not math.isfinite(value):
-            raise ValueError(f"cannot write {value!r} to TOML")
-        return repr(value)
-    if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
-        return f'"{escaped}"'
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"cannot write {type(value).__name__} to TOML")
-
-
-def dump_toml(data: dict[str, Any], prefix: str = "") -> str:
-    """Minimal TOML writer for nested tables of numbers, strings, booleans and lists.
-
-    Parameters
-    ----------
-    data : dict
-        Key -> number, string, boolean, list of these, or a nested dict (written as a
-        table after the plain keys).
-    prefix : str
-        Dotted name of the enclosing table plus ``"."`` (``""`` at the top level).
-
-    Returns
-    -------
-    str
-        The TOML text, ending in a newline.
-
-    Raises
-    ------
-    ValueError
-        For a number that is not finite.
-    TypeError
-        For a value of another type.
-    """
-    lines = []
-    tables = []
-    for key, value in data.items():
-        if isinstance(value, dict):
-            tables.append((key, value))
-        else:
-            lines.append(f"{key} = {_toml_value(value)}")
-    for key, value in tables:
-        name = f"{prefix}{key}"
-        lines.append("")
-        lines.append(f"[{name}]")
-        body = dump_toml(value, prefix=f"{name}.")
-        lines.append(body.rstrip("\n"))
-    return "\n".join(lines).strip("\n") + "\n"
+        """TOML text that :meth:`from_toml` reads back to an equal scenario (``tomli_w``:
+        floats written with ``repr``, which round-trips exactly; any string escaped)."""
+        return tomli_w.dumps(self.as_mapping())
 
 
 def scenarios_equal(a: Scenario, b: Scenario) -> bool:

@@ -137,6 +137,9 @@ def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
 
 
 ENGINES = ("auto", "compiled", "numpy")
+#: Largest closure residual of a good sample of the compiled engine [m or rad] (a larger
+#: one is a clamped, unclosed state).
+CLOSURE_TOL = 1e-8
 
 
 def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto") -> Result:
@@ -172,16 +175,33 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
     controller = make_controller(scenario)
     if engine != "numpy" and compilable:
         return _simulate_compiled(scenario, plant, cap, controller)
+    return _simulate_numpy(scenario, plant, cap, controller)
+
+
+def _desired(
+    scenario: Scenario, controller: FuzzyHinfController | None, t: np.ndarray, n_free: int
+) -> np.ndarray:
+    """``qf_desired`` on the time grid ``t`` (the constant goal without a controller)."""
+    if controller is None:
+        return np.broadcast_to(scenario.desired, (len(t), 6)).copy()
+    return controller.desired_history(t, n_free)
+
+
+def _diverged(exc: Exception, partial: Result | None) -> Exception:
+    """``exc`` with the run up to its last good sample attached as ``exc.partial``
+    (``None`` when not even the first sample was recorded)."""
+    exc.partial = partial  # type: ignore[attr-defined]
+    return exc
+
+
+def _simulate_numpy(
+    scenario: Scenario, plant: Model, cap: CaptureResult, controller: FuzzyHinfController | None
+) -> Result:
+    """The readable reference loop: RK4 in Python, one sample recorded per step."""
     n_w = controller.n_states if controller is not None else 0
-    dt, n = scenario.dt, scenario.n_steps
+    n = scenario.n_steps
     n_free = _free_steps(scenario)
-    fd = plant.forward_dynamics
-
-    qf = q0[:6].copy()
-    dqf = cap.dqf.copy()
-    z = controller.initial_state() if controller is not None else np.zeros(0)
-
-    t = np.arange(n + 1) * dt
+    t = np.arange(n + 1) * scenario.dt
     out = {
         "qf": np.empty((n + 1, 6)), "dqf": np.empty((n + 1, 6)), "q": np.empty((n + 1, 9)),
         "qm": np.empty((n + 1, 3)), "tau": np.zeros((n + 1, 7)),
@@ -189,6 +209,36 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
         "closure": np.empty(n + 1), "mass_centre": np.empty((n + 1, 2)),
         "weights": np.zeros((n + 1, n_w)),
     }  # fmt: skip
+    done = [0]  # samples fully recorded
+    try:
+        _numpy_loop(scenario, plant, cap, controller, t, out, done)
+    except (ClosureError, FloatingPointError) as exc:
+        m = done[0]
+        partial = None if m == 0 else Result(
+            t=t[:m].copy(), qf_desired=_desired(scenario, controller, t[:m], n_free),
+            capture=cap, scenario=scenario, **{k: v[:m].copy() for k, v in out.items()},
+        )  # fmt: skip
+        raise _diverged(exc, partial) from None
+    return Result(t=t, qf_desired=_desired(scenario, controller, t, n_free), capture=cap,
+                  scenario=scenario, **out)  # fmt: skip
+
+
+def _numpy_loop(
+    scenario: Scenario,
+    plant: Model,
+    cap: CaptureResult,
+    controller: FuzzyHinfController | None,
+    t: np.ndarray,
+    out: dict[str, np.ndarray],
+    done: list[int],
+) -> None:
+    """Fill ``out`` sample by sample; ``done[0]``: how many samples are complete."""
+    dt, n = scenario.dt, scenario.n_steps
+    n_free = _free_steps(scenario)
+    fd = plant.forward_dynamics
+    qf = np.array(scenario.q_capture[:6])
+    dqf = cap.dqf.copy()
+    z = controller.initial_state() if controller is not None else np.zeros(0)
 
     def deriv(qf_, dqf_, z_, tau_, active, time):
         ddqf = fd(qf_, dqf_, tau_)
@@ -211,6 +261,7 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
             controller.start(t[k], qf, dqf)
         tau = controller.evaluate(qf, dqf, z, t[k]).tau if active else np.zeros(7)
         out["tau"][k] = tau
+        done[0] = k + 1
         if k == n:
             break
         # RK4, torques held over the step; time runs as a state, t_k + c_i dt.
@@ -224,17 +275,18 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
             a4, b4, c4 = deriv(qf + dt * a3, dqf + dt * b3, z + dt * c3, tau, active, tk + dt)
         except ClosureError as exc:
             raise _left_reach(exc, tk) from None
+        except ValueError as exc:  # a kernel refusing a non-finite intermediate stage
+            raise FloatingPointError(
+                f"state: not finite in the step from t = {tk:.6g} s (the run diverged; {exc})"
+            ) from None
         qf = qf + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
         dqf = dqf + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
         z = z + dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4)
         if not (np.all(np.isfinite(qf)) and np.all(np.isfinite(dqf))):
-            raise FloatingPointError(f"state: not finite at t = {t[k + 1]:.6g} s")
-
-    if controller is None:
-        qf_des = np.broadcast_to(scenario.desired, (n + 1, 6)).copy()
-    else:
-        qf_des = controller.desired_history(t, n_free)
-    return Result(t=t, qf_desired=qf_des, capture=cap, scenario=scenario, **out)
+            raise FloatingPointError(
+                f"state: not finite at t = {t[k + 1]:.6g} s, in the step from t = {tk:.6g} s "
+                f"(the run diverged; dt = {dt:g} s)"
+            )
 
 
 def _free_steps(scenario: Scenario) -> int:
@@ -254,31 +306,102 @@ def _left_reach(exc: ClosureError, t: float) -> ClosureError:
 
 def _check_reach_along(plant: Model, X: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
     """The compiled kernel clamps the law-of-cosines argument instead of failing; a
-    clamped (unclosed) sample shows as a closure residual, which is refused here."""
-    bad = np.flatnonzero(R[:, 23] > 1e-8)
+    clamped (unclosed) sample shows as a closure residual, which is refused here.
+
+    Raises
+    ------
+    ClosureError or FloatingPointError
+        With ``rows = (X[:k], R[:k])``: the samples before the bad sample ``k``.
+    """
+    bad = np.flatnonzero(R[:, 23] > CLOSURE_TOL)
     if bad.size:
         k = int(bad[0])
         try:
             plant.solve_closure(X[k, :6])
         except ClosureError as exc:
-            raise _left_reach(exc, t[k]) from None
-        raise FloatingPointError(
-            f"state: closure residual {R[k, 23]:.3g} at t = {t[k]:.6g} s (the run diverged)"
-        )
+            err: Exception = _left_reach(exc, t[k])
+        else:
+            err = FloatingPointError(
+                f"state: closure residual {R[k, 23]:.3g} at t = {t[k]:.6g} s (the run diverged)"
+            )
+        err.rows = (X[:k], R[:k])  # type: ignore[attr-defined]
+        raise err
 
 
 def _rollout(step, x0: np.ndarray, n: int, active: float, dt: float, first: int):
-    """One phase in C; a diverging state is reported with its time."""
+    """One phase in C; a diverging state is reported with its time.
+
+    Raises
+    ------
+    FloatingPointError
+        With ``rows = (X, R)``: the phase up to the last good state (recomputed: the C
+        loop keeps nothing of a failed rollout), or ``None`` when the step is unknown.
+    """
+    inputs = np.array([active, dt])
     try:
-        return step.rollout(x0, n, np.array([active, dt]))
+        return step.rollout(x0, n, inputs)
     except FloatingPointError as exc:
         k = re.search(r"step (\d+)", str(exc))
         start = (first + int(k.group(1))) * dt if k else None
         when = f" in the step from t = {start:.6g} s to {start + dt:.6g} s" if k else ""
-        raise FloatingPointError(
+        err = FloatingPointError(
             f"state: not finite or out of the right arm's reach{when} (the run diverged; "
             f"dt = {dt:g} s; {exc})"
-        ) from None
+        )
+    err.rows = step.rollout(x0, int(k.group(1)), inputs) if k else None  # type: ignore
+    raise err from None
+
+
+def _compiled_phases(
+    step, x0: np.ndarray, law_ctrl: FuzzyHinfController, pc: np.ndarray,
+    t: np.ndarray, n_free: int, dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(X, R)`` of both phases (free motion, control) on the grid ``t``; on divergence
+    the raised error carries ``rows``: both phases up to the last good state."""
+    n = len(t) - 1
+    X, R = _rollout(step, x0, n_free, 0.0, dt, 0)
+    if n_free >= n:
+        return X, R
+    # Switch on: the reference starts from this state; the bound constants are read by
+    # the next rollout, so they are updated in place.
+    law_ctrl.start(t[n_free], X[-1, :6], X[-1, 6:12])
+    pc[-law_ctrl.constants().size:] = law_ctrl.constants()
+    try:
+        X2, R2 = _rollout(step, X[-1], n - n_free, 1.0, dt, n_free)
+    except FloatingPointError as exc:
+        if exc.rows is not None:  # type: ignore[attr-defined]
+            X2, R2 = exc.rows  # type: ignore[attr-defined]
+            exc.rows = (np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2]))  # type: ignore
+        raise
+    return np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2])
+
+
+def _closed_rows(rows: tuple[np.ndarray, np.ndarray] | None):
+    """``rows`` up to the first sample that does not close the chain (the check of
+    :func:`_check_reach_along`); ``None`` when no sample is left."""
+    if rows is None:
+        return None
+    X, R = rows
+    bad = np.flatnonzero(R[:, 23] > CLOSURE_TOL)
+    m = int(bad[0]) if bad.size else len(X)
+    return (X[:m], R[:m]) if m else None
+
+
+def _compiled_result(
+    scenario: Scenario, cap: CaptureResult, controller: FuzzyHinfController | None,
+    rows: tuple[np.ndarray, np.ndarray], t: np.ndarray, n_free: int,
+) -> Result:
+    """A :class:`Result` from the rollout's states ``X`` and records ``R`` (the first
+    ``len(X)`` samples of the grid ``t``)."""
+    X, R = rows
+    t = t[: len(X)].copy()
+    n_w = 12 if controller is not None else 0
+    return Result(
+        t=t, qf=X[:, :6], dqf=X[:, 6:12], q=R[:, 7:16], qm=R[:, 16:19],
+        tau=R[:, :7], qf_desired=_desired(scenario, controller, t, n_free),
+        momentum=R[:, 19:22], energy=R[:, 22], closure=R[:, 23], mass_centre=R[:, 24:26],
+        weights=X[:, 12:12 + n_w], capture=cap, scenario=scenario,
+    )  # fmt: skip
 
 
 def _simulate_compiled(
@@ -294,25 +417,16 @@ def _simulate_compiled(
     n, dt = scenario.n_steps, scenario.dt
     n_free = _free_steps(scenario) if controller is not None else n
     x0 = np.r_[scenario.q_capture[:6], cap.dqf, np.zeros(12), 0.0]
-    X, R = _rollout(step, x0, n_free, 0.0, dt, 0)
     t = np.arange(n + 1) * dt
-    if n_free < n:
-        # Switch on: the reference starts from this state; the bound constants are
-        # read by the next rollout, so they are updated in place.
-        law_ctrl.start(t[n_free], X[-1, :6], X[-1, 6:12])
-        pc[-law_ctrl.constants().size:] = law_ctrl.constants()
-        X2, R2 = _rollout(step, X[-1], n - n_free, 1.0, dt, n_free)
-        X, R = np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2])
-    _check_reach_along(plant, X, R, t)
-    n_w = 12 if controller is not None else 0
-    qf_des = (law_ctrl.desired_history(t, n_free) if controller is not None
-              else np.broadcast_to(scenario.desired, (n + 1, 6)).copy())  # fmt: skip
-    return Result(
-        t=t, qf=X[:, :6], dqf=X[:, 6:12], q=R[:, 7:16], qm=R[:, 16:19],
-        tau=R[:, :7], qf_desired=qf_des,
-        momentum=R[:, 19:22], energy=R[:, 22], closure=R[:, 23], mass_centre=R[:, 24:26],
-        weights=X[:, 12:12 + n_w], capture=cap, scenario=scenario,
-    )  # fmt: skip
+    try:
+        rows = _compiled_phases(step, x0, law_ctrl, pc, t, n_free, dt)
+        _check_reach_along(plant, *rows, t)
+    except (ClosureError, FloatingPointError) as exc:
+        rows = _closed_rows(getattr(exc, "rows", None))
+        partial = None if rows is None else _compiled_result(
+            scenario, cap, controller, rows, t, n_free)  # fmt: skip
+        raise _diverged(exc, partial) from None
+    return _compiled_result(scenario, cap, controller, rows, t, n_free)
 
 
 class _Job:

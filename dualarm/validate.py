@@ -11,6 +11,46 @@ from typing import Any
 
 import numpy as np
 
+#: Longest rendering of a given value in a message (a 3000-element list is cut short).
+SHOW_MAX = 60
+_REAL = (int, float, np.integer, np.floating)
+
+
+def show(value: Any) -> str:
+    """``repr(value)`` for a message: short, one line, safe for any value.
+
+    Parameters
+    ----------
+    value : Any
+        What was given.
+
+    Returns
+    -------
+    str
+        The repr, cut to :data:`SHOW_MAX` characters; a huge integer as its digit count.
+    """
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {int(math.log10(abs(value))) + 1} digits"
+    try:
+        text = repr(value)
+    except Exception:  # a repr that fails is no reason to lose the message
+        text = f"<{type(value).__name__}>"
+    text = " ".join(text.split())
+    return text if len(text) <= SHOW_MAX else text[: SHOW_MAX - 3] + "..."
+
+
+def _real(name: str, value: Any) -> float:
+    """``float(value)`` of a real number that is not a bool, else a ``ValueError``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, _REAL):
+        what = "a boolean" if isinstance(value, (bool, np.bool_)) else type(value).__name__
+        raise ValueError(f"{name}: expected a number, got {show(value)} ({what})")
+    try:
+        return float(value)
+    except OverflowError:
+        raise ValueError(
+            f"{name}: must be finite, got {show(value)} (too large for a float)"
+        ) from None
+
 
 def number(name: str, value: Any, minimum: float | None = None, strict: bool = True) -> float:
     """A finite real number (not a bool), optionally bounded below.
@@ -30,9 +70,7 @@ def number(name: str, value: Any, minimum: float | None = None, strict: bool = T
     -------
     float
     """
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name}: expected a number, got {value!r}")
-    value = float(value)
+    value = _real(name, value)
     if not math.isfinite(value):
         raise ValueError(f"{name}: must be finite, got {value!r}")
     if minimum is not None and (value <= minimum if strict else value < minimum):
@@ -41,8 +79,32 @@ def number(name: str, value: Any, minimum: float | None = None, strict: bool = T
     return value
 
 
+def _as_float_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a new float64 array, each element checked to be a real number."""
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        return value.astype(float)  # a copy
+    if isinstance(value, np.ndarray) and value.dtype.kind != "O":
+        raise ValueError(
+            f"{name}: expected real numbers of shape {shape}, got an array of {value.dtype}"
+        )
+    if isinstance(value, (str, bytes, dict)):
+        raise ValueError(f"{name}: expected numbers of shape {shape}, got {show(value)}")
+    try:
+        obj = np.array(value, dtype=object)
+    except (TypeError, ValueError, RecursionError):
+        raise ValueError(f"{name}: expected numbers of shape {shape}, got {show(value)}") from None
+    if obj.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, got {obj.shape}")
+    arr = np.empty(shape)
+    for idx, v in np.ndenumerate(obj):
+        where = idx[0] if len(idx) == 1 else idx
+        arr[idx] = _real(f"{name}: element {where}", v)
+    return arr
+
+
 def array(name: str, value: Any, shape: tuple[int, ...], readonly: bool = False) -> np.ndarray:
-    """A finite float64 array of exactly ``shape``.
+    """A finite float64 array of exactly ``shape``, of real numbers (not bools, not
+    complex, not strings).
 
     Parameters
     ----------
@@ -60,12 +122,7 @@ def array(name: str, value: Any, shape: tuple[int, ...], readonly: bool = False)
     ndarray
         A new array (never a view of ``value``).
     """
-    if isinstance(value, (str, bytes, dict)):
-        raise ValueError(f"{name}: expected numbers of shape {shape}, got {value!r}")
-    try:
-        arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name}: expected numbers of shape {shape}, got {value!r}") from None
+    arr = _as_float_array(name, value, shape)
     if arr.shape != shape:
         raise ValueError(f"{name}: expected shape {shape}, got {arr.shape}")
     bad = np.argwhere(~np.isfinite(arr))
@@ -96,7 +153,7 @@ def table(where: str, data: Any, known: list[str] | tuple[str, ...]) -> dict[str
         ``data`` itself.
     """
     if not isinstance(data, dict):
-        raise ValueError(f"{where}: expected a table, got {data!r}")
+        raise ValueError(f"{where}: expected a table, got {show(data)}")
     unknown = sorted(set(data) - set(known))
     if unknown:
         raise ValueError(f"{where}.{unknown[0]}: unknown key (known: {', '.join(known)})")

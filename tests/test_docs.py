@@ -26,6 +26,7 @@ MODULES = (
     "dualarm.simulate",
     "dualarm.scenario",
     "dualarm.params",
+    "dualarm.fsio",
 )
 
 _UNDERLINE = re.compile(r"^-{3,}$")

@@ -3,24 +3,33 @@
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 
 import dualarm
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+REPO = Path(__file__).resolve().parents[1]
+README = (REPO / "README.md").read_text()
 
 
-def test_usage_example_runs():
-    code = re.search(r"## Using it\n\n```python\n(.*?)```", README, re.S).group(1)
-    # The example leaves `scenarios` to the reader; give it a short batch.
-    code = code.replace(
-        "results = dualarm.simulate_many(scenarios,",
-        "scenarios = [dualarm.Scenario.paper().replace(t_end=0.5)] * 2\n"
-        "results = dualarm.simulate_many(scenarios,",
-    )
-    exec(compile(code, "README.md", "exec"), {})
+def python_blocks(text: str) -> list[str]:
+    """Every fenced ```python block of a Markdown text, verbatim."""
+    return re.findall(r"^```python\n(.*?)^```", text, re.S | re.M)
+
+
+def test_every_python_block_runs_verbatim_from_the_repo_root(tmp_path):
+    blocks = python_blocks(README)
+    assert blocks, "README.md has no ```python block"
+    for i, code in enumerate(blocks):
+        script = tmp_path / f"readme_block_{i}.py"
+        script.write_text(code)  # exactly the block's text: nothing added or replaced
+        run = subprocess.run(
+            [sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=600
+        )
+        assert run.returncode == 0, f"README block {i} failed:\n{code}\n{run.stderr[-3000:]}"
 
 
 def test_capture_numbers_in_readme_are_current():

@@ -189,10 +189,12 @@ def test_diverging_run_is_reported_with_its_time(tmp_path, capsys):
     # Both engines stop in the step that starts at t = 0.5 s, and say so.
     with pytest.raises(FloatingPointError, match=r"^state: .*from t = 0\.5 s to 1 s"):
         dualarm.simulate(sc, engine="compiled")
-    with pytest.raises(dualarm.ClosureError, match=r"^state: at t = 0\.5 s .*reach"):
+    # Whether a stage of that step first leaves the reach or overflows depends on the
+    # last bits of the arithmetic (compiler flags): either is reported with its time.
+    with pytest.raises((dualarm.ClosureError, FloatingPointError), match=r"^state: .*t = 0\.5 s"):
         dualarm.simulate(sc, engine="numpy")
     path = _write(tmp_path, sc.to_toml())
     out = tmp_path / "out"
     assert cli_main(["run", str(path), "--out", str(out)]) == 2
     assert "not finite" in capsys.readouterr().err
-    assert list(out.iterdir()) == []
+    assert not out.exists()  # not even created: a failed run leaves --out as it was

@@ -1,0 +1,693 @@
+"""Every bad input is refused cleanly (issue 9).
+
+Through the real command line (``dualarm.cli.main`` and ``python -m dualarm``): one line
+``dualarm: error: <what>`` on stderr, exit status 2, no traceback, and ``--out`` left as
+it was (not created when it did not exist; no staging or temporary files anywhere).
+Also: ``--version``, the default ``--out``, ``--keep-partial``, the result file's
+round trip and :func:`dualarm.load_result` on bad paths and files.
+"""
+
+from __future__ import annotations
+
+import errno
+import importlib.metadata
+import json
+import os
+import subprocess
+import sys
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dualarm
+import dualarm.cli
+import dualarm.results
+import dualarm.scenario
+from dualarm.cli import main as cli_main
+from dualarm.scenario import bytes_per_sample, scenarios_equal
+from dualarm.validate import array
+
+REPO = Path(__file__).resolve().parents[1]
+
+GOOD = """\
+name = "short"
+t_control = 0.1
+t_end = 0.2
+dt = 0.001
+q_capture_deg = [0.3, 0.3, 0, 120, -60, -60, 60, 60, 60]
+dq_robot = [0, 0, 0, 0, 0, 0, 0, 0, 0]
+dq_target = [0, 0, 0.35]
+"""
+ZEROS9 = "dq_robot = [0, 0, 0, 0, 0, 0, 0, 0, 0]"
+
+
+def _diverging() -> dualarm.Scenario:
+    """The paper's controller with huge gains and a coarse step: diverges in the step
+    from t = 0.5 s to 1 s (see test_scenario_cli)."""
+    return dualarm.Scenario.paper().replace(
+        t_control=0.0, t_end=2.0, dt=0.5,
+        controller=dualarm.ControllerConfig(K=[[4000.0] * 2] * 4),
+    )  # fmt: skip
+
+
+def _leaves_reach() -> dualarm.Scenario:
+    """No controller and a fast target spin: the chain leaves the right arm's reach in
+    the step from t = 1.807 s."""
+    return dualarm.Scenario.paper().replace(controller=None, t_end=3.0, dq_target=[0, 0, 5.0])
+
+
+#: Scenario, and the time of the failure in its message.
+FAILING = {"diverging": (_diverging, 0.5), "leaves_reach": (_leaves_reach, 1.807)}
+
+
+# ----------------------------------------------------------------------------- helpers
+def _write(tmp_path: Path, text: str | bytes, name: str = "s.toml") -> Path:
+    path = tmp_path / name
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    else:
+        path.write_text(text, encoding="utf-8")
+    return path
+
+
+def _tree(path: Path) -> dict[str, bytes] | None:
+    """Every file under ``path`` (hidden ones too) -> its content; ``None`` if missing."""
+    if not path.exists():
+        return None
+    return {
+        str(p.relative_to(path)): (b"<dir>" if p.is_dir() else p.read_bytes())
+        for p in sorted(path.rglob("*"))
+    }
+
+
+def _one_error_line(err: str, *fragments: str) -> str:
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    line = lines[0]
+    assert line.startswith("dualarm: error: "), line
+    assert "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in line, (fragment, line)
+    return line
+
+
+def _refused(tmp_path: Path, capsys, args: list[str], *fragments: str, status: int = 2) -> str:
+    """Run the CLI with ``--out tmp_path/out``: refused with one line, nothing written."""
+    before = _tree(tmp_path)
+    out = tmp_path / "out"
+    assert cli_main([*args, "--out", str(out), "--no-figures"]) == status
+    captured = capsys.readouterr()
+    line = _one_error_line(captured.err, *fragments)
+    assert not out.exists()
+    assert _tree(tmp_path) == before  # no staging directory, no temporary file
+    return line
+
+
+def _scenario_file(tmp_path: Path, text: str) -> list[str]:
+    return ["run", str(_write(tmp_path, text))]
+
+
+# ----------------------------------------------------------------------------- CLI basics
+def test_version_through_the_module_entry_point():
+    out = subprocess.run(
+        [sys.executable, "-m", "dualarm", "--version"], capture_output=True, text=True, cwd=REPO
+    )
+    try:
+        want = importlib.metadata.version("dualarm")
+    except importlib.metadata.PackageNotFoundError:
+        want = dualarm.__version__
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == f"dualarm {want}\n"
+
+
+def test_version_and_usage_through_main(capsys):
+    assert cli_main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("dualarm ")
+    assert cli_main(["run", "--no-such-flag"]) == 2  # argparse's usage error, unchanged
+    assert "usage:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "name, component",
+    [
+        ("paper", "paper"),
+        ("my run/../../etc", "my_run_.._.._etc"),
+        ("", "scenario"),
+        (".", "scenario"),
+        ("..", "scenario"),
+        ("a\nb\\c\"d'é🚀", "a_b_c_d___"),
+        ("x" * 300, "x" * 100),
+    ],
+)
+def test_default_out_is_a_safe_component_of_the_name(name, component):
+    assert dualarm.cli.safe_component(name) == component
+
+
+def test_run_without_out_writes_to_out_slash_name(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    scen = _write(tmp_path, GOOD.replace('name = "short"', 'name = "short/../x y"'))
+    assert cli_main(["run", str(scen), "--no-figures"]) == 0
+    assert "out/short_.._x_y/result.h5" in capsys.readouterr().out
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["short_.._x_y"]
+    back = dualarm.load_result(tmp_path / "out" / "short_.._x_y")
+    assert back.scenario.name == "short/../x y"
+
+
+# ----------------------------------------------------------------------------- time grid
+def test_tiny_dt_refused_before_allocating_with_the_estimate(tmp_path, capsys, monkeypatch):
+    text = GOOD.replace("t_end = 0.2", "t_end = 15.0").replace("dt = 0.001", "dt = 1e-9")
+
+    def no_run(*args, **kwargs):
+        raise AssertionError("simulate must not be reached")
+
+    monkeypatch.setattr(sys.modules["dualarm.simulate"], "simulate", no_run)
+    line = _refused(tmp_path, capsys, _scenario_file(tmp_path, text), "dt: 1.5e+10 steps",
+                    "t_end = 15 s", "GB", "the limit is")
+    per = bytes_per_sample(None)
+    assert f"~{1.5e10 * per / 1e9:.3g} GB" in line and f"({per} bytes per step)" in line
+    tracemalloc.start()
+    try:
+        with pytest.raises(ValueError, match="^dt: "):
+            dualarm.Scenario.from_toml(tmp_path / "s.toml")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 50e6  # refused from the numbers, nothing the size of the run allocated
+
+
+@pytest.mark.parametrize(
+    "controller", [None, dualarm.ControllerConfig(), dualarm.ControllerConfig(rules="grid")]
+)
+def test_memory_estimate_is_what_a_run_stores_per_sample(controller):
+    sc = dualarm.Scenario.paper().replace(controller=controller, t_control=0.0, t_end=0.005)
+    engines = ("numpy",) if controller is not None and controller.rules == "grid" else (
+        "compiled", "numpy")  # fmt: skip
+    for engine in engines:
+        r = dualarm.simulate(sc, engine=engine)
+        stored = sum(getattr(r, name).nbytes for name in r.ARRAYS)
+        assert stored == bytes_per_sample(controller) * len(r.t), engine
+
+
+def test_step_limit_binds(tmp_path, monkeypatch):
+    monkeypatch.setattr(dualarm.scenario, "MAX_RESULT_BYTES", 2**20)
+    limit = 2**20 // bytes_per_sample(None) - 1  # 2911 steps
+    dualarm.Scenario.from_toml(_write(tmp_path, GOOD))  # 200 steps: fine
+    with pytest.raises(ValueError, match=r"^dt: 1e\+04 steps ") as info:
+        dualarm.Scenario.from_toml(_write(tmp_path, GOOD.replace("t_end = 0.2", "t_end = 10.0")))
+    assert f"the limit is {limit:.3g} steps (0.00105 GB of results" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    "field, value, fragment",
+    [
+        ("t_end", "1e400", "t_end: must be finite, got inf"),
+        ("t_end", "1" * 400, "t_end: must be finite, got an integer of 400 digits"),
+        ("t_end", "-inf", "t_end: must be finite"),
+        ("t_end", "nan", "t_end: must be finite, got nan"),
+        ("t_control", "9" * 400, "t_control: must be finite"),
+        ("dt", "1e400", "dt: must be finite"),
+        ("dt", "5e-324", "dt: "),
+        ("t_end", "true", "t_end: expected a number, got True (a boolean)"),
+        ("t_end", '"15"', "t_end: expected a number, got '15'"),
+        ("t_end", "[15.0]", "t_end: expected a number"),
+        ("t_end", "1979-05-27", "t_end: expected a number"),
+    ],
+)
+def test_non_finite_and_huge_times(tmp_path, capsys, field, value, fragment):
+    line = {"t_end": "t_end = 0.2", "t_control": "t_control = 0.1", "dt": "dt = 0.001"}[field]
+    text = GOOD.replace(line, f"{field} = {value}")
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), fragment)
+
+
+def test_integer_beyond_python_limit_is_invalid_toml(tmp_path, capsys):
+    text = GOOD.replace("t_end = 0.2", "t_end = " + "1" * 5000)
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), "s.toml: invalid TOML")
+
+
+def test_t_end_before_t_control_with_a_controller(tmp_path, capsys):
+    text = GOOD.replace("t_end = 0.2", "t_end = 0.05") + "[controller]\n"
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), "t_end: ", "t_end = 0.05 s",
+             "t_control = 0.1 s")
+    # Without a controller there is nothing to start: the same times are fine.
+    dualarm.Scenario.from_toml(_write(tmp_path, GOOD.replace("t_end = 0.2", "t_end = 0.05")))
+    with pytest.raises(ValueError, match="^t_end: "):
+        dualarm.Scenario.paper().replace(t_end=1.0)
+
+
+# ----------------------------------------------------------------------------- vectors
+@pytest.mark.parametrize(
+    "old, new, fragment",
+    [
+        (ZEROS9, "dq_robot = [true, 0, 0, 0, 0, 0, 0, 0, 0]",
+         "dq_robot: element 0: expected a number, got True (a boolean)"),
+        (ZEROS9, "dq_robot = [0, false, 0, 0, 0, 0, 0, 0, 0]", "dq_robot: element 1: "),
+        (ZEROS9, 'dq_robot = [0, 0, "1", 0, 0, 0, 0, 0, 0]',
+         "dq_robot: element 2: expected a number, got '1' (str)"),
+        (ZEROS9, "dq_robot = [0, 0, 0, [0], 0, 0, 0, 0, 0]", "dq_robot: element 3: "),
+        (ZEROS9, "dq_robot = [0, 0, 0, 0, {a = 1}, 0, 0, 0, 0]", "dq_robot: element 4: "),
+        (ZEROS9, "dq_robot = [0, 0]", "dq_robot: expected shape (9,), got (2,)"),
+        (ZEROS9, "dq_robot = []", "dq_robot: expected shape (9,), got (0,)"),
+        (ZEROS9, "dq_robot = [[0, 0, 0, 0, 0, 0, 0, 0, 0]]", "dq_robot: expected shape (9,)"),
+        (ZEROS9, "dq_robot = 0", "dq_robot: expected shape (9,), got ()"),
+        (ZEROS9, 'dq_robot = "000000000"', "dq_robot: expected numbers of shape (9,)"),
+        (ZEROS9, "dq_robot = [0, 0, 0, 0, 0, 0, 0, 0, 1e400]", "dq_robot: element 8 is inf"),
+        (ZEROS9, "dq_robot = [0, 0, 0, 0, 0, 0, 0, 0, nan]", "dq_robot: element 8 is nan"),
+        (ZEROS9, f"dq_robot = [0, 0, 0, 0, 0, 0, 0, 0, {'7' * 400}]",
+         "dq_robot: element 8: must be finite, got an integer of 400 digits"),
+        ("dq_target = [0, 0, 0.35]", "dq_target = [0, true, 0.35]", "dq_target: element 1: "),
+        ("q_capture_deg = [0.3, 0.3, 0,", "q_capture_deg = [0.3, 0.3, false,",
+         "q_capture_deg: element 2: "),
+        ("dq_target = [0, 0, 0.35]", "dq_target = [0, 0, 0.35]\nqf_desired = [1, 2, 3]",
+         "qf_desired: expected shape (6,), got (3,)"),
+    ],
+)
+def test_bad_vectors(tmp_path, capsys, old, new, fragment):
+    assert old in GOOD
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD.replace(old, new)), fragment)
+
+
+@pytest.mark.parametrize(
+    "value, fragment",
+    [
+        ([0, 0, 1j], "element 2: expected a number, got 1j (complex)"),
+        ([0, 0, np.complex128(0.35)], "element 2: expected a number, got np.complex128"),
+        (np.array([0, 0, 0.35], dtype=complex), "got an array of complex128"),
+        (np.array([0.0, 0.0, 1j], dtype=object), "element 2: expected a number, got 1j"),
+        (np.array([True, False, True]), "got an array of bool"),
+        ([0, np.True_, 0.35], "element 1: expected a number, got np.True_ (a boolean)"),
+        ([0, 0, "0.35"], "element 2: expected a number"),
+        ([0, 0, None], "element 2: expected a number, got None"),
+    ],
+)
+def test_python_api_refuses_complex_and_booleans(value, fragment):
+    with pytest.raises(ValueError, match="^dq_target: ") as info:
+        dualarm.Scenario.paper().replace(dq_target=value)
+    assert fragment in str(info.value)
+
+
+def test_array_still_takes_real_numbers_of_any_kind():
+    got = array("x", [np.int32(1), np.float32(0.5), 2, 3.5], (4,))
+    np.testing.assert_array_equal(got, [1.0, 0.5, 2.0, 3.5])
+    assert got.dtype == np.float64
+    src = np.arange(4)
+    got = array("x", src, (4,))
+    assert got.dtype == np.float64 and not np.shares_memory(got, src)
+    np.testing.assert_array_equal(array("x", [[1, 2], [3, 4]], (2, 2)), [[1, 2], [3, 4]])
+
+
+# ----------------------------------------------------------------------------- tables
+@pytest.mark.parametrize(
+    "extra, fragment",
+    [
+        ("colour = 3\n", "colour: unknown key"),
+        ("[params]\nmass = 5.0\n", "params.mass: unknown key"),
+        ("[controller]\ngain = 1.0\n", "controller.gain: unknown key"),
+        ("[controller.nominal]\nmass = 1.0\n", "controller.nominal.mass: unknown key"),
+        ("params = 5\n", "params: expected a table, got 5"),
+        ("controller = [1, 2]\n", "controller: expected a table, got [1, 2]"),
+    ],
+)
+def test_unknown_keys_and_non_tables(tmp_path, capsys, extra, fragment):
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD + extra), fragment)
+
+
+@pytest.mark.parametrize(
+    "params, fragment",
+    [
+        ("mm = nan", "params.mm: must be finite, got nan"),
+        ("mm = inf", "params.mm: must be finite, got inf"),
+        ("mm = -5.0", "params.mm: must be a finite number > 0, got -5.0"),
+        ("l1 = 0.0", "params.l1: must be a finite number > 0, got 0.0"),
+        ('m0 = "heavy"', "params.m0: expected a number, got 'heavy'"),
+        ("I0 = true", "params.I0: expected a number, got True (a boolean)"),
+        ("a = [1.0]", "params.a: expected a number"),
+        (f"m1 = {'1' * 400}", "params.m1: must be finite"),
+        ("d0 = 0.5", "params.d0: must exceed a"),
+    ],
+)
+def test_nonsense_parameters(tmp_path, capsys, params, fragment):
+    text = GOOD + f"[params]\n{params}\n"
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), fragment)
+
+
+@pytest.mark.parametrize(
+    "setting, fragment",
+    [
+        ('eta = "fast"', "controller.eta: expected a number, got 'fast'"),
+        ("eta = nan", "controller.eta: must be finite"),
+        ("lam = false", "controller.lam: expected a number, got False (a boolean)"),
+        ("use_fuzzy = 1", "controller.use_fuzzy: expected true or false, got 1"),
+        ('use_robust = "yes"', "controller.use_robust: expected true or false, got 'yes'"),
+        ("rules = 3", "controller.rules: expected 'paper' or 'grid', got 3"),
+        ('rules = "fine"', "controller.rules: expected 'paper' or 'grid', got 'fine'"),
+        ('K = "big"', "controller.K: expected numbers of shape (4, 2)"),
+        ("K = [true, 1]", "controller.K: element (0, 0): expected a number, got True"),
+        ("K = [[1, 2], [3]]", "controller.K: expected shape (4, 2)"),
+        ("Z = [true, 1, 1, 1, 1, 1]", "controller.Z: element 0: expected a number, got True"),
+        ('Z = [1, 1, 1, 1, 1, "x"]', "controller.Z: element 5: expected a number"),
+        ("torque_limit = [1, 2]", "controller.torque_limit: expected shape (7,), got (2,)"),
+        ("blend_time = [1]", "controller.blend_time: expected a number"),
+        ("nominal = 5", "controller.nominal: expected a table, got 5"),
+        ("centres = [[0, 0, 0, 0, 0]]", "controller.centres: expected shape (3, 5)"),
+    ],
+)
+def test_controller_settings_of_the_wrong_type(tmp_path, capsys, setting, fragment):
+    text = GOOD + f"[controller]\n{setting}\n"
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), fragment)
+
+
+@pytest.mark.parametrize(
+    "extra, fragment",
+    [
+        ("[params]\nmm = 1e300\n", "params: the closed chain's inertia Mbar at the capture "
+         "is singular"),
+        ("[controller]\nlam = 1e-300\n", "controller: the Riccati equation (31) has no "
+         "stabilizing solution for K = [4.0, 4.0], lam = 1e-300"),
+        ("[controller]\nQ = [[1e300, 0], [0, 1e300]]\n", "controller: the Riccati equation"),
+        ('name = 5\n', "name: expected a string, got 5"),
+    ],
+)
+def test_values_that_validate_but_make_no_sense(tmp_path, capsys, extra, fragment):
+    text = GOOD.replace('name = "short"\n', "") + extra
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), fragment)
+
+
+def test_inspect_with_a_bad_params_file(tmp_path, capsys):
+    junk = _write(tmp_path, b"\x80\x81 not text", "p.toml")
+    assert cli_main(["inspect", "--params", str(junk)]) == 2
+    _one_error_line(capsys.readouterr().err, "p.toml: not UTF-8 text")
+
+
+# ----------------------------------------------------------------------------- files
+def test_arrays_nested_too_deeply(tmp_path, capsys):
+    text = GOOD + "deep = " + "[" * 3000 + "]" * 3000 + "\n"
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, text), "s.toml: invalid TOML: nested "
+             "too deeply")
+
+
+def test_random_bytes(tmp_path, capsys):
+    data = np.random.default_rng(9).bytes(4096)
+    _refused(tmp_path, capsys, ["run", str(_write(tmp_path, data, "r.toml"))],
+             "scenario file", "r.toml: not UTF-8 text")
+
+
+def test_empty_and_comment_only_files(tmp_path, capsys):
+    for text in ("", "# nothing here\n\n"):
+        _refused(tmp_path, capsys, _scenario_file(tmp_path, text), "s.toml: empty",
+                 "q_capture, dq_robot")
+
+
+def test_directory_and_missing_file(tmp_path, capsys):
+    (tmp_path / "d.toml").mkdir()
+    _refused(tmp_path, capsys, ["run", str(tmp_path / "d.toml")], "d.toml: Is a directory")
+    _refused(tmp_path, capsys, ["run", str(tmp_path / "no.toml")],
+             "no.toml: No such file or directory")
+
+
+def test_oversized_file(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("dualarm.params.MAX_TOML_BYTES", len(GOOD) - 1)
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD), "s.toml: larger than")
+
+
+def test_syntax_error_and_bad_key_through_python_dash_m(tmp_path):
+    """The same refusals from a fresh interpreter (the console entry point's path)."""
+    cases = {
+        "bad.toml": ("t_end = = 3\n", "bad.toml: invalid TOML"),
+        "deep.toml": ("x = " + "[" * 3000 + "]" * 3000 + "\n", "nested too deeply"),
+        "bytes.toml": (b"\xff\xfe\x00garbage", "not UTF-8 text"),
+        "tiny_dt.toml": (GOOD.replace("dt = 0.001", "dt = 1e-9"), "dt: 2e+08 steps"),
+    }
+    for name, (text, fragment) in cases.items():
+        out = tmp_path / "out"
+        proc = subprocess.run(
+            [sys.executable, "-m", "dualarm", "run", str(_write(tmp_path, text, name)),
+             "--out", str(out)],
+            capture_output=True, text=True, cwd=REPO,
+        )  # fmt: skip
+        assert proc.returncode == 2, (name, proc.stderr)
+        _one_error_line(proc.stderr, fragment)
+        assert proc.stdout == "" and not out.exists()
+
+
+# ----------------------------------------------------------------------------- runs
+def test_diverging_run_one_line_with_time_and_state(tmp_path, capsys):
+    line = _refused(tmp_path, capsys, _scenario_file(tmp_path, _diverging().to_toml()),
+                    "state: not finite", "from t = 0.5 s to 1 s",
+                    "last good state at t = ", "s: qf = [", "--keep-partial")
+    assert len(line.split("qf = [")[1].split("]")[0].split(",")) == 6
+
+
+def test_run_that_leaves_reach(tmp_path, capsys):
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, _leaves_reach().to_toml()),
+             "right arm's reach", "from t = 1.807 s", "last good state at t = 1.807 s")
+
+
+@pytest.mark.parametrize("engine", ["compiled", "numpy"])
+@pytest.mark.parametrize("case", sorted(FAILING))
+def test_simulate_attaches_the_run_up_to_the_failure(engine, case):
+    make, t_last = FAILING[case]
+    scenario = make()
+    with np.errstate(all="ignore"), pytest.raises((ValueError, FloatingPointError)) as info:
+        dualarm.simulate(scenario, engine=engine)
+    assert str(info.value).startswith("state: ") and f"t = {t_last:g} s" in str(info.value)
+    partial = info.value.partial
+    assert isinstance(partial, dualarm.Result) and partial.scenario is scenario
+    # Up to the failure; the compiled engine's state at t = 0.5 s of the diverging run
+    # does not close the chain (residual 5e-4), so there it ends one sample earlier.
+    assert partial.t[-1] <= t_last + 1e-12
+    if case == "leaves_reach":
+        assert partial.t[-1] == pytest.approx(t_last)
+    for name in partial.ARRAYS:
+        arr = getattr(partial, name)
+        assert len(arr) == len(partial.t) and np.all(np.isfinite(arr)), name
+    # Exactly the run that stops at the last good sample (but for the torque at its
+    # last sample, never applied; the engines differ there when the controller would
+    # start at t_end).
+    full = dualarm.simulate(scenario.replace(t_end=partial.t[-1]), engine=engine)
+    for name in partial.ARRAYS:
+        got, want = getattr(partial, name), getattr(full, name)
+        if name == "tau":
+            got, want = got[:-1], want[:-1]
+        np.testing.assert_array_equal(got, want, name)
+
+
+def test_keep_partial_writes_the_run_up_to_the_failure(tmp_path, capsys):
+    scen = _write(tmp_path, _leaves_reach().to_toml())
+    out = tmp_path / "out"
+    assert cli_main(["run", str(scen), "--out", str(out), "--keep-partial"]) == 2
+    line = _one_error_line(capsys.readouterr().err, "from t = 1.807 s to 1.808 s",
+                           f"the run up to t = 1.807 s is in {out}", '"partial": true')
+    assert "--keep-partial writes" not in line
+    assert sorted(p.name for p in out.iterdir()) == ["result.h5", "summary.json"]  # no PNGs
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["partial"] is True and "from t = 1.807 s" in summary["error"]
+    assert summary["final_state"]["t_s"] == pytest.approx(1.807)
+    back = dualarm.load_result(out)
+    assert scenarios_equal(back.scenario, _leaves_reach())
+    full = dualarm.simulate(_leaves_reach().replace(t_end=1.807))
+    for name in full.ARRAYS:
+        np.testing.assert_array_equal(getattr(back, name), getattr(full, name), name)
+
+
+def test_complete_run_is_marked_not_partial(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out), "--no-figures",
+                     "--keep-partial"]) == 0
+    assert capsys.readouterr().err == ""
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["partial"] is False and "error" not in summary
+
+
+def test_unexpected_exception_is_one_line_and_debug_shows_it(tmp_path, capsys, monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("boom\nsecond line")
+
+    monkeypatch.setattr(sys.modules["dualarm.simulate"], "simulate", broken)
+    args = _scenario_file(tmp_path, GOOD)
+    _refused(tmp_path, capsys, args, "RuntimeError: boom; second line", "--debug")
+    with pytest.raises(RuntimeError, match="boom"):
+        cli_main(["--debug", *args, "--out", str(tmp_path / "out")])
+    assert not (tmp_path / "out").exists()
+
+
+def test_interrupt_exits_130_and_leaves_nothing(tmp_path, capsys, monkeypatch):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sys.modules["dualarm.simulate"], "simulate", interrupted)
+    _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD), "interrupted", status=130)
+
+
+# ----------------------------------------------------------------------------- --out
+def test_out_is_a_regular_file(tmp_path, capsys):
+    blocker = _write(tmp_path, "precious", "file")
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(blocker)]) == 2
+    _one_error_line(capsys.readouterr().err, f"--out {blocker}: cannot write there",
+                    "not a directory")
+    assert blocker.read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.toml"]
+
+
+def test_out_under_a_regular_file(tmp_path, capsys):
+    blocker = _write(tmp_path, "precious", "file")
+    out = blocker / "a" / "b"
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out)]) == 2
+    _one_error_line(capsys.readouterr().err, f"--out {out}", f"{blocker} is not a directory")
+    assert blocker.read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.toml"]
+
+
+def _disk_full_after(budget: int):
+    """An ``os.write`` that writes ``budget`` bytes, then fails with ENOSPC."""
+    real = os.write
+    left = [budget]
+
+    def write(fd: int, data) -> int:
+        if left[0] <= 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        n = real(fd, bytes(data[: left[0]]))
+        left[0] -= n
+        return n
+
+    return write
+
+
+def _hdf5_fills_disk(result, path: Path) -> None:
+    path.write_bytes(b"\x89HDF\r\n\x1a\n half a file")
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+
+def _png_fills_disk(self, fname, **kwargs) -> None:
+    Path(fname).write_bytes(b"\x89PNG half")
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+@pytest.mark.parametrize("existing", [False, True])
+@pytest.mark.parametrize("writer", ["result.h5", "summary.json", "the figures"])
+def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, existing):
+    import matplotlib.figure
+
+    scen = _write(tmp_path, GOOD)
+    out = tmp_path / "deep" / "out" if not existing else tmp_path / "out"
+    if existing:
+        out.mkdir()
+        (out / "summary.json").write_text("old summary")
+        (out / "notes.txt").write_text("keep me")
+    before, before_out = _tree(tmp_path), _tree(out)
+    if writer == "result.h5":
+        monkeypatch.setattr(dualarm.results, "_write_hdf5", _hdf5_fills_disk)
+    elif writer == "summary.json":
+        monkeypatch.setattr(os, "write", _disk_full_after(100))
+    else:
+        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", _png_fills_disk)
+    status = cli_main(["run", str(scen), "--out", str(out)])
+    monkeypatch.undo()
+    assert status == 2
+    _one_error_line(capsys.readouterr().err, f"--out {out}: cannot write {writer}",
+                    "No space left on device")
+    assert _tree(out) == before_out  # None: still missing (the parent "deep" too)
+    assert _tree(tmp_path) == before
+
+
+def test_existing_out_keeps_other_files_and_replaces_outputs(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    (out / "summary.json").write_text("old")
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out), "--no-figures"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "result.h5", "summary.json"]
+    assert (out / "notes.txt").read_text() == "keep me"
+    assert json.loads((out / "summary.json").read_text())["scenario"] == "short"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
+def test_read_only_out(tmp_path, capsys):
+    ro = tmp_path / "ro"
+    ro.mkdir(mode=0o500)
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(ro)]) == 2
+    _one_error_line(capsys.readouterr().err, f"--out {ro}: cannot write there",
+                    "Permission denied")
+    assert list(ro.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- round trips
+NASTY = 'line one\nline "two" \\ \\n \'three\'\ttab é ü 🚀 \u2028 [x] = 1 # not a comment\r\n'
+
+
+def test_nasty_name_round_trips_through_toml(tmp_path):
+    sc = dualarm.Scenario.paper().replace(
+        name=NASTY, qf_desired=np.r_[0.1 + 0.2, 1e-300, 5e-324, -0.0, 2 / 3, np.pi],
+        params=dualarm.Params.paper().replace(mm=75.3, Im=1 / 3),
+    )
+    back = dualarm.Scenario.from_toml(_write(tmp_path, sc.to_toml()))
+    assert back.name == NASTY
+    assert scenarios_equal(sc, back) and back.params == sc.params
+    assert np.signbit(back.qf_desired[3]) and back.qf_desired[2] == 5e-324
+
+
+def test_nasty_name_round_trips_through_a_run(tmp_path, capsys):
+    sc = dualarm.Scenario.from_toml(_write(tmp_path, GOOD)).replace(name=NASTY)
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_write(tmp_path, sc.to_toml())), "--out", str(out),
+                     "--no-figures"]) == 0
+    assert dualarm.load_result(out).scenario.name == NASTY
+    assert dualarm.load_result(out / "result.h5").scenario.name == NASTY
+    assert json.loads((out / "summary.json").read_text(encoding="utf-8"))["scenario"] == NASTY
+    assert "scenario: 'line one\\n" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- load_result
+@pytest.fixture(scope="module")
+def result_file(tmp_path_factory) -> Path:
+    sc = dualarm.Scenario.paper().replace(controller=None, t_end=0.01)
+    return dualarm.save_result(dualarm.simulate(sc), tmp_path_factory.mktemp("r") / "r.h5")
+
+
+def test_load_result_takes_the_output_directory(result_file):
+    a = dualarm.load_result(result_file)
+    out = result_file.parent / "run"
+    out.mkdir()
+    (out / "result.h5").write_bytes(result_file.read_bytes())
+    b = dualarm.load_result(out)
+    np.testing.assert_array_equal(a.qf, b.qf)
+
+
+@pytest.mark.parametrize(
+    "make, fragment",
+    [
+        (lambda d, r: d / "missing.h5", "missing.h5: no such file or directory"),
+        (lambda d, r: d, "a directory without result.h5"),
+        (lambda d, r: _write(d, b"\x00\x01 not hdf5 at all" * 100, "junk.h5"),
+         "not an HDF5 file, or damaged"),
+        (lambda d, r: _write(d, r.read_bytes()[: r.stat().st_size // 2], "half.h5"),
+         "half.h5"),
+        (lambda d, r: _write(d, b"", "empty.h5"), "not an HDF5 file, or damaged"),
+    ],
+)
+def test_load_result_refuses_bad_paths_and_files(tmp_path, result_file, make, fragment):
+    with pytest.raises(dualarm.ResultError) as info:
+        dualarm.load_result(make(tmp_path, result_file))
+    assert isinstance(info.value, ValueError)
+    assert fragment in str(info.value)
+
+
+@pytest.mark.parametrize("damage", ["no_format", "other_format", "no_dataset", "bad_toml"])
+def test_load_result_refuses_foreign_or_incomplete_hdf5(tmp_path, result_file, damage):
+    import h5py
+
+    path = tmp_path / "r.h5"
+    path.write_bytes(result_file.read_bytes())
+    with h5py.File(path, "a") as f:
+        if damage == "no_format":
+            del f.attrs["format"]
+        elif damage == "other_format":
+            f.attrs["format_version"] = 99
+        elif damage == "no_dataset":
+            del f["timeseries"]["qf"]
+        else:
+            f.attrs["scenario_toml"] = "t_end = = 1"
+    with pytest.raises(dualarm.ResultError, match=f"^result file {path}: "):
+        dualarm.load_result(path)
