@@ -13,7 +13,7 @@ all: test
 
 # The kernels are compiled into the package when it is built, so the stamp depends on
 # what is compiled: a new `make derive` rebuilds the editable install on the next target.
-KERNEL_SOURCES := setup.py dualarm/_kcall.c generated/manifest.json $(wildcard generated/*.c)
+KERNEL_SOURCES := setup.py dualarm/model/_kcall.c generated/manifest.json $(wildcard generated/*.c)
 
 $(STAMP): pyproject.toml $(KERNEL_SOURCES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)

@@ -2,8 +2,8 @@
 
 Every C file that ``make derive`` wrote into ``generated/`` (checked against
 ``generated/manifest.json`` first) is compiled and linked together with the call shim
-``dualarm/_kcall.c``. Beside the extension goes its build record
-(``dualarm/_buildrecord.py``): the runtime checks the file's SHA-256 against it before
+``dualarm/model/_kcall.c``. Beside the extension goes its build record
+(``dualarm/model/_buildrecord.py``): the runtime checks the file's SHA-256 against it before
 loading, and the manifest hash compiled into the module against the manifest it ships.
 
 Everything else about the package is in ``pyproject.toml``.
@@ -28,9 +28,9 @@ UNIX_FLAGS = ["-O3", "-g0", "-fno-math-errno", "-Wno-unused-variable"]
 
 
 def _buildrecord():
-    """``dualarm/_buildrecord.py``, loaded by path (the package cannot be imported yet)."""
+    """``dualarm/model/_buildrecord.py``, loaded by path (the package cannot be imported yet)."""
     spec = importlib.util.spec_from_file_location(
-        "_dualarm_buildrecord", ROOT / "dualarm" / "_buildrecord.py"
+        "_dualarm_buildrecord", ROOT / "dualarm" / "model" / "_buildrecord.py"
     )
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -97,7 +97,7 @@ setup(
     ext_modules=[
         Extension(
             EXTENSION,
-            sources=["dualarm/_kcall.c", *SOURCES],
+            sources=["dualarm/model/_kcall.c", *SOURCES],
             define_macros=[("DUALARM_MANIFEST_SHA256", f'"{MANIFEST_SHA256}"')],
             libraries=["m"] if os.name == "posix" else [],
         )

@@ -114,7 +114,7 @@ def machine_ceiling(model: dualarm.Model, runs: int = 8) -> float:
     core count; this is the ceiling for any batch runner on this machine, now."""
     import multiprocessing as mp
 
-    from dualarm.simulate import make_controller
+    from dualarm.sim.simulate import make_controller
 
     global _CEILING_STEP
     sc = dualarm.Scenario.paper()

@@ -15,7 +15,7 @@ from pathlib import Path
 import casadi as ca
 import sympy as sp
 
-from dualarm.kernels import derive_sources_sha256
+from dualarm.model.kernels import derive_sources_sha256
 
 from . import symbolic as s
 from .equations import equations_markdown

@@ -275,7 +275,7 @@ def build_kernels(dv: Derivation) -> list[Kernel]:
 
 
 class CasadiOps:
-    """The scalar operations of :mod:`dualarm.law` on CasADi ``SX``."""
+    """The scalar operations of :mod:`dualarm.sim.law` on CasADi ``SX``."""
 
     exp = staticmethod(ca.exp)
     fmax = staticmethod(ca.fmax)
@@ -304,10 +304,10 @@ def build_closed_loop(kernels: list[Kernel]) -> Kernel:
 
     Inputs: ``x`` (24) state, ``u = [active, dt]`` (controller on/off, step [s]) and
     ``p = [plant p (26), nominal p (26), c]`` with ``c`` the controller constants of
-    :func:`dualarm.law.pack`. The plant sees only the plant parameters; the controller
+    :func:`dualarm.sim.law.pack`. The plant sees only the plant parameters; the controller
     only its nominal ones. Outputs ``x_next`` (24) and the record of the step's start.
     """
-    from dualarm import law
+    from dualarm.sim import law
 
     fns = {k.name: k.function for k in kernels}
     ops = CasadiOps

@@ -8,16 +8,15 @@ The runtime on top of the C kernels that ``derive/`` (SymPy -> CasADi) writes in
 >>> model.mass_matrix(q)                      # D(q), (9, 9)
 """
 
-from .control import ControllerConfig, FuzzyHinfController
-from .impact import CaptureError, CaptureResult, capture, capture_kkt
-from .kernels import KernelError
-from .model import ClosureError, Model, load_model
-from .params import PARAM_NAMES, Params
-from .results import ResultError, load_result, save_result
-from .scenario import Scenario
-from .simulate import Result, simulate, simulate_many
-
-__version__ = "0.1.0"
+from ._version import __version__
+from .io.results import ResultError, load_result, save_result
+from .model.kernels import KernelError
+from .model.model import ClosureError, Model, load_model
+from .model.params import PARAM_NAMES, Params
+from .sim.control import ControllerConfig, FuzzyHinfController
+from .sim.impact import CaptureError, CaptureResult, capture, capture_kkt
+from .sim.scenario import Scenario
+from .sim.simulate import Result, simulate, simulate_many
 
 __all__ = [
     "PARAM_NAMES",

@@ -20,11 +20,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .kernels import KernelError
+from .model.kernels import KernelError
 
 if TYPE_CHECKING:
-    from .scenario import Scenario
-    from .simulate import Result
+    from .sim.scenario import Scenario
+    from .sim.simulate import Result
 
 #: Exit status of a refused input or a failed run, and of an interrupt.
 EXIT_ERROR = 2
@@ -45,7 +45,7 @@ def version() -> str:
     try:
         return dist_version("dualarm")
     except PackageNotFoundError:
-        from . import __version__
+        from ._version import __version__
 
         return __version__
 
@@ -120,7 +120,7 @@ def _simulate(scenario: Scenario, keep_partial: bool) -> tuple[Result, float, st
     RunFailed
         The run diverged (with nothing to keep): the error, the last good state.
     """
-    from .simulate import simulate
+    from .sim.simulate import simulate
 
     t0 = time.perf_counter()
     try:
@@ -152,16 +152,16 @@ def _write_outputs(
 ) -> list[Path]:
     """Write result.h5, summary.json and (``figures``) the PNG figures into ``stage``;
     return their final paths in ``out``."""
-    from .fsio import atomic_write_text
-    from .results import RESULT_NAME, save_result
+    from .io.fsio import atomic_write_text
+    from .io.results import RESULT_NAME, save_result
 
     _write(out, RESULT_NAME, lambda: save_result(result, stage / RESULT_NAME))
     text = json.dumps(summary, indent=2, ensure_ascii=False) + "\n"
     _write(out, "summary.json", lambda: atomic_write_text(stage / "summary.json", text))
     names = [RESULT_NAME, "summary.json"]
     if figures:
-        from .model import load_model
-        from .plots import write_figures
+        from .model.model import load_model
+        from .viz.plots import write_figures
 
         model = load_model(result.scenario.params)
         pngs = _write(out, "the figures", lambda: write_figures(result, model, stage))
@@ -181,8 +181,8 @@ def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .fsio import staged_directory
-    from .scenario import Scenario
+    from .io.fsio import staged_directory
+    from .sim.scenario import Scenario
 
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
     out = args.out if args.out is not None else default_out(scenario)
@@ -202,9 +202,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_inspect(args: argparse.Namespace) -> int:
-    from .kernels import generated_dir
-    from .model import load_model
-    from .params import UNITS, Params
+    from .model.kernels import generated_dir
+    from .model.model import load_model
+    from .model.params import UNITS, Params
 
     params = Params.paper() if args.params is None else Params.from_toml(args.params)
     model = load_model(params)

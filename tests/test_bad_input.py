@@ -23,10 +23,10 @@ import pytest
 
 import dualarm
 import dualarm.cli
-import dualarm.results
-import dualarm.scenario
+import dualarm.io.results
+import dualarm.sim.scenario
 from dualarm.cli import main as cli_main
-from dualarm.scenario import bytes_per_sample, scenarios_equal
+from dualarm.sim.scenario import bytes_per_sample, scenarios_equal
 from dualarm.validate import array
 
 REPO = Path(__file__).resolve().parents[1]
@@ -162,7 +162,7 @@ def test_tiny_dt_refused_before_allocating_with_the_estimate(tmp_path, capsys, m
     def no_run(*args, **kwargs):
         raise AssertionError("simulate must not be reached")
 
-    monkeypatch.setattr(sys.modules["dualarm.simulate"], "simulate", no_run)
+    monkeypatch.setattr(sys.modules["dualarm.sim.simulate"], "simulate", no_run)
     line = _refused(tmp_path, capsys, _scenario_file(tmp_path, text), "dt: 1.5e+10 steps",
                     "t_end = 15 s", "GB", "the limit is")
     per = bytes_per_sample(None)
@@ -191,7 +191,7 @@ def test_memory_estimate_is_what_a_run_stores_per_sample(controller):
 
 
 def test_step_limit_binds(tmp_path, monkeypatch):
-    monkeypatch.setattr(dualarm.scenario, "MAX_RESULT_BYTES", 2**20)
+    monkeypatch.setattr(dualarm.sim.scenario, "MAX_RESULT_BYTES", 2**20)
     limit = 2**20 // bytes_per_sample(None) - 1  # 2911 steps
     dualarm.Scenario.from_toml(_write(tmp_path, GOOD))  # 200 steps: fine
     with pytest.raises(ValueError, match=r"^dt: 1e\+04 steps ") as info:
@@ -407,7 +407,7 @@ def test_directory_and_missing_file(tmp_path, capsys):
 
 
 def test_oversized_file(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr("dualarm.params.MAX_TOML_BYTES", len(GOOD) - 1)
+    monkeypatch.setattr("dualarm.model.params.MAX_TOML_BYTES", len(GOOD) - 1)
     _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD), "s.toml: larger than")
 
 
@@ -504,7 +504,7 @@ def test_unexpected_exception_is_one_line_and_debug_shows_it(tmp_path, capsys, m
     def broken(*args, **kwargs):
         raise RuntimeError("boom\nsecond line")
 
-    monkeypatch.setattr(sys.modules["dualarm.simulate"], "simulate", broken)
+    monkeypatch.setattr(sys.modules["dualarm.sim.simulate"], "simulate", broken)
     args = _scenario_file(tmp_path, GOOD)
     _refused(tmp_path, capsys, args, "RuntimeError: boom; second line", "--debug")
     with pytest.raises(RuntimeError, match="boom"):
@@ -516,7 +516,7 @@ def test_interrupt_exits_130_and_leaves_nothing(tmp_path, capsys, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sys.modules["dualarm.simulate"], "simulate", interrupted)
+    monkeypatch.setattr(sys.modules["dualarm.sim.simulate"], "simulate", interrupted)
     _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD), "interrupted", status=130)
 
 
@@ -577,7 +577,7 @@ def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, e
         (out / "notes.txt").write_text("keep me")
     before, before_out = _tree(tmp_path), _tree(out)
     if writer == "result.h5":
-        monkeypatch.setattr(dualarm.results, "_write_hdf5", _hdf5_fills_disk)
+        monkeypatch.setattr(dualarm.io.results, "_write_hdf5", _hdf5_fills_disk)
     elif writer == "summary.json":
         monkeypatch.setattr(os, "write", _disk_full_after(100))
     else:

@@ -7,7 +7,7 @@ import pytest
 from conftest import random_closed_state
 
 import dualarm
-from dualarm.control import (
+from dualarm.sim.control import (
     CONTROLLED,
     ControllerConfig,
     FuzzyBasis,
@@ -16,7 +16,7 @@ from dualarm.control import (
     riccati,
     riccati_residual,
 )
-from dualarm.simulate import make_controller
+from dualarm.sim.simulate import make_controller
 
 
 def test_riccati_residual_and_stability():

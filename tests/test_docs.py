@@ -17,16 +17,18 @@ import re
 import dualarm
 
 MODULES = (
-    "dualarm.model",
-    "dualarm.law",
-    "dualarm.impact",
-    "dualarm.results",
-    "dualarm.kernels",
-    "dualarm.control",
-    "dualarm.simulate",
-    "dualarm.scenario",
-    "dualarm.params",
-    "dualarm.fsio",
+    "dualarm.validate",
+    "dualarm.model.params",
+    "dualarm.model.kernels",
+    "dualarm.model.model",
+    "dualarm.sim.law",
+    "dualarm.sim.control",
+    "dualarm.sim.scenario",
+    "dualarm.sim.impact",
+    "dualarm.sim.simulate",
+    "dualarm.io.fsio",
+    "dualarm.io.results",
+    "dualarm.viz.plots",
 )
 
 _UNDERLINE = re.compile(r"^-{3,}$")
@@ -119,12 +121,12 @@ API = public_api()
 def test_the_walk_finds_the_api() -> None:
     # Guards against a walk that silently finds nothing (and so always passes).
     for name in (
-        "dualarm.model.Model.mass_matrix",
-        "dualarm.law.NumpyOps.solve",
-        "dualarm.control.ControllerConfig.from_mapping",
-        "dualarm.scenario.Scenario.n_steps",
-        "dualarm.kernels.Kernel.rollout",
-        "dualarm.simulate.simulate",
+        "dualarm.model.model.Model.mass_matrix",
+        "dualarm.sim.law.NumpyOps.solve",
+        "dualarm.sim.control.ControllerConfig.from_mapping",
+        "dualarm.sim.scenario.Scenario.n_steps",
+        "dualarm.model.kernels.Kernel.rollout",
+        "dualarm.sim.simulate.simulate",
     ):
         assert name in API
 

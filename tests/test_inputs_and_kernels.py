@@ -14,8 +14,8 @@ import pytest
 from conftest import Q_CAPTURE
 
 import dualarm
-from dualarm import _buildrecord
-from dualarm import kernels as kernels_mod
+from dualarm.model import _buildrecord
+from dualarm.model import kernels as kernels_mod
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -120,6 +120,7 @@ def test_flipped_byte_in_the_compiled_kernels_is_refused(tmp_path):
     kernels_mod.KernelLibrary(gen, so).bind("hand_poses", dualarm.Params.paper().as_vector())
     data = bytearray(so.read_bytes())
     data[data.index(b"dualarm_mass_matrix") + 3] ^= 0x01
+    so.unlink()  # a new file: the loaded one stays mapped in this process, untouched
     so.write_bytes(bytes(data))
     with pytest.raises(kernels_mod.KernelError, match="damaged or replaced") as info:
         kernels_mod.KernelLibrary(gen, so)

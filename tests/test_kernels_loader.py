@@ -21,8 +21,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from dualarm import _buildrecord
-from dualarm import kernels as K
+from dualarm.model import _buildrecord
+from dualarm.model import kernels as K
 
 REPO = Path(__file__).resolve().parents[1]
 BANNER = "/* test kernel: written by tests/test_kernels_loader.py */\n"
@@ -408,7 +408,7 @@ def test_no_sympy_or_casadi_imported():
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
     code = (
-        "import sys, dualarm.kernels\n"
+        "import sys, dualarm.model.kernels\n"
         "print(sorted(m for m in ('sympy', 'casadi') if m in sys.modules))\n"
     )
     out = subprocess.run(

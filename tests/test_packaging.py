@@ -147,7 +147,7 @@ def test_damaged_installed_kernels_are_refused_cleanly(installed, tmp_path):
 
 
 def test_editable_checkout_uses_the_package_data_resources():
-    import dualarm.kernels as k
+    import dualarm.model.kernels as k
 
     assert (k.generated_dir() / "manifest.json").is_file()
     assert k.extension_path().parent == REPO / "dualarm"

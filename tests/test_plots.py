@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import dualarm
-from dualarm import plots
+from dualarm.viz import plots
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 ALWAYS = {

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .model import ClosureError, Model
-from .validate import array, number
+from ..model.model import ClosureError, Model
+from ..validate import array, number
 
 #: Default tolerance on the distance between hands and grasp points at capture [m, rad].
 CONTACT_TOL = 1e-6

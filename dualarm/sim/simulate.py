@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from ..model.model import ClosureError, Model, load_model
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
-from .model import ClosureError, Model, load_model
 from .scenario import Scenario
 
 

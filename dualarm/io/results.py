@@ -22,10 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sim.impact import CaptureResult
+from ..sim.scenario import Scenario
+from ..sim.simulate import Result
 from .fsio import atomic_path
-from .impact import CaptureResult
-from .scenario import Scenario
-from .simulate import Result
 
 FORMAT = "dualarm-result"
 FORMAT_VERSION = 1
@@ -112,7 +112,7 @@ def _write_hdf5(result: Result, path: Path) -> None:
     """Write ``result`` into a new HDF5 file at ``path`` (not atomic; see :func:`save_result`)."""
     import h5py
 
-    from . import __version__
+    from .._version import __version__
 
     with h5py.File(path, "w") as f:
         f.attrs["format"] = FORMAT

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from .validate import number, table
+from ..validate import number, table
 
 #: Parameter vector order; must equal ``manifest.json["parameters"]``.
 PARAM_NAMES: tuple[str, ...] = (

@@ -25,11 +25,11 @@ from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.ticker import MaxNLocator  # noqa: E402
 
-from .fsio import atomic_path  # noqa: E402
+from ..io.fsio import atomic_path  # noqa: E402
 
 if TYPE_CHECKING:
-    from .model import Model
-    from .simulate import Result
+    from ..model.model import Model
+    from ..sim.simulate import Result
 
 DPI = 120
 #: Floor for quantities drawn on a log scale (exact zeros would vanish).

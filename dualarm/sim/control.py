@@ -58,9 +58,9 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from ..model.params import Params
+from ..validate import array, number, show, table
 from . import law
-from .params import Params
-from .validate import array, number, show, table
 
 #: Controlled coordinates: indices into qf, and their names.
 CONTROLLED = (2, 3, 4, 5)
@@ -419,7 +419,7 @@ class FuzzyHinfController:
     """
 
     def __init__(self, config: ControllerConfig, qf_desired: np.ndarray) -> None:
-        from .model import load_model
+        from ..model.model import load_model
 
         self.config = config
         self.qf_desired = np.array(qf_desired, dtype=float)

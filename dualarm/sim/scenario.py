@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+from ..model.params import Params, read_toml
+from ..validate import array, number, show
 from .control import ControllerConfig, FuzzyBasis
-from .params import Params, read_toml
-from .validate import array, number, show
 
 DEG = math.pi / 180.0
 #: Which entries of each vector are angles (converted from degrees for ``*_deg`` keys).
@@ -175,7 +175,7 @@ class Scenario:
         object.__setattr__(self, "t_control", t_control)
 
     def _check_capture_pose(self) -> None:
-        from .model import ClosureError, load_model
+        from ..model.model import ClosureError, load_model
 
         model = load_model(self.params)
         try:

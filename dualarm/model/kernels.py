@@ -194,17 +194,17 @@ def derive_sources_sha256(derive_dir: Path) -> str:
     str
         Hex SHA-256 over every ``*.py`` file below `derive_dir` (recursively), taken
         in order of relative POSIX path: for each file, the UTF-8 relative path,
-        ``b"\\0"``, the file's bytes, ``b"\\0"``; then the same for ``dualarm/law.py``
-        (as ``"../dualarm/law.py"``) when it stands beside `derive_dir`: derive traces it
+        ``b"\\0"``, the file's bytes, ``b"\\0"``; then the same for ``dualarm/sim/law.py``
+        (as ``"../dualarm/sim/law.py"``) when it stands beside `derive_dir`: derive traces it
         into the closed-loop kernel.
     """
     derive_dir = Path(derive_dir)
     files = sorted(
         (p.relative_to(derive_dir).as_posix(), p) for p in derive_dir.rglob("*.py") if p.is_file()
     )
-    law = derive_dir.parent / "dualarm" / "law.py"  # the repository's, beside derive/
+    law = derive_dir.parent / "dualarm" / "sim" / "law.py"  # the repository's, beside derive/
     if law.is_file():
-        files.append(("../dualarm/law.py", law))
+        files.append(("../dualarm/sim/law.py", law))
     h = hashlib.sha256()
     for rel, path in files:
         h.update(rel.encode("utf-8"))

@@ -1,0 +1,1 @@
+"""Files: atomic writes (``fsio``) and results on disk (``results``)."""
