@@ -291,6 +291,22 @@ class CasadiOps:
         x = ca.solve(Asx, ca.vertcat(*b))
         return [x[i] for i in range(x.shape[0])]
 
+    @staticmethod
+    def column(table, j):
+        return ca.vertcat(*[row[j] for row in table])
+
+    vmax = staticmethod(ca.mmax)
+    vsum = staticmethod(ca.sum1)
+
+    @staticmethod
+    def dot(a, b):
+        return ca.dot(ca.vertcat(*a) if isinstance(a, (list, tuple)) else a, b)
+
+    @staticmethod
+    def concat(parts):
+        v = ca.vertcat(*parts)
+        return [v[i] for i in range(v.shape[0])]
+
 
 #: Closed-loop state: qf (6), dqf (6), adaptive weights of the four subsystems (3 each),
 #: and the time t (the reference may depend on it).

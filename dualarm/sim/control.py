@@ -346,12 +346,18 @@ def riccati_residual(P: np.ndarray, K: np.ndarray, lam: float, rho: float, Q: np
 
 
 class FuzzyBasis:
-    r"""Fuzzy basis functions of Eq. (27) with Gaussian memberships (28).
+    r"""The rule table of the fuzzy system, bound to :func:`dualarm.sim.law.fuzzy_basis`.
 
-    .. math:: \xi_k(y) = \frac{\prod_j \mu_{jk}(y_j)}{\sum_l \prod_j \mu_{jl}(y_j)},\quad
-              \mu_{jk}(y_j) = \exp(-((y_j - a_{jk}) / b_{jk})^2)
+    ``rules = "paper"``: the paper's three rules (rule ``k`` takes membership ``k`` of
+    every input); ``"grid"``: all :math:`3^5 = 243` combinations. Calling it evaluates
+    Eq. (27) through the law (the one implementation, also traced into the kernel).
 
-    Product inference, singleton fuzzifier, centre-average defuzzifier.
+    Parameters
+    ----------
+    centres, widths : ndarray, shape (3, 5)
+        Membership centres and widths per membership and input.
+    rules : {"paper", "grid"}
+        Which combinations are rules.
     """
 
     def __init__(self, centres: np.ndarray, widths: np.ndarray, rules: str = "paper") -> None:
@@ -366,11 +372,8 @@ class FuzzyBasis:
         self.n_rules = len(combos)
 
     def __call__(self, y: np.ndarray) -> np.ndarray:
-        z = (np.asarray(y, dtype=float)[None, :] - self.centres) * self.inv_widths
-        log_w = -np.sum(z * z, axis=1)
-        log_w -= log_w.max()  # normalized: the shift cancels, and exp never underflows to 0/0
-        w = np.exp(log_w)
-        return w / w.sum()
+        return law.fuzzy_basis(law.NumpyOps, np.asarray(y, dtype=float), self.centres,
+                               self.inv_widths)  # fmt: skip
 
 
 def distribute_torques(S: np.ndarray, taubar_b: np.ndarray, Z: np.ndarray) -> np.ndarray:
@@ -502,21 +505,38 @@ class FuzzyHinfController:
                 )[0]  # fmt: skip
         return out
 
-    def _subsystems(self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None):
+    def law_constants(self, at_goal: bool = False) -> dict[str, Any]:
+        """The law's constants (:func:`dualarm.sim.law.unpack`'s dict, any number of rules).
+
+        Parameters
+        ----------
+        at_goal : bool
+            Replace a blended reference by its goal (blend time 0).
+
+        Returns
+        -------
+        dict
+            What :func:`dualarm.sim.law.control_terms` takes as ``k``.
+        """
         cfg = self.config
-        W = z.reshape(4, self.n_rules)
-        ref = self.reference(t)
-        rows = []
-        for i, idx in enumerate(CONTROLLED):
-            gains = [cfg.K[i, 0], cfg.K[i, 1], self.P[i, 0, 0], self.P[i, 0, 1],
-                     self.P[i, 1, 1], self.input_scale[i]]  # fmt: skip
-            rows.append(
-                law.subsystem(
-                    law.NumpyOps, qf[idx], dqf[idx], (*ref[i], self._goal[i]), gains, W[i],
-                    self.basis, cfg.lam, cfg.eta, float(cfg.use_fuzzy), float(cfg.use_robust),
-                )
-            )
-        return rows
+        limit = cfg.torque_limit if cfg.torque_limit is not None else np.full(7, 1e300)
+        return {
+            "gains": [[cfg.K[i, 0], cfg.K[i, 1], self.P[i, 0, 0], self.P[i, 0, 1],
+                       self.P[i, 1, 1], self.input_scale[i]] for i in range(4)],
+            "goal": list(self._goal), "q0": list(self._q0), "dq0": list(self._dq0),
+            "lam": cfg.lam, "eta": cfg.eta,
+            "fuzzy_on": float(cfg.use_fuzzy), "robust_on": float(cfg.use_robust),
+            "t0": self._t0, "T": 0.0 if at_goal else cfg.blend_time,
+            "centres": self.basis.centres, "inv_widths": self.basis.inv_widths,
+            "Z": cfg.Z, "limit": limit,
+        }  # fmt: skip
+
+    def _terms(self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None):
+        """:func:`dualarm.sim.law.control_terms` at ``(qf, dqf, z, t)``."""
+        G_L, G_R = self.nominal.closure_jacobians(self.nominal.solve_closure(qf))
+        S = np.linalg.solve(G_R, G_L)  # kinematics of the controller's own model
+        k = self.law_constants(at_goal=t is None)
+        return law.control_terms(law.NumpyOps, 0.0 if t is None else t, qf, dqf, z, S, k)
 
     def evaluate(
         self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None = None
@@ -545,21 +565,14 @@ class FuzzyHinfController:
         ClosureError
             When the controller's nominal model cannot close the chain at ``qf``.
         """
-        cfg = self.config
-        rows = self._subsystems(qf, dqf, z, t)
+        terms = self._terms(qf, dqf, z, t)
         taubar = np.zeros(6)
-        taubar[list(CONTROLLED)] = [r[0] for r in rows]
-        G_L, G_R = self.nominal.closure_jacobians(self.nominal.solve_closure(qf))
-        S = np.linalg.solve(G_R, G_L)  # kinematics of the controller's own model
-        arms = law.distribute(law.NumpyOps, S, taubar[3:6], cfg.Z)
-        tau = np.array([taubar[2], *arms])
-        if cfg.torque_limit is not None:
-            tau = np.array(law.saturate(law.NumpyOps, tau, cfg.torque_limit))
-        ref = self.reference(t)
+        taubar[list(CONTROLLED)] = terms["taubar"]
+        ref = np.array(terms["ref"])
         e = np.stack([ref[:, 0] - qf[list(CONTROLLED)], ref[:, 1] - dqf[list(CONTROLLED)]], axis=1)
         return ControlOutput(
-            tau=tau, taubar=taubar, v=np.array([r[2] for r in rows]), e=e,
-            xi=np.array([r[4] for r in rows]),
+            tau=np.array(terms["tau"]), taubar=taubar, v=np.array(terms["v"]), e=e,
+            xi=np.array(terms["xi"]),
         )  # fmt: skip
 
     def state_derivative(
@@ -583,7 +596,9 @@ class FuzzyHinfController:
         ndarray, shape (4 N,)
             Rates of ``z`` [rad/s^3].
         """
-        return np.concatenate([r[1] for r in self._subsystems(qf, dqf, z, t)])
+        k = self.law_constants(at_goal=t is None)
+        t_law = 0.0 if t is None else t
+        return np.array(law.weight_rates(law.NumpyOps, t_law, qf, dqf, z, k))
 
     def constants(self) -> np.ndarray:
         """The constants vector of the compiled closed-loop kernel (:func:`law.pack`)."""

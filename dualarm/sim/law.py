@@ -86,6 +86,44 @@ class NumpyOps:
         """
         return a if cond else b
 
+    @staticmethod
+    def column(table: Any, j: int) -> np.ndarray:
+        """Column ``j`` of a (rows, columns) table, as a vector over the rows.
+
+        Parameters
+        ----------
+        table : array_like, shape (n, m)
+            Row by row.
+        j : int
+            Column index.
+        """
+        return np.asarray(table, dtype=float)[:, j]
+
+    vmax = staticmethod(np.max)
+    vsum = staticmethod(np.sum)
+
+    @staticmethod
+    def dot(a: Any, b: Any) -> Any:
+        """Inner product of two vectors of one length.
+
+        Parameters
+        ----------
+        a, b : array_like, shape (n,)
+            The vectors.
+        """
+        return float(np.dot(a, b))
+
+    @staticmethod
+    def concat(parts: Sequence[Any]) -> list[Any]:
+        """The entries of several vectors, one after the other, as a list.
+
+        Parameters
+        ----------
+        parts : sequence of array_like
+            The vectors.
+        """
+        return list(np.concatenate([np.atleast_1d(v) for v in parts]))
+
 
 class VectorOps(NumpyOps):
     """Elementwise operations on arrays (for evaluating a reference over a time grid)."""
@@ -140,46 +178,40 @@ def reference(ops, t: Any, q0: Any, dq0: Any, goal: Any, t0: Any, T: Any) -> tup
     return ops.where(on, p, goal), ops.where(on, dp, 0.0), ops.where(on, ddp, 0.0)
 
 
-def fuzzy_basis(ops, y: Sequence[Any], centres, inv_widths) -> list[Any]:
+def fuzzy_basis(ops, y: Sequence[Any], centres, inv_widths) -> Any:
     r"""Normalized fuzzy basis :math:`\xi_k(y)` (Eq. 27) of Gaussian memberships (Eq. 28).
 
-    The largest log-weight is subtracted before ``exp``: it cancels in the quotient and
-    keeps the quotient defined far from every centre.
+    .. math:: \xi_k(y) = \frac{\prod_j \mu_{jk}(y_j)}{\sum_l \prod_j \mu_{jl}(y_j)},\quad
+              \mu_{jk}(y_j) = \exp(-((y_j - a_{jk}) / b_{jk})^2)
+
+    Product inference, singleton fuzzifier, centre-average defuzzifier. Computed for all
+    rules at once (a vector over the rules, whatever their number); the largest
+    log-weight is subtracted before ``exp``: it cancels in the quotient and keeps the
+    quotient defined far from every centre.
 
     Parameters
     ----------
     ops
-        The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
-        ``derive/``).
+        The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     y : sequence of scalar, length n
         Fuzzy inputs (for :func:`subsystem`, ``[q, dq, q_d, dq_d, ddq_d]``, positions
         relative to the goal) [rad, rad/s, rad, rad/s, rad/s^2].
-    centres : sequence of sequences of scalar, shape (n_rules, n)
+    centres : table, shape (n_rules, n)
         Membership centres ``a_jk`` per rule and input, in the units of ``y``.
-    inv_widths : sequence of sequences of scalar, shape (n_rules, n)
+    inv_widths : table, shape (n_rules, n)
         Inverse membership widths ``1 / b_jk``, in the inverse units of ``y``.
 
     Returns
     -------
-    list of scalar, length n_rules
+    vector, length n_rules
         :math:`\xi_k(y)`, each in [0, 1], summing to 1.
     """
-    n_rules = len(centres)
-    logs = []
-    for k in range(n_rules):
-        acc = 0.0
-        for j in range(len(y)):
-            z = (y[j] - centres[k][j]) * inv_widths[k][j]
-            acc = acc - z * z
-        logs.append(acc)
-    top = logs[0]
-    for k in range(1, n_rules):
-        top = ops.fmax(top, logs[k])
-    w = [ops.exp(lg - top) for lg in logs]
-    total = w[0]
-    for k in range(1, n_rules):
-        total = total + w[k]
-    return [wk / total for wk in w]
+    log_w = 0.0
+    for j in range(len(y)):
+        z = (y[j] - ops.column(centres, j)) * ops.column(inv_widths, j)
+        log_w = log_w - z * z
+    w = ops.exp(log_w - ops.vmax(log_w))
+    return w / ops.vsum(w)
 
 
 def subsystem(
@@ -214,11 +246,10 @@ def subsystem(
         ``(q_d, dq_d, ddq_d, q*)``: the reference now and its goal (membership centre).
     gains
         ``[k1, k2, p11, p12, p22, m_hat]``.
-    W : sequence of scalar, length n_rules
+    W : vector, length n_rules
         The subsystem's adaptive fuzzy weights :math:`W_i` [rad/s^2].
     basis
-        ``y -> xi``: :func:`fuzzy_basis` with the memberships bound (the NumPy path
-        passes an equal, vectorized :class:`~dualarm.control.FuzzyBasis`).
+        ``y -> xi``: :func:`fuzzy_basis` with the memberships bound.
     lam : scalar
         :math:`\lambda` of the robust term :math:`s/\lambda` (> 0).
     eta : scalar
@@ -230,7 +261,7 @@ def subsystem(
     -------
     taubar, dW, v, s, xi
         The generalized force command :math:`\hat m v` [N m], the weight rates
-        :math:`\dot W` (n_rules), the acceleration command :math:`v` [rad/s^2], the
+        :math:`\dot W` (vector, n_rules), the acceleration command :math:`v` [rad/s^2], the
         sliding variable :math:`s = B^T P e` and the basis :math:`\xi(y)` (n_rules).
     """
     k1, k2, _p11, p12, p22, m_hat = gains
@@ -241,11 +272,9 @@ def subsystem(
     # Fuzzy inputs y = [q, dq, q_d, dq_d, ddq_d], positions relative to the goal q*.
     y = [q - goal, dq, qd - goal, dqd, ddqd]
     xi = basis(y)
-    u_f = 0.0
-    for k in range(len(xi)):
-        u_f = u_f + W[k] * xi[k]
+    u_f = ops.dot(W, xi)
     v = ddqd + k1 * e1 + k2 * e2 + fuzzy_on * u_f + robust_on * s / lam
-    dW = [fuzzy_on * eta * s * xk for xk in xi]
+    dW = (fuzzy_on * eta * s) * xi
     return m_hat * v, dW, v, s, xi
 
 
@@ -340,33 +369,79 @@ def unpack(c: Sequence[Any]) -> dict[str, Any]:
 
 
 def _subsystems(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], k):
+    """The four subsystems' :func:`subsystem` outputs and references at time ``t``."""
+
     def basis(y):
         return fuzzy_basis(ops, y, k["centres"], k["inv_widths"])
 
-    rows = []
+    n_rules = len(k["centres"])
+    rows, refs = [], []
     for i in range(4):
         ref = reference(ops, t, k["q0"][i], k["dq0"][i], k["goal"][i], k["t0"], k["T"])
+        W = z[n_rules * i : n_rules * (i + 1)]
         rows.append(
             subsystem(
-                ops, qf[2 + i], dqf[2 + i], (*ref, k["goal"][i]), k["gains"][i],
-                [z[3 * i + r] for r in range(3)], basis,
+                ops, qf[2 + i], dqf[2 + i], (*ref, k["goal"][i]), k["gains"][i], W, basis,
                 k["lam"], k["eta"], k["fuzzy_on"], k["robust_on"],
             )
         )  # fmt: skip
-    return rows
+        refs.append(ref)
+    return rows, refs
 
 
-def control(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, c):
-    """The whole law (paper's three rules, constants packed in ``c``, as the compiled
-    kernel sees it): torques ``tau`` (7) and weight rates ``dz`` (12) at time ``t``.
+def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, k):
+    r"""The whole law at time ``t``, with every signal behind the torques.
 
-    ``z`` holds the weights ``W`` of the four subsystems (th0, th1, th2, th3), three each.
+    Per subsystem (th0, th1, th2, th3) :func:`subsystem`; the arm torques from the
+    left-arm generalized forces by :func:`distribute`; ``tau0 = taubar_0``; then
+    :func:`saturate`.
 
     Parameters
     ----------
     ops
-        The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
-        ``derive/``).
+        The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
+    t : scalar
+        Time since the impact [s].
+    qf : sequence of scalar, length 6
+        Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+    dqf : sequence of scalar, length 6
+        Closed-chain rates [m/s, rad/s].
+    z : sequence of scalar, length 4 n_rules
+        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
+    S : sequence of sequences of scalar, shape (3, 3)
+        ``G_R^-1 G_L`` of the controller's nominal model at ``qf``, row by row [1].
+    k : dict
+        The constants, as :func:`unpack` returns them (any number of rules).
+
+    Returns
+    -------
+    dict
+        ``tau`` (7, saturated) [N m], ``dz`` (4 n_rules) [rad/s^3], ``taubar`` (4) [N m],
+        ``v`` (4) [rad/s^2], ``s`` (4), ``xi`` (4 vectors of n_rules) and ``ref`` (4
+        triples ``(q_d, dq_d, ddq_d)``).
+    """
+    rows, refs = _subsystems(ops, t, qf, dqf, z, k)
+    taubar = [r[0] for r in rows]
+    arms = distribute(ops, S, taubar[1:4], k["Z"])
+    return {
+        "tau": saturate(ops, [taubar[0], *arms], k["limit"]),
+        "dz": ops.concat([r[1] for r in rows]),
+        "taubar": taubar,
+        "v": [r[2] for r in rows],
+        "s": [r[3] for r in rows],
+        "xi": [r[4] for r in rows],
+        "ref": refs,
+    }
+
+
+def control(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, c):
+    """The whole law as the compiled kernel sees it (paper's three rules, constants
+    packed in ``c``): torques ``tau`` (7) and weight rates ``dz`` (12) at time ``t``.
+
+    Parameters
+    ----------
+    ops
+        The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
     qf : sequence of scalar, length 6
@@ -387,41 +462,37 @@ def control(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any]
     dz : list of scalar, length 12
         Rates of ``z`` [rad/s^3].
     """
-    k = unpack(c)
-    rows = _subsystems(ops, t, qf, dqf, z, k)
-    taubar = [r[0] for r in rows]
-    arms = distribute(ops, S, taubar[1:4], k["Z"])
-    tau = saturate(ops, [taubar[0], *arms], k["limit"])
-    return tau, [dw for r in rows for dw in r[1]]
+    terms = control_terms(ops, t, qf, dqf, z, S, unpack(c))
+    return terms["tau"], terms["dz"]
 
 
-def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], c):
-    """Adaptive-law rates ``dz`` (12) alone (what the RK4 stages need between torque
+def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], k):
+    """Adaptive-law rates ``dz`` alone (what the RK4 stages need between torque
     updates).
 
     Parameters
     ----------
     ops
-        The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
-        ``derive/``).
+        The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
     qf : sequence of scalar, length 6
         Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
     dqf : sequence of scalar, length 6
         Closed-chain rates [m/s, rad/s].
-    z : sequence of scalar, length 12
-        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3, three each [rad/s^2].
-    c : sequence of scalar, length :data:`N_CONSTANTS`
-        Controller constants, as written by :func:`pack`.
+    z : sequence of scalar, length 4 n_rules
+        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
+    k : dict or sequence of scalar
+        The constants as :func:`unpack` returns them, or packed (length
+        :data:`N_CONSTANTS`, as written by :func:`pack`).
 
     Returns
     -------
-    list of scalar, length 12
+    list of scalar, length 4 n_rules
         Rates of ``z`` [rad/s^3].
     """
-    rows = _subsystems(ops, t, qf, dqf, z, unpack(c))
-    return [dw for r in rows for dw in r[1]]
+    rows, _ = _subsystems(ops, t, qf, dqf, z, k if isinstance(k, dict) else unpack(k))
+    return ops.concat([r[1] for r in rows])
 
 
 def pack(
