@@ -33,6 +33,8 @@ from ..validate import array, number, show
 from .control import ControllerConfig, FuzzyBasis
 
 DEG = math.pi / 180.0
+#: How closely ``q_capture`` must close the chain [m, rad].
+CLOSURE_TOLERANCE = 1e-6
 #: Which entries of each vector are angles (converted from degrees for ``*_deg`` keys).
 ANGULAR = {
     "q_capture": (2, 3, 4, 5, 6, 7, 8),
@@ -175,19 +177,21 @@ class Scenario:
         object.__setattr__(self, "t_control", t_control)
 
     def _check_capture_pose(self) -> None:
-        from ..model.model import ClosureError, load_model
+        """The right arm must close the chain on MODEL.md's elbow branch (closed form,
+        no kernel: building or reading a scenario computes nothing heavy)."""
+        from ..model.geometry import closure_residual
 
-        model = load_model(self.params)
-        try:
-            q = model.solve_closure(self.q_capture[:6])
-        except ClosureError as exc:
-            raise ValueError(f"q_capture: {exc}") from None
-        off = np.abs((q[6:] - self.q_capture[6:] + np.pi) % (2 * np.pi) - np.pi).max()
-        if off > 1e-6:
+        residual = closure_residual(self.params, self.q_capture)
+        if np.abs(residual).max() > CLOSURE_TOLERANCE:
             raise ValueError(
                 f"q_capture: the right arm th4..th6 = {np.degrees(self.q_capture[6:]).round(6)} "
-                f"deg does not close the chain; the angle solver gives "
-                f"{np.degrees(q[6:]).round(6)} deg"
+                f"deg does not close the chain on the target held by the left hand "
+                f"(residual [dx, dy, dphi] = {show(residual.tolist())} m, m, rad)"
+            )
+        if self.q_capture[7] < 0:
+            raise ValueError(
+                f"q_capture: th5 = {math.degrees(self.q_capture[7]):.6g} deg is the other "
+                "elbow branch; MODEL.md's right arm has th5 >= 0"
             )
 
     # ------------------------------------------------------------------ derived
