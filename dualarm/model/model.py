@@ -19,6 +19,7 @@ import math
 
 import numpy as np
 
+from .._docs import shared_docs
 from .kernels import KernelLibrary
 from .params import PARAM_NAMES, Params
 
@@ -95,6 +96,7 @@ _MODELS: dict[Params, Model] = {}
 _MAX_MODELS = 64
 
 
+@shared_docs
 class Model:
     """The dual-arm robot + target model for one parameter set.
 
@@ -152,10 +154,8 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
-        dq : array_like, shape (9,)
-            Robot rates [m/s, rad/s].
+        {q}
+        {dq}
 
         Returns
         -------
@@ -170,10 +170,8 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
-        dq : array_like, shape (9,)
-            Robot rates [m/s, rad/s].
+        {q}
+        {dq}
 
         Returns
         -------
@@ -187,8 +185,7 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
+        {q}
 
         Returns
         -------
@@ -203,8 +200,7 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
+        {q}
 
         Returns
         -------
@@ -218,10 +214,8 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
-        dq : array_like, shape (9,)
-            Robot rates [m/s, rad/s].
+        {q}
+        {dq}
 
         Returns
         -------
@@ -246,8 +240,7 @@ class Model:
 
         Parameters
         ----------
-        qm : array_like, shape (3,)
-            Target pose ``[xm, ym, thm]`` [m, m, rad].
+        {qm}
 
         Returns
         -------
@@ -261,8 +254,7 @@ class Model:
 
         Parameters
         ----------
-        qm : array_like, shape (3,)
-            Target pose ``[xm, ym, thm]`` [m, m, rad].
+        {qm}
 
         Returns
         -------
@@ -278,8 +270,7 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
+        {q}
 
         Returns
         -------
@@ -293,8 +284,7 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
+        {q}
 
         Returns
         -------
@@ -327,8 +317,7 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+        {qf}
 
         Returns
         -------
@@ -350,8 +339,7 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+        {qf}
 
         Returns
         -------
@@ -371,8 +359,7 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+        {qf}
 
         Returns
         -------
@@ -390,10 +377,8 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : array_like, shape (6,)
-            Closed-chain rates [m/s, rad/s].
+        {qf}
+        {dqf}
 
         Returns
         -------
@@ -402,10 +387,7 @@ class Model:
         hbar : ndarray, shape (6,)
             Closed-chain bias [N, N, N m x 4].
 
-        Raises
-        ------
-        ClosureError
-            When ``qf`` is not a closable configuration.
+        {closure_raises}
         """
         self.solve_closure(qf)
         return self._k["closed_chain"](qf, dqf)
@@ -417,10 +399,8 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : array_like, shape (6,)
-            Closed-chain rates [m/s, rad/s].
+        {qf}
+        {dqf}
 
         Returns
         -------
@@ -429,10 +409,7 @@ class Model:
         hbar : ndarray, shape (6,)
             Closed-chain bias [N, N, N m x 4].
 
-        Raises
-        ------
-        ClosureError
-            When ``qf`` is not a closable configuration.
+        {closure_raises}
         """
         self.solve_closure(qf)
         return self._k["closed_chain_lagrange"](qf, dqf)
@@ -442,20 +419,15 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        tau : array_like, shape (7,)
-            Torques ``[tau0, tau1..tau6]``: base attitude torque and joint torques [N m].
+        {qf}
+        {tau}
 
         Returns
         -------
         ndarray, shape (6,)
             ``taubar`` [N, N, N m x 4] (no force on the base translation).
 
-        Raises
-        ------
-        ClosureError
-            When ``qf`` is not a closable configuration.
+        {closure_raises}
         """
         self.solve_closure(qf)
         return self._k["generalized_force"](qf, tau)
@@ -466,8 +438,7 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+        {qf}
 
         Returns
         -------
@@ -476,10 +447,7 @@ class Model:
         Tm : ndarray, shape (3, 6)
             ``T_m``: target rates ``dqm = T_m dqf``.
 
-        Raises
-        ------
-        ClosureError
-            When ``qf`` is not a closable configuration.
+        {closure_raises}
         """
         self.solve_closure(qf)
         return self._k["velocity_maps"](qf)
@@ -492,22 +460,16 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : array_like, shape (6,)
-            Closed-chain rates [m/s, rad/s].
-        tau : array_like, shape (7,)
-            Torques ``[tau0, tau1..tau6]``: base attitude torque and joint torques [N m].
+        {qf}
+        {dqf}
+        {tau}
 
         Returns
         -------
         ndarray, shape (6,)
             ``ddqf`` [m/s^2, rad/s^2].
 
-        Raises
-        ------
-        ClosureError
-            When ``qf`` is not a closable configuration.
+        {closure_raises}
         """
         ddqf, r = self._fd(qf, dqf, tau)
         if not self._reach[0] <= r <= self._reach[1]:
@@ -521,10 +483,8 @@ class Model:
 
         Parameters
         ----------
-        qf : array_like, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : array_like, shape (6,)
-            Closed-chain rates [m/s, rad/s].
+        {qf}
+        {dqf}
 
         Returns
         -------
@@ -537,10 +497,7 @@ class Model:
         dqm : ndarray, shape (3,)
             Target rates [m/s, m/s, rad/s].
 
-        Raises
-        ------
-        ClosureError
-            When ``qf`` is not a closable configuration.
+        {closure_raises}
         """
         q, dq, qm, dqm, r = self._k["closed_state"](qf, dqf)
         if not self._reach[0] <= r <= self._reach[1]:
@@ -556,14 +513,10 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
-        dq : array_like, shape (9,)
-            Robot rates [m/s, rad/s].
-        qm : array_like, shape (3,)
-            Target pose ``[xm, ym, thm]`` [m, m, rad].
-        dqm : array_like, shape (3,)
-            Target rates [m/s, m/s, rad/s].
+        {q}
+        {dq}
+        {qm}
+        {dqm}
 
         Returns
         -------
@@ -579,14 +532,10 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
-        dq : array_like, shape (9,)
-            Robot rates [m/s, rad/s].
-        qm : array_like, shape (3,)
-            Target pose ``[xm, ym, thm]`` [m, m, rad].
-        dqm : array_like, shape (3,)
-            Target rates [m/s, m/s, rad/s].
+        {q}
+        {dq}
+        {qm}
+        {dqm}
 
         Returns
         -------
@@ -600,10 +549,8 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
-        qm : array_like, shape (3,)
-            Target pose ``[xm, ym, thm]`` [m, m, rad].
+        {q}
+        {qm}
 
         Returns
         -------
@@ -617,8 +564,7 @@ class Model:
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].
+        {q}
 
         Returns
         -------

@@ -58,6 +58,7 @@ from typing import Any
 import numpy as np
 import scipy.linalg
 
+from .._docs import shared_docs
 from ..model.params import Params
 from ..validate import array, number, show, table
 from . import law
@@ -274,6 +275,7 @@ def _check_spd(name: str, M: np.ndarray) -> None:
 
 
 # ----------------------------------------------------------------------------- pieces
+@shared_docs
 def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
     r"""Solve Eq. (31): :math:`P A_k + A_k^T P - (2/\lambda - 1/\rho^2) P B B^T P = -Q`.
 
@@ -282,14 +284,10 @@ def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    K : array_like, shape (2,)
-        ``[k1, k2]`` of the subsystem [1/s^2, 1/s].
-    lam : float
-        :math:`\lambda` (> 0).
-    rho : float
-        H-infinity attenuation level :math:`\rho` (``2 rho^2 > lambda``).
-    Q : ndarray, shape (2, 2)
-        Symmetric positive definite weight.
+    {K}
+    {lam}
+    {rho}
+    {Q}
 
     Returns
     -------
@@ -317,6 +315,7 @@ def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
     return 0.5 * (P + P.T)
 
 
+@shared_docs
 def riccati_residual(P: np.ndarray, K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> float:
     r"""Largest entry of the residual of Eq. (31) at ``P``.
 
@@ -324,14 +323,10 @@ def riccati_residual(P: np.ndarray, K: np.ndarray, lam: float, rho: float, Q: np
     ----------
     P : ndarray, shape (2, 2)
         Candidate solution.
-    K : array_like, shape (2,)
-        ``[k1, k2]`` of the subsystem [1/s^2, 1/s].
-    lam : float
-        :math:`\lambda` (> 0).
-    rho : float
-        H-infinity attenuation level :math:`\rho` (``2 rho^2 > lambda``).
-    Q : ndarray, shape (2, 2)
-        Symmetric positive definite weight.
+    {K}
+    {lam}
+    {rho}
+    {Q}
 
     Returns
     -------
@@ -411,6 +406,7 @@ class ControlOutput:
     xi: np.ndarray  # (4, N) fuzzy basis
 
 
+@shared_docs
 class FuzzyHinfController:
     """The controller of Eqs. (22)-(39) as NumPy code (the readable reference path).
 
@@ -445,10 +441,8 @@ class FuzzyHinfController:
         ----------
         t0 : float
             Controller start time since the impact [s].
-        qf : ndarray, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : ndarray, shape (6,)
-            Closed-chain rates [m/s, rad/s].
+        {qf}
+        {dqf}
         """
         self._t0 = float(t0)
         self._q0 = np.array(qf, dtype=float)[list(CONTROLLED)]
@@ -546,14 +540,10 @@ class FuzzyHinfController:
 
         Parameters
         ----------
-        qf : ndarray, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : ndarray, shape (6,)
-            Closed-chain rates [m/s, rad/s].
-        z : ndarray, shape (4 N,)
-            Adaptive weights ``W_i`` of th0, th1, th2, th3, flattened [rad/s^2].
-        t : float or None
-            Time since the impact [s]; ``None``: the reference at its goal.
+        {qf}
+        {dqf}
+        {z}
+        {t_or_goal}
 
         Returns
         -------
@@ -582,14 +572,10 @@ class FuzzyHinfController:
 
         Parameters
         ----------
-        qf : ndarray, shape (6,)
-            Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-        dqf : ndarray, shape (6,)
-            Closed-chain rates [m/s, rad/s].
-        z : ndarray, shape (4 N,)
-            Adaptive weights ``W_i`` of th0, th1, th2, th3, flattened [rad/s^2].
-        t : float or None
-            Time since the impact [s]; ``None``: the reference at its goal.
+        {qf}
+        {dqf}
+        {z}
+        {t_or_goal}
 
         Returns
         -------
