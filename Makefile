@@ -29,10 +29,13 @@ derive: $(STAMP)
 	$(DERIVE) --out generated
 	$(MAKE) venv
 
-## test: lint, check generated/ is what derive writes, run the test suite
+## test: lint, check generated/ is what derive writes, run the test suite on TEST_JOBS
+## pytest-xdist workers (the tests that need the SymPy derivation share one worker, which
+## derives once); `make test TEST_JOBS=0` runs it in a single process
+TEST_JOBS ?= auto
 test: $(STAMP)
 	$(BIN)/ruff check derive dualarm tests bench setup.py
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup
 
 ## run: the paper's capture scenario into out/paper/
 study: $(STAMP)

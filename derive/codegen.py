@@ -10,6 +10,7 @@ import hashlib
 import json
 import shutil
 import tempfile
+import textwrap
 from pathlib import Path
 
 import casadi as ca
@@ -19,7 +20,8 @@ from dualarm.model.kernels import derive_sources_sha256
 
 from . import symbolic as s
 from .equations import equations_markdown
-from .kernels import Kernel, build_kernels, derive_symbolic
+from .kernels import TRACED_MODULES, Derivation, Kernel, build_kernels, derive_symbolic
+from .layouts import LAYOUTS
 
 PINNED = {"sympy": "1.14.0", "casadi": "3.8.2"}
 COMMAND = "make derive"
@@ -53,6 +55,45 @@ def _signature(k: Kernel) -> str:
     return f"dualarm_{k.name}({ins}) -> ({outs})"
 
 
+#: Width of a banner line after `` * `` (longer field lists wrap).
+BANNER_WIDTH = 92
+
+
+def _port_label(name: str, shape: tuple[int, ...]) -> str:
+    """``x[25]``, ``D[9x9]``, or the bare name of a scalar."""
+    return f"{name}[{'x'.join(map(str, shape))}]" if shape else name
+
+
+def _layout_lines(label: str, layout_name: str, prefix: str) -> list[str]:
+    """``label = <layout> [field[n], ...]`` after ``prefix``, wrapped, then one line per
+    field that has a layout of its own (nested one level deeper)."""
+    lay = LAYOUTS[layout_name]
+    pad = " " * len(prefix)
+    lines = textwrap.wrap(
+        f"{label} = {lay.name} {lay.describe()}", BANNER_WIDTH,
+        initial_indent=prefix, subsequent_indent=pad + "    ", break_on_hyphens=False,
+    )  # fmt: skip
+    for f in lay.fields:
+        if f.layout is not None:
+            lines += _layout_lines(_port_label(f.name, (f.size,)), f.layout, pad + "  ")
+    return lines
+
+
+def _port_lines(k: Kernel) -> list[str]:
+    """Every port, inputs in argument order then outputs: size, and the fields of its
+    layout when it has one (from the declarations of :mod:`derive.layouts`)."""
+    lines = ["Ports (inputs in argument order, then outputs; a bare name is one entry):"]
+    for kind, ports in (("in ", k.inputs), ("out", k.outputs)):
+        for name, shape in ports:
+            label = _port_label(name, shape)
+            lay = k.layouts.get(name)
+            if lay is None:
+                lines.append(f"  {kind} {label}")
+            else:
+                lines += _layout_lines(label, lay.name, f"  {kind} ")
+    return lines
+
+
 def _banner(k: Kernel, ops: int) -> str:
     lines = [
         f"Kernel dualarm_{k.name}: {k.doc}.",
@@ -62,56 +103,59 @@ def _banner(k: Kernel, ops: int) -> str:
         f"by `{COMMAND}`.",
         "",
         f"Signature: {_signature(k)}",
-        "Argument order: inputs as listed, p last = [" + ", ".join(s.PARAM_NAMES) + "].",
-        "Vectors are n x 1, matrices are dense and column-major.",
+        *_port_lines(k),
+        "Vectors are n x 1, matrices are dense and column-major (matrix fields of a "
+        "layout are row-major).",
         f"Operations: {ops}",
     ]
     body = "\n".join((" * " + line).rstrip() for line in lines)
     return "/*\n" + body + "\n */\n"
 
 
-def write_generated(out_dir: Path) -> dict:
+def _ports(ports: list[tuple[str, tuple[int, ...]]], k: Kernel) -> list[dict]:
+    """Manifest entries of a kernel's ports, with the name of a port's layout."""
+    out = []
+    for name, shape in ports:
+        entry: dict = {"name": name, "shape": list(shape)}
+        if name in k.layouts:
+            entry["layout"] = k.layouts[name].name
+        out.append(entry)
+    return out
+
+
+def write_generated(
+    out_dir: Path, derivation: Derivation | None = None, kernels: list[Kernel] | None = None
+) -> dict:
     """Derive everything and write it into ``out_dir`` (created; stale files removed).
 
     Files are first written into a temporary directory beside ``out_dir`` and then moved
     in, so an interrupted derive never leaves a half-written ``generated/``.
+
+    Parameters
+    ----------
+    out_dir : Path
+        The directory to (re)write, e.g. ``generated``.
+    derivation : Derivation, optional
+        The SymPy results; default :func:`derive_symbolic` (the slow part).
+    kernels : list of Kernel, optional
+        The kernels of `derivation`; default :func:`build_kernels`.
+
+    Returns
+    -------
+    dict
+        The manifest written.
     """
     check_versions()
-    dv = derive_symbolic()
-    kernels = build_kernels(dv)
+    dv = derive_symbolic() if derivation is None else derivation
+    kernels = build_kernels(dv) if kernels is None else kernels
     out_dir = out_dir.resolve()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=".derive-") as tmp:
         tmp_dir = Path(tmp)
         stage = tmp_dir / "stage"
         stage.mkdir()
-        manifest_kernels = {}
-        for k in kernels:
-            fname = f"dualarm_{k.name}.c"
-            cg = ca.CodeGenerator(fname, {"with_header": False})
-            cg.add(k.function)
-            cg.generate(str(tmp_dir) + "/")
-            code = (tmp_dir / fname).read_text()
-            ops = operation_count(k.function)
-            text = _banner(k, ops) + code
-            (stage / fname).write_text(text)
-            manifest_kernels[k.name] = {
-                "symbol": f"dualarm_{k.name}",
-                "file": fname,
-                "sha256": hashlib.sha256(text.encode()).hexdigest(),
-                "doc": k.doc,
-                "inputs": [{"name": n, "shape": list(sh)} for n, sh in k.inputs],
-                "outputs": [{"name": n, "shape": list(sh)} for n, sh in k.outputs],
-                "operations": ops,
-            }
-        manifest = {
-            "format": 1,
-            "generated_by": COMMAND,
-            "tools": dict(PINNED),
-            "derive_sha256": derive_sources_sha256(DERIVE_DIR),
-            "parameters": list(s.PARAM_NAMES),
-            "kernels": manifest_kernels,
-        }
+        entries = {k.name: _write_kernel(k, tmp_dir, stage) for k in kernels}
+        manifest = _manifest(entries)
         (stage / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         (stage / "equations.md").write_text(equations_markdown(dv, manifest))
         (stage / "__init__.py").write_text(PACKAGE_DOC)
@@ -119,3 +163,41 @@ def write_generated(out_dir: Path) -> dict:
             shutil.rmtree(out_dir)
         shutil.move(str(stage), str(out_dir))
     return manifest
+
+
+def _write_kernel(k: Kernel, tmp_dir: Path, stage: Path) -> dict:
+    """Generate kernel ``k``'s C file into ``stage`` (banner + CasADi's code); return its
+    manifest entry."""
+    fname = f"dualarm_{k.name}.c"
+    cg = ca.CodeGenerator(fname, {"with_header": False})
+    cg.add(k.function)
+    cg.generate(str(tmp_dir) + "/")
+    code = (tmp_dir / fname).read_text()
+    ops = operation_count(k.function)
+    text = _banner(k, ops) + code
+    (stage / fname).write_text(text)
+    return {
+        "symbol": f"dualarm_{k.name}",
+        "file": fname,
+        "sha256": hashlib.sha256(text.encode()).hexdigest(),
+        "doc": k.doc,
+        "inputs": _ports(k.inputs, k),
+        "outputs": _ports(k.outputs, k),
+        "operations": ops,
+    }
+
+
+def _manifest(kernels: dict[str, dict]) -> dict:
+    """``manifest.json``: tools, the derive hash and what it covers, the parameter names,
+    every layout (:data:`derive.layouts.LAYOUTS`) and the kernels' entries."""
+    traced = [m.__name__ for m in TRACED_MODULES]
+    return {
+        "format": 1,
+        "generated_by": COMMAND,
+        "tools": dict(PINNED),
+        "derive_sha256": derive_sources_sha256(DERIVE_DIR, traced),
+        "traced_modules": traced,
+        "parameters": list(s.PARAM_NAMES),
+        "layouts": {name: lay.to_manifest() for name, lay in LAYOUTS.items()},
+        "kernels": kernels,
+    }

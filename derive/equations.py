@@ -6,9 +6,14 @@ with ``sympy.latex``; GitHub renders the ``$$ ... $$`` blocks.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import sympy as sp
 
 from . import symbolic as s
+
+if TYPE_CHECKING:
+    from .kernels import Derivation
 
 
 def _tex(expr: sp.Expr) -> str:
@@ -31,9 +36,43 @@ def _entries(name: str, mat: sp.Matrix, upper: bool = False, one_based: bool = T
     return "\n".join(out)
 
 
-def equations_markdown(dv, manifest: dict) -> str:
-    """Render the derivation ``dv`` (a :class:`derive.kernels.Derivation`)."""
-    sol = dv.solver
+def equations_markdown(dv: Derivation, manifest: dict) -> str:
+    """Render the derivation ``dv`` (a :class:`derive.kernels.Derivation`).
+
+    One helper per section, in order: header, the robot (inertia, Coriolis terms,
+    hands), the target, the closure, the angle solver, the composite closed chain,
+    momentum and energy, then the tables of kernels and of vector layouts.
+
+    Parameters
+    ----------
+    dv : Derivation
+        The SymPy results.
+    manifest : dict
+        The manifest being written (tools, parameters, kernels, layouts).
+
+    Returns
+    -------
+    str
+        The Markdown text of ``equations.md``.
+    """
+    parts = [
+        *_header(manifest),
+        *_robot_inertia(dv),
+        *_coriolis(dv),
+        *_hands(dv),
+        *_target(dv),
+        *_closure(dv),
+        *_angle_solver(dv),
+        *_composite(),
+        *_momentum_energy(),
+        *_kernel_table(manifest),
+        *_layout_tables(manifest),
+    ]
+    return "\n".join(parts)
+
+
+def _header(manifest: dict) -> list[str]:
+    """Title, conventions and the parameter vector."""
     q_list = ", ".join(_tex(v) for v in s.q)
     parts: list[str] = []
     add = parts.append
@@ -51,7 +90,13 @@ def equations_markdown(dv, manifest: dict) -> str:
         + ", ".join(f"`{n}`" for n in manifest["parameters"])
         + ".\n"
     )
+    return parts
 
+
+def _robot_inertia(dv: Derivation) -> list[str]:
+    """Section 1: kinetic energy and D(q)."""
+    parts: list[str] = []
+    add = parts.append
     add("## 1. Robot: kinetic energy and inertia matrix $D(q)$ (Eq. 3)\n")
     add(
         "$$\nT = \\frac{1}{2}\\sum_{k=0}^{6} \\left(m_k |\\dot r_k|^2 + I_k \\dot\\phi_k^2"
@@ -61,7 +106,13 @@ def equations_markdown(dv, manifest: dict) -> str:
     )
     add("Upper triangle ($D$ is symmetric; zero entries omitted):\n")
     add(_entries("D", dv.D, upper=True))
+    return parts
 
+
+def _coriolis(dv: Derivation) -> list[str]:
+    """Section 2: H(q, dq) dq."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## 2. Coriolis and centrifugal terms $H(q,\\dot q)\\dot q$\n")
     add(
         "$$\nh_i = \\sum_{j,k} \\Gamma_{ijk}\\dot q_j \\dot q_k,\\qquad "
@@ -69,12 +120,24 @@ def equations_markdown(dv, manifest: dict) -> str:
         "\\partial_i D_{jk}\\right)\n$$\n"
     )
     add(_entries("h", dv.h))
+    return parts
 
+
+def _hands(dv: Derivation) -> list[str]:
+    """Section 3: hand poses and J."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## 3. Hands: poses and Jacobian $J = \\partial x_{hand} / \\partial q$ (Eq. 1)\n")
     add(_entries("x", dv.hand_poses.T).replace("x_{1,", "x_{"))
     add("Nonzero entries of $J$ (6x9; rows $x_L, y_L, \\phi_L, x_R, y_R, \\phi_R$):\n")
     add(_entries("J", dv.J))
+    return parts
 
+
+def _target(dv: Derivation) -> list[str]:
+    """Section 4: the target's D_m, grasp poses, J_m and pose."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## 4. Target (Eqs. 2, 4)\n")
     add(_block("D_m", dv.D_m))
     add("Grasp-point poses as the hands see them, $[g_L, \\theta_m, g_R, \\theta_m + \\pi]$:\n")
@@ -85,7 +148,13 @@ def equations_markdown(dv, manifest: dict) -> str:
         + _block("q_m(q)", dv.target_pose).strip()
         + "\n"
     )
+    return parts
 
+
+def _closure(dv: Derivation) -> list[str]:
+    """Section 5: closure maps and G_L, G_R."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## 5. Closure in the base frame: $G_L \\dot\\theta_L = G_R \\dot\\theta_R$ (Eq. 10)\n")
     c_left, c_right = s.closure_maps()
     add(
@@ -98,7 +167,14 @@ def equations_markdown(dv, manifest: dict) -> str:
         "$G_R = \\partial c_R/\\partial\\theta_R$:\n")
     add(_block("G_L", dv.G_L))
     add(_block("G_R", dv.G_R))
+    return parts
 
+
+def _angle_solver(dv: Derivation) -> list[str]:
+    """Section 6: the closed-form angle solver."""
+    sol = dv.solver
+    parts: list[str] = []
+    add = parts.append
     add("\n## 6. Closed-form angle solver $\\theta_R(\\theta_L)$\n")
     add(
         "The paper's printed solver (Sec. 4) is garbled: its brackets do not balance and it "
@@ -130,7 +206,13 @@ def equations_markdown(dv, manifest: dict) -> str:
         "state ($\\theta_L = (120°, -60°, -60°)$): $r = 2\\sqrt{3}$ m, "
         "$\\cos\\theta_5 = 1/2$, $\\theta_R = (60°, 60°, 60°)$.\n"
     )
+    return parts
 
+
+def _composite() -> list[str]:
+    """Section 7: the composite closed chain (Eqs. 11-21)."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## 7. The composite closed chain in $q_f = [x_0, y_0, \\theta_0, \\theta_1, "
         "\\theta_2, \\theta_3]$ (Eqs. 11-21)\n")
     add(
@@ -156,7 +238,13 @@ def equations_markdown(dv, manifest: dict) -> str:
         "The tests check that both agree. $G_R^{-1} G_L$ is a numeric 3x3 solve inside the "
         "kernel, never a symbolic inverse; $\\ddot q_f$ is a 6x6 solve.\n"
     )
+    return parts
 
+
+def _momentum_energy() -> list[str]:
+    """Section 8: momentum and energy."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## 8. Momentum and energy\n")
     add(
         "$$\np = \\sum_k m_k \\dot r_k + m_m \\dot r_m,\\qquad "
@@ -164,12 +252,40 @@ def equations_markdown(dv, manifest: dict) -> str:
         "m_m\\, r_m \\times \\dot r_m + I_m \\dot\\theta_m,\\qquad "
         "T = \\frac12 \\dot q^T D \\dot q + \\frac12 \\dot q_m^T D_m \\dot q_m\n$$\n"
     )
+    return parts
 
+
+def _kernel_table(manifest: dict) -> list[str]:
+    """The table of kernels and operation counts."""
+    parts: list[str] = []
+    add = parts.append
     add("\n## Kernels\n")
     add("| kernel | inputs | outputs | operations |\n|---|---|---|---|\n")
     for name, k in manifest["kernels"].items():
         ins = ", ".join(f"`{x['name']}` {tuple(x['shape'])}" for x in k["inputs"])
         outs = ", ".join(f"`{x['name']}` {tuple(x['shape'])}" for x in k["outputs"])
         add(f"| `{name}` | {ins} | {outs} | {k['operations']} |\n")
-    return "\n".join(parts)
+    return parts
 
+
+def _layout_tables(manifest: dict) -> list[str]:
+    """One table per vector layout of the manifest (fields, offsets, sizes, meaning)."""
+    parts = ["\n## Vector layouts\n"]
+    add = parts.append
+    add(
+        "The flat vectors of the kernels, by field (`manifest.json[\"layouts\"]`; the "
+        "runtime reads them by these names). Matrix fields are row-major.\n"
+    )
+    for name, lay in manifest["layouts"].items():
+        add(f"### `{name}` ({lay['size']} entries)\n\n{lay['doc']}.\n")
+        if not any(f["doc"] for f in lay["fields"]):  # bare names: one line says it all
+            add("Fields, one entry each: " + ", ".join(f"`{f['name']}`" for f in lay["fields"])
+                + ".\n")  # fmt: skip
+            continue
+        rows = ["| field | offset | shape | meaning |\n|---|---|---|---|\n"]
+        for f in lay["fields"]:
+            shape = "x".join(map(str, f["shape"])) or "1"
+            doc = f["doc"] + (f" (layout `{f['layout']}`)" if "layout" in f else "")
+            rows.append(f"| `{f['name']}` | {f['offset']} | {shape} | {doc} |\n")
+        add("".join(rows))
+    return parts

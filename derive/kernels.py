@@ -12,16 +12,36 @@ Vocabulary (the paper's): ``D`` robot inertia, ``h = H(q, dq) dq``, ``J`` hand J
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
 import sympy as sp
 
+from dualarm.model import layout as _layout_module
+from dualarm.model.layout import Layout
+from dualarm.sim import law
+
 from . import symbolic as s
 from .bridge import SxBridge
+from .layouts import (
+    CLOSED_LOOP_PARAMETERS,
+    CLOSED_LOOP_STATE,
+    NP,
+    NQ,
+    NQF,
+    NQM,
+    NTAU,
+    PARAMETERS,
+    STEP_INPUT,
+    STEP_RECORD,
+    vertcat,
+)
 
-NQ, NQF, NQM, NTAU = 9, 6, 3, 7
-NP = len(s.PARAM_NAMES)
+#: Runtime modules the derivation reads besides derive/ itself: the law it traces into
+#: the closed-loop kernel and the layouts it writes into the manifest. Their names go
+#: into ``manifest.json["traced_modules"]``; the derive hash covers their sources.
+TRACED_MODULES = (law, _layout_module)
 
 
 @dataclass
@@ -33,6 +53,8 @@ class Kernel:
     doc: str
     inputs: list[tuple[str, tuple[int, ...]]] = field(default_factory=list)
     outputs: list[tuple[str, tuple[int, ...]]] = field(default_factory=list)
+    #: Port name -> the layout of that vector, for the ports that have one.
+    layouts: dict[str, Layout] = field(default_factory=dict)
 
 
 @dataclass
@@ -125,62 +147,126 @@ def _shape(x: ca.SX) -> tuple[int, ...]:
     return (r, c)
 
 
-def build_kernels(dv: Derivation) -> list[Kernel]:
-    """All kernels, in manifest order."""
-    S = _Symbols()
-    sx = S.sx
-    q, dq, qm, dqm, p = S.q, S.dq, S.qm, S.dqm, S.p
-    kernels: list[Kernel] = []
+class _KernelSet:
+    """The kernels built so far, in manifest order, and what later groups reuse.
 
-    def add(name: str, doc: str, ins, outs) -> ca.Function:
-        f = S.fn(name, ins, outs)
-        kernels.append(
+    ``functions`` maps a kernel name to its CasADi function; ``expr`` holds the CasADi
+    expressions that more than one group uses (so that they are built once).
+    """
+
+    def __init__(self) -> None:
+        self.sym = _Symbols()
+        self.kernels: list[Kernel] = []
+        self.functions: dict[str, ca.Function] = {}
+        self.expr: dict[str, ca.SX] = {}
+
+    def add(self, name: str, doc: str, ins: list[tuple[str, ca.SX]],
+            outs: list[tuple[str, ca.SX]]) -> ca.Function:
+        """Build kernel ``name`` from named input symbols and output expressions."""
+        f = self.sym.fn(name, ins, outs)
+        self.kernels.append(
             Kernel(
                 name=name,
                 function=f,
                 doc=doc,
                 inputs=[(n, _shape(v)) for n, v in ins],
                 outputs=[(n, _shape(ca.densify(v))) for n, v in outs],
+                layouts={"p": PARAMETERS},
             )
         )
+        self.functions[name] = f
         return f
 
-    # ---------------------------------------------------------------- robot (9 DOF)
-    D = sx.matrix(dv.D)
+
+@dataclass
+class _ClosedChain:
+    """The closed chain in ``qf``: its symbols and the closure the composite kernels share."""
+
+    qf: ca.SX
+    dqf: ca.SX
+    tau: ca.SX
+    thR: ca.SX
+    reach: ca.SX
+    q: ca.SX
+    qm: ca.SX
+
+
+def build_kernels(dv: Derivation) -> list[Kernel]:
+    """All kernels, in manifest order, group by group.
+
+    Robot (9 DOF), target, closure, the closed chain in ``qf`` (angle solver, target
+    pose), the composite model (Eqs. 11-21), momentum and energy, and last the
+    closed-loop RK4 step built on them.
+
+    Parameters
+    ----------
+    dv : Derivation
+        The SymPy results (:func:`derive_symbolic`).
+
+    Returns
+    -------
+    list of Kernel
+    """
+    ks = _KernelSet()
+    _robot_kernels(ks, dv)
+    _target_kernels(ks, dv)
+    _closure_kernels(ks, dv)
+    chain = _closed_chain_kernels(ks, dv)
+    _composite_kernels(ks, dv, chain)
+    _momentum_energy_kernels(ks, dv)
+    ks.kernels.append(build_closed_loop(ks.kernels))
+    return ks.kernels
+
+
+def _robot_kernels(ks: _KernelSet, dv: Derivation) -> None:
+    """D, H dq, C, hand poses, J and J' dq of the open 9-DOF robot."""
+    sx, q, dq, p = ks.sym.sx, ks.sym.q, ks.sym.dq, ks.sym.p
+    D = ks.expr["D"] = sx.matrix(dv.D)
     h = sx.matrix(dv.h)
     C = sx.matrix(dv.C)
     hp = sx.matrix(dv.hand_poses)
     J = sx.matrix(dv.J)
-    f_D = add("mass_matrix", "Robot inertia matrix D(q) [kg, kg m, kg m^2]",
-              [("q", q), ("p", p)], [("D", D)])
-    f_h = add("bias", "Coriolis and centrifugal terms H(q, dq) dq [N, N m]",
-              [("q", q), ("dq", dq), ("p", p)], [("h", h)])
-    add("coriolis_matrix", "Christoffel Coriolis matrix C(q, dq), H dq = C dq",
-        [("q", q), ("dq", dq), ("p", p)], [("C", C)])
-    add("hand_poses", "Hand poses [xL, yL, phiL, xR, yR, phiR] [m, rad]",
-        [("q", q), ("p", p)], [("x", hp)])
-    add("hand_jacobian", "Hand Jacobian J = d hand_poses / dq (6x9)",
-        [("q", q), ("p", p)], [("J", J)])
-    add("hand_jacobian_dot", "Hand drift dJ/dt dq (6) [m/s^2, rad/s^2]",
-        [("q", q), ("dq", dq), ("p", p)], [("Jdot_dq", sx.matrix(dv.Jdot_dq))])
+    ks.add("mass_matrix", "Robot inertia matrix D(q) [kg, kg m, kg m^2]",
+           [("q", q), ("p", p)], [("D", D)])
+    ks.add("bias", "Coriolis and centrifugal terms H(q, dq) dq [N, N m]",
+           [("q", q), ("dq", dq), ("p", p)], [("h", h)])
+    ks.add("coriolis_matrix", "Christoffel Coriolis matrix C(q, dq), H dq = C dq",
+           [("q", q), ("dq", dq), ("p", p)], [("C", C)])
+    ks.add("hand_poses", "Hand poses [xL, yL, phiL, xR, yR, phiR] [m, rad]",
+           [("q", q), ("p", p)], [("x", hp)])
+    ks.add("hand_jacobian", "Hand Jacobian J = d hand_poses / dq (6x9)",
+           [("q", q), ("p", p)], [("J", J)])
+    ks.add("hand_jacobian_dot", "Hand drift dJ/dt dq (6) [m/s^2, rad/s^2]",
+           [("q", q), ("dq", dq), ("p", p)], [("Jdot_dq", sx.matrix(dv.Jdot_dq))])
 
-    # ---------------------------------------------------------------- target
-    add("target_grasp_poses", "Grasp-point poses [gL, thm, gR, thm + pi] of the target",
-        [("qm", qm), ("p", p)], [("x", sx.matrix(dv.target_grasp))])
-    add("target_jacobian", "Target grasp Jacobian J_m = [J_mL; J_mR] (6x3)",
-        [("qm", qm), ("p", p)], [("J_m", sx.matrix(dv.J_m))])
 
-    # ---------------------------------------------------------------- closure
+def _target_kernels(ks: _KernelSet, dv: Derivation) -> None:
+    """Grasp-point poses of the free target and their Jacobian J_m."""
+    sx, qm, p = ks.sym.sx, ks.sym.qm, ks.sym.p
+    ks.add("target_grasp_poses", "Grasp-point poses [gL, thm, gR, thm + pi] of the target",
+           [("qm", qm), ("p", p)], [("x", sx.matrix(dv.target_grasp))])
+    ks.add("target_jacobian", "Target grasp Jacobian J_m = [J_mL; J_mR] (6x3)",
+           [("qm", qm), ("p", p)], [("J_m", sx.matrix(dv.J_m))])
+
+
+def _closure_kernels(ks: _KernelSet, dv: Derivation) -> None:
+    """The closure Jacobians G_L, G_R (Eq. 10) and the closure residual."""
+    sx, q, p = ks.sym.sx, ks.sym.q, ks.sym.p
     G_L = sx.matrix(dv.G_L)
     G_R = sx.matrix(dv.G_R)
-    f_G = add("closure_jacobians", "G_L, G_R of Eq. (10), base frame (3x3 each)",
-              [("q", q), ("p", p)], [("G_L", G_L), ("G_R", G_R)])
+    ks.add("closure_jacobians", "G_L, G_R of Eq. (10), base frame (3x3 each)",
+           [("q", q), ("p", p)], [("G_L", G_L), ("G_R", G_R)])
     c_left, c_right = s.closure_maps()
     res = sx.matrix(c_right - c_left)
     res[2] = ca.atan2(ca.sin(res[2]), ca.cos(res[2]))
-    add("closure_residual", "Closure residual c_R(thR) - c_L(thL) [m, m, rad]",
-        [("q", q), ("p", p)], [("residual", res)])
+    ks.add("closure_residual", "Closure residual c_R(thR) - c_L(thL) [m, m, rad]",
+           [("q", q), ("p", p)], [("residual", res)])
 
+
+def _closed_chain_kernels(ks: _KernelSet, dv: Derivation) -> _ClosedChain:
+    """The closed chain as a function of ``qf``: q(qf) by the angle solver, its Jacobian,
+    and the grasped target's pose (Eq. 9)."""
+    sx, q, p = ks.sym.sx, ks.sym.q, ks.sym.p
     qf = ca.SX.sym("qf", NQF)
     dqf = ca.SX.sym("dqf", NQF)
     tau = ca.SX.sym("tau", NTAU)
@@ -192,17 +278,41 @@ def build_kernels(dv: Derivation) -> list[Kernel]:
     )
     thR, reach = f_sol(q_of_qf, p)
     q_closed = ca.vertcat(qf, thR)
-    add("solve_closure", "Closed-chain q(qf) (9) via the angle solver, and r = |O4 O6| [m]",
-        [("qf", qf), ("p", p)], [("q", q_closed), ("r", reach)])
-    add("solver_jacobian", "d thR / d thL of the closed-form solver (3x3)",
-        [("qf", qf), ("p", p)], [("dthR_dthL", ca.jacobian(thR, qf[3:6]))])
+    ks.add("solve_closure", "Closed-chain q(qf) (9) via the angle solver, and r = |O4 O6| [m]",
+           [("qf", qf), ("p", p)], [("q", q_closed), ("r", reach)])
+    ks.add("solver_jacobian", "d thR / d thL of the closed-form solver (3x3)",
+           [("qf", qf), ("p", p)], [("dthR_dthL", ca.jacobian(thR, qf[3:6]))])
 
     f_tp = ca.Function("tpose", [q, p], [sx.matrix(dv.target_pose)])
     qm_closed = f_tp(q_closed, p)
-    add("target_pose", "Grasped target pose [xm, ym, thm](qf) from the left hand (Eq. 9)",
-        [("qf", qf), ("p", p)], [("qm", qm_closed)])
+    ks.add("target_pose", "Grasped target pose [xm, ym, thm](qf) from the left hand (Eq. 9)",
+           [("qf", qf), ("p", p)], [("qm", qm_closed)])
+    return _ClosedChain(qf=qf, dqf=dqf, tau=tau, thR=thR, reach=reach, q=q_closed,
+                        qm=qm_closed)
 
-    # ---------------------------------------------------------------- composite (Eqs. 11-21)
+
+def _projection_drift(f_G: ca.Function, GRq: ca.SX, thL: ca.SX, thR: ca.SX, dthL: ca.SX,
+                      dthR: ca.SX, p: ca.SX) -> ca.SX:
+    """``dU^T/dt dqf = [0; d(G_R^-1 G_L)/dt dthL] = [0; G_R^-1 (dG_L/dt dthL - dG_R/dt
+    dthR)]`` (9), with ``GRq = G_R`` at the closed chain."""
+    thL_s, thR_s = ca.SX.sym("thL", 3), ca.SX.sym("thR", 3)
+    wL, wR = ca.SX.sym("wL", 3), ca.SX.sym("wR", 3)
+    q_s = ca.vertcat(ca.SX.zeros(3), thL_s, thR_s)
+    GLs, GRs = f_G(q_s, p)
+    f_gdot = ca.Function(
+        "gdot", [thL_s, thR_s, wL, wR, p],
+        [ca.jtimes(GLs @ wL, thL_s, wL) - ca.jtimes(GRs @ wR, thR_s, wR)],
+    )
+    drift_R = ca.solve(GRq, f_gdot(thL, thR, dthL, dthR, p))
+    return ca.vertcat(ca.SX.zeros(NQF), drift_R)
+
+
+def _composite_kernels(ks: _KernelSet, dv: Derivation, chain: _ClosedChain) -> None:
+    """Mbar, hbar two ways, taubar, the velocity maps, ddqf and the full closed state."""
+    sx, p = ks.sym.sx, ks.sym.p
+    qf, dqf, tau, thR, reach = chain.qf, chain.dqf, chain.tau, chain.thR, chain.reach
+    q_closed, qm_closed = chain.q, chain.qm
+    f_G = ks.functions["closure_jacobians"]
     GLq, GRq = f_G(q_closed, p)
     S_LR = ca.solve(GRq, GLq)  # G_R^-1 G_L, numerically: never an explicit inverse
     dthL = dqf[3:6]
@@ -212,66 +322,58 @@ def build_kernels(dv: Derivation) -> list[Kernel]:
     U = Ut.T
     T_m = ca.jacobian(qm_closed, qf)  # dqm = T_m dqf
     dqm_closed = T_m @ dqf
-    Dm = sx.matrix(dv.D_m)
+    Dm = ks.expr["D_m"] = sx.matrix(dv.D_m)
 
-    # dU^T/dt dqf = [0; d(G_R^-1 G_L)/dt dthL] = [0; G_R^-1 (dG_L/dt dthL - dG_R/dt dthR)]
-    thL_s, thR_s = ca.SX.sym("thL", 3), ca.SX.sym("thR", 3)
-    wL, wR = ca.SX.sym("wL", 3), ca.SX.sym("wR", 3)
-    q_s = ca.vertcat(ca.SX.zeros(3), thL_s, thR_s)
-    GLs, GRs = f_G(q_s, p)
-    f_gdot = ca.Function(
-        "gdot", [thL_s, thR_s, wL, wR, p],
-        [ca.jtimes(GLs @ wL, thL_s, wL) - ca.jtimes(GRs @ wR, thR_s, wR)],
-    )
-    drift_R = ca.solve(GRq, f_gdot(qf[3:6], thR, dthL, dthR, p))
-    Udot_t_dqf = ca.vertcat(ca.SX.zeros(NQF), drift_R)
-    Dq = f_D(q_closed, p)
-    hq = f_h(q_closed, dq_closed, p)
+    Udot_t_dqf = _projection_drift(f_G, GRq, qf[3:6], thR, dthL, dthR, p)
+    Dq = ks.functions["mass_matrix"](q_closed, p)
+    hq = ks.functions["bias"](q_closed, dq_closed, p)
     Tm_dot_dqf = ca.jtimes(dqm_closed, qf, dqf)
     Mbar = U @ Dq @ Ut + T_m.T @ Dm @ T_m
     hbar = U @ (Dq @ Udot_t_dqf + hq) + T_m.T @ Dm @ Tm_dot_dqf
     Mbar = 0.5 * (Mbar + Mbar.T)  # exact symmetry in floating point
-    add("closed_chain",
-        "Closed chain by projection (Eq. 16): Mbar = U D U^T + T_m^T D_m T_m, "
-        "hbar = U (D dU^T/dt dqf + h) + T_m^T D_m dT_m/dt dqf",
-        [("qf", qf), ("dqf", dqf), ("p", p)], [("Mbar", Mbar), ("hbar", hbar)])
+    ks.add("closed_chain",
+           "Closed chain by projection (Eq. 16): Mbar = U D U^T + T_m^T D_m T_m, "
+           "hbar = U (D dU^T/dt dqf + h) + T_m^T D_m dT_m/dt dqf",
+           [("qf", qf), ("dqf", dqf), ("p", p)], [("Mbar", Mbar), ("hbar", hbar)])
 
     # Second derivation: Lagrange on the reduced kinetic energy T(qf, dqf).
     T_red = 0.5 * ca.dot(dq_closed, Dq @ dq_closed) + 0.5 * ca.dot(dqm_closed, Dm @ dqm_closed)
     Mbar2, grad_dqf = ca.hessian(T_red, dqf)
     hbar2 = ca.jtimes(grad_dqf, qf, dqf) - ca.gradient(T_red, qf)
-    add("closed_chain_lagrange",
-        "Closed chain by Lagrange on the reduced kinetic energy: Mbar = d2T/ddqf2, "
-        "hbar = d/dqf(dT/ddqf) dqf - dT/dqf",
-        [("qf", qf), ("dqf", dqf), ("p", p)], [("Mbar", Mbar2), ("hbar", hbar2)])
+    ks.add("closed_chain_lagrange",
+           "Closed chain by Lagrange on the reduced kinetic energy: Mbar = d2T/ddqf2, "
+           "hbar = d/dqf(dT/ddqf) dqf - dT/dqf",
+           [("qf", qf), ("dqf", dqf), ("p", p)], [("Mbar", Mbar2), ("hbar", hbar2)])
 
     taubar = ca.vertcat(0, 0, tau[0], tau[1:4] + S_LR.T @ tau[4:7])
-    add("generalized_force",
-        "taubar = U [0, 0, tau] = [0, 0, tau0, tauL + (G_R^-1 G_L)^T tauR] (Eq. 17)",
-        [("qf", qf), ("tau", tau), ("p", p)], [("taubar", taubar)])
-    add("velocity_maps", "U^T (9x6: dq = U^T dqf) and T_m (3x6: dqm = T_m dqf)",
-        [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m)])
+    ks.add("generalized_force",
+           "taubar = U [0, 0, tau] = [0, 0, tau0, tauL + (G_R^-1 G_L)^T tauR] (Eq. 17)",
+           [("qf", qf), ("tau", tau), ("p", p)], [("taubar", taubar)])
+    ks.add("velocity_maps", "U^T (9x6: dq = U^T dqf) and T_m (3x6: dqm = T_m dqf)",
+           [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m)])
     ddqf = ca.solve(Mbar, taubar - hbar)
-    add("forward_dynamics", "ddqf = Mbar^-1 (taubar - hbar), and r = |O4 O6| [m]",
-        [("qf", qf), ("dqf", dqf), ("tau", tau), ("p", p)], [("ddqf", ddqf), ("r", reach)])
-    add("closed_state", "Full state of the closed chain: q, dq (9), qm, dqm (3), r",
-        [("qf", qf), ("dqf", dqf), ("p", p)],
-        [("q", q_closed), ("dq", dq_closed), ("qm", qm_closed), ("dqm", dqm_closed),
-         ("r", reach)])
+    ks.add("forward_dynamics", "ddqf = Mbar^-1 (taubar - hbar), and r = |O4 O6| [m]",
+           [("qf", qf), ("dqf", dqf), ("tau", tau), ("p", p)], [("ddqf", ddqf), ("r", reach)])
+    ks.add("closed_state", "Full state of the closed chain: q, dq (9), qm, dqm (3), r",
+           [("qf", qf), ("dqf", dqf), ("p", p)],
+           [("q", q_closed), ("dq", dq_closed), ("qm", qm_closed), ("dqm", dqm_closed),
+            ("r", reach)])
 
-    # ---------------------------------------------------------------- momentum and energy
+
+def _momentum_energy_kernels(ks: _KernelSet, dv: Derivation) -> None:
+    """Momentum, kinetic energy and mass centre of robot + target, and drawing points."""
+    sx, q, dq, qm, dqm, p = ks.sym.sx, ks.sym.q, ks.sym.dq, ks.sym.qm, ks.sym.dqm, ks.sym.p
+    D, Dm = ks.expr["D"], ks.expr["D_m"]
     mom = sx.matrix(dv.robot_momentum) + sx.matrix(dv.target_momentum)
-    add("momentum", "Total [px, py, Lz about O] of robot + target [N s, N m s]",
-        [("q", q), ("dq", dq), ("qm", qm), ("dqm", dqm), ("p", p)], [("momentum", mom)])
+    ks.add("momentum", "Total [px, py, Lz about O] of robot + target [N s, N m s]",
+           [("q", q), ("dq", dq), ("qm", qm), ("dqm", dqm), ("p", p)], [("momentum", mom)])
     ke = 0.5 * ca.dot(dq, D @ dq) + 0.5 * ca.dot(dqm, Dm @ dqm)
-    add("kinetic_energy", "Kinetic energy of robot + target [J]",
-        [("q", q), ("dq", dq), ("qm", qm), ("dqm", dqm), ("p", p)], [("T", ke)])
-    add("mass_centre", "Mass centre of robot + target [m]",
-        [("q", q), ("qm", qm), ("p", p)], [("c", sx.matrix(s.mass_centre()))])
-    add("joint_positions", "Drawing points (2x9): O0, O1, O2, O3, pL, O4, O5, O6, pR [m]",
-        [("q", q), ("p", p)], [("points", sx.matrix(s.joint_positions()))])
-    kernels.append(build_closed_loop(kernels))
-    return kernels
+    ks.add("kinetic_energy", "Kinetic energy of robot + target [J]",
+           [("q", q), ("dq", dq), ("qm", qm), ("dqm", dqm), ("p", p)], [("T", ke)])
+    ks.add("mass_centre", "Mass centre of robot + target [m]",
+           [("q", q), ("qm", qm), ("p", p)], [("c", sx.matrix(s.mass_centre()))])
+    ks.add("joint_positions", "Drawing points (2x9): O0, O1, O2, O3, pL, O4, O5, O6, pR [m]",
+           [("q", q), ("p", p)], [("points", sx.matrix(s.joint_positions()))])
 
 
 class CasadiOps:
@@ -308,75 +410,46 @@ class CasadiOps:
         return [v[i] for i in range(v.shape[0])]
 
 
-#: Closed-loop state: qf (6), dqf (6), adaptive weights of the four subsystems (3 each),
-#: and the time t (the reference may depend on it).
-NX_LOOP = 12 + 4 * 3 + 1
-#: Record per step: tau (7), q (9), qm (3), momentum (3), energy, closure, mass centre (2).
-NREC_LOOP = 7 + 9 + 3 + 3 + 1 + 1 + 2
-
-
 def build_closed_loop(kernels: list[Kernel]) -> Kernel:
     """One RK4 step of plant + controller + adaptive law, torques held over the step.
 
-    Inputs: ``x`` (24) state, ``u = [active, dt]`` (controller on/off, step [s]) and
-    ``p = [plant p (26), nominal p (26), c]`` with ``c`` the controller constants of
-    :func:`dualarm.sim.law.pack`. The plant sees only the plant parameters; the controller
-    only its nominal ones. Outputs ``x_next`` (24) and the record of the step's start.
+    Inputs: the state ``x`` (:data:`derive.layouts.CLOSED_LOOP_STATE`), ``u``
+    (:data:`~derive.layouts.STEP_INPUT`: controller on/off, step [s]) and ``p``
+    (:data:`~derive.layouts.CLOSED_LOOP_PARAMETERS`: plant and nominal parameters, then
+    the controller constants of :func:`dualarm.sim.law.pack`). The plant sees only the
+    plant parameters; the controller only its nominal ones. Outputs ``x_next`` and the
+    record of the step's start (:data:`~derive.layouts.STEP_RECORD`).
+
+    Parameters
+    ----------
+    kernels : list of Kernel
+        The kernels of :func:`build_kernels` it calls (forward dynamics, closure...).
+
+    Returns
+    -------
+    Kernel
     """
-    from dualarm.sim import law
-
     fns = {k.name: k.function for k in kernels}
-    ops = CasadiOps
-    x = ca.SX.sym("x", NX_LOOP)
-    u = ca.SX.sym("u", 2)
-    pc = ca.SX.sym("p", 2 * NP + law.N_CONSTANTS)
-    p_plant, p_nom, c = pc[:NP], pc[NP:2 * NP], pc[2 * NP:]
-    c_list = [c[i] for i in range(c.shape[0])]
-    active, dt = u[0], u[1]
+    x = ca.SX.sym("x", CLOSED_LOOP_STATE.size)
+    u = ca.SX.sym("u", STEP_INPUT.size)
+    pc = ca.SX.sym("p", CLOSED_LOOP_PARAMETERS.size)
+    parts = CLOSED_LOOP_PARAMETERS.split(pc)
+    p_plant, p_nom, c = parts["plant"], parts["nominal"], parts["controller"]
+    c_list = _as_list(c)
+    step = STEP_INPUT.split(u)
+    active, dt = step["active"], step["dt"]
 
-    def split(xv):
-        return xv[:6], xv[6:12], xv[12:24], xv[24]
-
-    def as_list(v):
-        return [v[i] for i in range(v.shape[0])]
-
-    # Torques at the start of the step, from the controller's own (nominal) kinematics.
-    qf0, dqf0, z0, t0 = split(x)
-    q_nom, _ = fns["solve_closure"](qf0, p_nom)
-    G_L, G_R = fns["closure_jacobians"](q_nom, p_nom)
-    S = ca.solve(G_R, G_L)
-    S_list = [[S[i, j] for j in range(3)] for i in range(3)]
-    tau_list, _ = law.control(ops, t0, as_list(qf0), as_list(dqf0), as_list(z0), S_list,
-                              c_list)
-    tau = active * ca.vertcat(*tau_list)
-
-    l4, l5 = p_plant[s.PARAM_NAMES.index("l4")], p_plant[s.PARAM_NAMES.index("l5")]
-
-    def deriv(xv):
-        qf, dqf, z, t = split(xv)
-        ddqf, r = fns["forward_dynamics"](qf, dqf, tau, p_plant)
-        # Out of the right arm's reach the solver is clamped, not closed: make the state
-        # NaN there, so that the C loop stops at that step instead of going on unphysically.
-        tol = 1e-12 * (l4 + l5)  # the runtime's tolerance (Model._check_reach)
-        reachable = (l4 + l5 + tol - r) * (r + tol - ca.fabs(l4 - l5)) >= 0
-        ddqf = ca.if_else(reachable, ddqf, ca.DM.nan(6, 1))
-        dz = ca.vertcat(*law.weight_rates(ops, t, as_list(qf), as_list(dqf), as_list(z), c_list))
-        return ca.vertcat(dqf, ddqf, active * dz, 1.0)
-
+    tau = active * _torques(fns, CLOSED_LOOP_STATE.split(x), p_nom, c_list)
+    deriv = _state_rate(fns, tau, active, p_plant, c_list)
     k1 = deriv(x)
     k2 = deriv(x + 0.5 * dt * k1)
     k3 = deriv(x + 0.5 * dt * k2)
     k4 = deriv(x + dt * k3)
     x_next = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    rec = _record(fns, CLOSED_LOOP_STATE.split(x), tau, p_plant)
 
-    q, dq, qm, dqm, _ = fns["closed_state"](qf0, dqf0, p_plant)
-    res = fns["closure_residual"](q, p_plant)
-    closure = ca.fmax(ca.fmax(ca.fabs(res[0]), ca.fabs(res[1])), ca.fabs(res[2]))
-    rec = ca.vertcat(
-        tau, q, qm, fns["momentum"](q, dq, qm, dqm, p_plant),
-        fns["kinetic_energy"](q, dq, qm, dqm, p_plant), closure,
-        fns["mass_centre"](q, qm, p_plant),
-    )
+    ports = {"x": CLOSED_LOOP_STATE, "u": STEP_INPUT, "p": CLOSED_LOOP_PARAMETERS,
+             "x_next": CLOSED_LOOP_STATE, "record": STEP_RECORD}  # fmt: skip
     f = ca.Function(
         "dualarm_closed_loop_step", [x, u, pc], [x_next, rec], ["x", "u", "p"],
         ["x_next", "record"], {"cse": True},
@@ -384,8 +457,63 @@ def build_closed_loop(kernels: list[Kernel]) -> Kernel:
     return Kernel(
         name="closed_loop_step",
         function=f,
-        doc="One closed-loop RK4 step (plant + controller of dualarm/law.py + adaptive "
-        "law), torques held; record = [tau, q, qm, momentum, energy, closure, mass centre]",
-        inputs=[("x", (NX_LOOP,)), ("u", (2,)), ("p", (2 * NP + law.N_CONSTANTS,))],
-        outputs=[("x_next", (NX_LOOP,)), ("record", (NREC_LOOP,))],
+        doc="One closed-loop RK4 step (plant + controller of dualarm/sim/law.py + adaptive "
+        f"law), torques held; record = {STEP_RECORD.describe()}",
+        inputs=[(n, (ports[n].size,)) for n in ("x", "u", "p")],
+        outputs=[(n, (ports[n].size,)) for n in ("x_next", "record")],
+        layouts=ports,
+    )
+
+
+def _as_list(v: ca.SX) -> list[ca.SX]:
+    """The entries of a CasADi column, as a list (what :mod:`dualarm.sim.law` takes)."""
+    return [v[i] for i in range(v.shape[0])]
+
+
+def _torques(fns: dict[str, ca.Function], x0: dict[str, ca.SX], p_nom: ca.SX,
+             c_list: list[ca.SX]) -> ca.SX:
+    """The law's torques at the start of the step, from the controller's own (nominal)
+    kinematics: ``G_R^-1 G_L`` at the nominal closed chain."""
+    q_nom, _ = fns["solve_closure"](x0["qf"], p_nom)
+    G_L, G_R = fns["closure_jacobians"](q_nom, p_nom)
+    S = ca.solve(G_R, G_L)
+    S_list = [[S[i, j] for j in range(3)] for i in range(3)]
+    tau_list, _ = law.control(CasadiOps, x0["t"], _as_list(x0["qf"]), _as_list(x0["dqf"]),
+                              _as_list(x0["weights"]), S_list, c_list)  # fmt: skip
+    return ca.vertcat(*tau_list)
+
+
+def _state_rate(fns: dict[str, ca.Function], tau: ca.SX, active: ca.SX, p_plant: ca.SX,
+                c_list: list[ca.SX]) -> Callable[[ca.SX], ca.SX]:
+    """``x -> dx/dt`` of the closed loop, the torques ``tau`` held; NaN out of reach."""
+    l4 = p_plant[PARAMETERS.offset("l4")]
+    l5 = p_plant[PARAMETERS.offset("l5")]
+
+    def deriv(xv: ca.SX) -> ca.SX:
+        xs = CLOSED_LOOP_STATE.split(xv)
+        qf, dqf, z, t = xs["qf"], xs["dqf"], xs["weights"], xs["t"]
+        ddqf, r = fns["forward_dynamics"](qf, dqf, tau, p_plant)
+        # Out of the right arm's reach the solver is clamped, not closed: make the state
+        # NaN there, so that the C loop stops at that step instead of going on unphysically.
+        tol = 1e-12 * (l4 + l5)  # the runtime's tolerance (Model._check_reach)
+        reachable = (l4 + l5 + tol - r) * (r + tol - ca.fabs(l4 - l5)) >= 0
+        ddqf = ca.if_else(reachable, ddqf, ca.DM.nan(NQF, 1))
+        dz = ca.vertcat(*law.weight_rates(CasadiOps, t, _as_list(qf), _as_list(dqf),
+                                          _as_list(z), c_list))  # fmt: skip
+        # The rate of each state field, by name.
+        return vertcat(CLOSED_LOOP_STATE, qf=dqf, dqf=ddqf, weights=active * dz, t=1.0)
+
+    return deriv
+
+
+def _record(fns: dict[str, ca.Function], x0: dict[str, ca.SX], tau: ca.SX,
+            p_plant: ca.SX) -> ca.SX:
+    """The step record at the state the step starts from (:data:`STEP_RECORD`)."""
+    q, dq, qm, dqm, _ = fns["closed_state"](x0["qf"], x0["dqf"], p_plant)
+    res = fns["closure_residual"](q, p_plant)
+    closure = ca.fmax(ca.fmax(ca.fabs(res[0]), ca.fabs(res[1])), ca.fabs(res[2]))
+    return vertcat(
+        STEP_RECORD, tau=tau, q=q, qm=qm, momentum=fns["momentum"](q, dq, qm, dqm, p_plant),
+        energy=fns["kinetic_energy"](q, dq, qm, dqm, p_plant), closure=closure,
+        mass_centre=fns["mass_centre"](q, qm, p_plant),
     )

@@ -1,10 +1,12 @@
-"""Command line: ``dualarm run [SCENARIO.toml] [--out DIR]``, ``dualarm inspect``,
-``dualarm --version``.
+"""Command line: ``dualarm run [SCENARIO.toml] [--out DIR]``, ``dualarm summary DIR``,
+``dualarm inspect``, ``dualarm --version``.
 
 Every failure ends with one line ``dualarm: error: <what>`` on stderr and exit status 2,
 without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130. A run
 writes its files into a staging directory moved into place at the end
-(:func:`dualarm.fsio.staged_directory`), so a failed run leaves ``--out`` as it was.
+(:func:`dualarm.io.fsio.staged_directory`) and published whole, with a
+``manifest.json`` of every file (:mod:`dualarm.io.rundir`): a failed run leaves
+``--out`` as it was, and two runs into one directory never mix.
 """
 
 from __future__ import annotations
@@ -105,8 +107,10 @@ def format_summary(summary: dict) -> str:
         "  dqf = " + np.array2string(np.array(st["dqf"]), precision=5),
         f"at t = {fin['t_s']:.3f} s: |qf error| max = {np.abs(fin['qf_error']).max():.3g}, "
         f"|dqf| max = {np.abs(fin['dqf']).max():.3g}",
-        f"checks: closure residual max {summary['max_closure_residual']:.2e}, "
-        f"momentum drift {np.array2string(np.array(summary['momentum_drift']), precision=2)}",
+        f"checks: closure residual max {summary['max_closure_residual']:.2e}; momentum "
+        "balance (max |px - px0|, |py - py0| [N s], |Lz - Lz0 - int tau0 dt| [N m s]; the "
+        "base torque tau0 is the only external torque, so these are round-off): "
+        + np.array2string(np.array(summary["momentum_balance"]), precision=2),
     ]
     return "\n".join(lines)
 
@@ -148,25 +152,30 @@ def _write(out: Path, name: str, write: Any) -> Any:
 
 
 def _write_outputs(
-    result: Result, summary: dict, stage: Path, out: Path, figures: bool
+    result: Result, summary: dict, stage: Path, out: Path, figures: bool, run_id: str
 ) -> list[Path]:
-    """Write result.h5, summary.json and (``figures``) the PNG figures into ``stage``;
-    return their final paths in ``out``."""
+    """Write result.nc, summary.json, (``figures``) the PNG figures and manifest.json
+    into ``stage``, each tagged with ``run_id``; return their final paths in ``out``."""
     from .io.fsio import atomic_write_text
     from .io.results import RESULT_NAME, save_result
+    from .io.rundir import MANIFEST, write_manifest
 
-    _write(out, RESULT_NAME, lambda: save_result(result, stage / RESULT_NAME))
-    text = json.dumps(summary, indent=2, ensure_ascii=False) + "\n"
+    _write(out, RESULT_NAME, lambda: save_result(result, stage / RESULT_NAME, run_id))
+    text = json.dumps({"run_id": run_id, **summary}, indent=2, ensure_ascii=False) + "\n"
     _write(out, "summary.json", lambda: atomic_write_text(stage / "summary.json", text))
     names = [RESULT_NAME, "summary.json"]
     if figures:
+        import matplotlib
+
+        matplotlib.use("Agg")  # files only: never a display (the library picks no backend)
         from .model.model import load_model
         from .viz.plots import write_figures
 
         model = load_model(result.scenario.params)
         pngs = _write(out, "the figures", lambda: write_figures(result, model, stage))
         names += [png.name for png in pngs]
-    return [out / name for name in names]
+    _write(out, MANIFEST, lambda: write_manifest(stage, run_id))
+    return [out / name for name in [*names, MANIFEST]]
 
 
 def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
@@ -182,15 +191,18 @@ def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from .io.fsio import staged_directory
+    from .io.rundir import new_run_id, replaceable
     from .sim.scenario import Scenario
 
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
     out = args.out if args.out is not None else default_out(scenario)
-    with staged_directory(out, what="--out") as stage:  # fails before the run, not after
+    run_id = new_run_id()
+    # Staged beside --out and published whole at the end; refused before the run.
+    with staged_directory(out, what="--out", replaceable=replaceable) as stage:
         result, elapsed, failure = _simulate(scenario, args.keep_partial)
         summary = _summary(result, elapsed, failure)
         figures = failure is None and not args.no_figures
-        written = _write_outputs(result, summary, stage, out, figures)
+        written = _write_outputs(result, summary, stage, out, figures, run_id)
     if failure is not None:
         raise RunFailed(f"{failure}; the run up to t = {result.t[-1]:.6g} s is in {out} "
                         "(summary.json: \"partial\": true)")
@@ -198,6 +210,24 @@ def cmd_run(args: argparse.Namespace) -> int:
     print(f"simulated {scenario.n_steps} RK4 steps in {elapsed:.2f} s; wrote:")
     for path in written:
         print(f"  {path}")
+    return 0
+
+
+def cmd_summary(args: argparse.Namespace) -> int:
+    """``dualarm summary DIR``: the summary of a saved run, after checking every file."""
+    from .io.rundir import read_manifest
+
+    manifest = read_manifest(args.run)
+    path = Path(args.run) / "summary.json"
+    try:
+        summary = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: unreadable ({exc})") from None
+    if summary.get("run_id") != manifest["run_id"]:
+        raise ValueError(f"{path}: run id {summary.get('run_id')!r} is not the directory's "
+                         f"{manifest['run_id']!r} (a file from another run)")  # fmt: skip
+    print(f"run {manifest['run_id']} ({len(manifest['files'])} files verified)")
+    print(format_summary(summary))
     return 0
 
 
@@ -242,6 +272,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="if the run diverges, write its result up to there (marked "
                      "partial in summary.json) instead of nothing")
     run.set_defaults(func=cmd_run)
+    summ = sub.add_parser("summary", help="verify a saved run and print its summary")
+    summ.add_argument("run", type=Path, help="a run directory written by `dualarm run`")
+    summ.set_defaults(func=cmd_summary)
     ins = sub.add_parser("inspect", help="print the kernels, parameters and equations file")
     ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's)")
     ins.set_defaults(func=cmd_inspect)

@@ -149,7 +149,7 @@ def test_run_without_out_writes_to_out_slash_name(tmp_path, capsys, monkeypatch)
     monkeypatch.chdir(tmp_path)
     scen = _write(tmp_path, GOOD.replace('name = "short"', 'name = "short/../x y"'))
     assert cli_main(["run", str(scen), "--no-figures"]) == 0
-    assert "out/short_.._x_y/result.h5" in capsys.readouterr().out
+    assert "out/short_.._x_y/result.nc" in capsys.readouterr().out
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["short_.._x_y"]
     back = dualarm.load_result(tmp_path / "out" / "short_.._x_y")
     assert back.scenario.name == "short/../x y"
@@ -480,7 +480,8 @@ def test_keep_partial_writes_the_run_up_to_the_failure(tmp_path, capsys):
     line = _one_error_line(capsys.readouterr().err, "from t = 1.807 s to 1.808 s",
                            f"the run up to t = 1.807 s is in {out}", '"partial": true')
     assert "--keep-partial writes" not in line
-    assert sorted(p.name for p in out.iterdir()) == ["result.h5", "summary.json"]  # no PNGs
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["manifest.json", "result.nc", "summary.json"]  # no PNGs
     summary = json.loads((out / "summary.json").read_text())
     assert summary["partial"] is True and "from t = 1.807 s" in summary["error"]
     assert summary["final_state"]["t_s"] == pytest.approx(1.807)
@@ -554,8 +555,8 @@ def _disk_full_after(budget: int):
     return write
 
 
-def _hdf5_fills_disk(result, path: Path) -> None:
-    path.write_bytes(b"\x89HDF\r\n\x1a\n half a file")
+def _netcdf_fills_disk(self, path, **kwargs) -> None:
+    Path(path).write_bytes(b"\x89HDF\r\n\x1a\n half a file")
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
 
 
@@ -565,19 +566,19 @@ def _png_fills_disk(self, fname, **kwargs) -> None:
 
 
 @pytest.mark.parametrize("existing", [False, True])
-@pytest.mark.parametrize("writer", ["result.h5", "summary.json", "the figures"])
+@pytest.mark.parametrize("writer", ["result.nc", "summary.json", "the figures"])
 def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, existing):
     import matplotlib.figure
+    import xarray
 
     scen = _write(tmp_path, GOOD)
     out = tmp_path / "deep" / "out" if not existing else tmp_path / "out"
-    if existing:
-        out.mkdir()
-        (out / "summary.json").write_text("old summary")
-        (out / "notes.txt").write_text("keep me")
+    if existing:  # a previous run's directory: replaceable, so only the disk stops us
+        assert cli_main(["run", str(scen), "--out", str(out), "--no-figures"]) == 0
+        capsys.readouterr()
     before, before_out = _tree(tmp_path), _tree(out)
-    if writer == "result.h5":
-        monkeypatch.setattr(dualarm.io.results, "_write_hdf5", _hdf5_fills_disk)
+    if writer == "result.nc":
+        monkeypatch.setattr(xarray.Dataset, "to_netcdf", _netcdf_fills_disk)
     elif writer == "summary.json":
         monkeypatch.setattr(os, "write", _disk_full_after(100))
     else:
@@ -591,16 +592,24 @@ def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, e
     assert _tree(tmp_path) == before
 
 
-def test_existing_out_keeps_other_files_and_replaces_outputs(tmp_path, capsys):
+def test_existing_run_directory_is_replaced_whole(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out)]) == 0
+    assert len(list(out.glob("*.png"))) > 0
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out), "--no-figures"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "result.nc", "summary.json"]
+    assert json.loads((out / "summary.json").read_text())["scenario"] == "short"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
+
+
+def test_existing_foreign_out_is_refused_before_the_run(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
     (out / "notes.txt").write_text("keep me")
-    (out / "summary.json").write_text("old")
-    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out), "--no-figures"]) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "result.h5", "summary.json"]
-    assert (out / "notes.txt").read_text() == "keep me"
-    assert json.loads((out / "summary.json").read_text())["scenario"] == "short"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "s.toml"]
+    assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out)]) == 2
+    _one_error_line(capsys.readouterr().err, f"--out {out}: will not replace it",
+                    "no dualarm manifest.json")
+    assert [p.name for p in out.iterdir()] == ["notes.txt"]
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")
@@ -634,7 +643,7 @@ def test_nasty_name_round_trips_through_a_run(tmp_path, capsys):
     assert cli_main(["run", str(_write(tmp_path, sc.to_toml())), "--out", str(out),
                      "--no-figures"]) == 0
     assert dualarm.load_result(out).scenario.name == NASTY
-    assert dualarm.load_result(out / "result.h5").scenario.name == NASTY
+    assert dualarm.load_result(out / "result.nc").scenario.name == NASTY
     assert json.loads((out / "summary.json").read_text(encoding="utf-8"))["scenario"] == NASTY
     assert "scenario: 'line one\\n" in capsys.readouterr().out
 
@@ -643,14 +652,14 @@ def test_nasty_name_round_trips_through_a_run(tmp_path, capsys):
 @pytest.fixture(scope="module")
 def result_file(tmp_path_factory) -> Path:
     sc = dualarm.Scenario.paper().replace(controller=None, t_end=0.01)
-    return dualarm.save_result(dualarm.simulate(sc), tmp_path_factory.mktemp("r") / "r.h5")
+    return dualarm.save_result(dualarm.simulate(sc), tmp_path_factory.mktemp("r") / "r.nc")
 
 
-def test_load_result_takes_the_output_directory(result_file):
+def test_load_result_takes_the_output_directory(result_file, tmp_path):
     a = dualarm.load_result(result_file)
-    out = result_file.parent / "run"
-    out.mkdir()
-    (out / "result.h5").write_bytes(result_file.read_bytes())
+    out = tmp_path / "run"
+    assert cli_main(["run", str(_write(tmp_path, a.scenario.to_toml())), "--out", str(out),
+                     "--no-figures"]) == 0  # fmt: skip
     b = dualarm.load_result(out)
     np.testing.assert_array_equal(a.qf, b.qf)
 
@@ -658,13 +667,13 @@ def test_load_result_takes_the_output_directory(result_file):
 @pytest.mark.parametrize(
     "make, fragment",
     [
-        (lambda d, r: d / "missing.h5", "missing.h5: no such file or directory"),
-        (lambda d, r: d, "a directory without result.h5"),
-        (lambda d, r: _write(d, b"\x00\x01 not hdf5 at all" * 100, "junk.h5"),
-         "not an HDF5 file, or damaged"),
-        (lambda d, r: _write(d, r.read_bytes()[: r.stat().st_size // 2], "half.h5"),
-         "half.h5"),
-        (lambda d, r: _write(d, b"", "empty.h5"), "not an HDF5 file, or damaged"),
+        (lambda d, r: d / "missing.nc", "missing.nc: no such file or directory"),
+        (lambda d, r: d, "no manifest.json"),
+        (lambda d, r: _write(d, b"\x00\x01 not netcdf at all" * 100, "junk.nc"),
+         "not a NetCDF4 result, or damaged"),
+        (lambda d, r: _write(d, r.read_bytes()[: r.stat().st_size // 2], "half.nc"),
+         "half.nc"),
+        (lambda d, r: _write(d, b"", "empty.nc"), "not a NetCDF4 result, or damaged"),
     ],
 )
 def test_load_result_refuses_bad_paths_and_files(tmp_path, result_file, make, fragment):
@@ -674,20 +683,20 @@ def test_load_result_refuses_bad_paths_and_files(tmp_path, result_file, make, fr
     assert fragment in str(info.value)
 
 
-@pytest.mark.parametrize("damage", ["no_format", "other_format", "no_dataset", "bad_toml"])
-def test_load_result_refuses_foreign_or_incomplete_hdf5(tmp_path, result_file, damage):
+@pytest.mark.parametrize("damage", ["no_format", "other_format", "no_variable", "bad_toml"])
+def test_load_result_refuses_foreign_or_incomplete_netcdf(tmp_path, result_file, damage):
     import h5py
 
-    path = tmp_path / "r.h5"
+    path = tmp_path / "r.nc"
     path.write_bytes(result_file.read_bytes())
     with h5py.File(path, "a") as f:
         if damage == "no_format":
             del f.attrs["format"]
         elif damage == "other_format":
             f.attrs["format_version"] = 99
-        elif damage == "no_dataset":
-            del f["timeseries"]["qf"]
+        elif damage == "no_variable":
+            del f["kinetic_energy"]
         else:
             f.attrs["scenario_toml"] = "t_end = = 1"
-    with pytest.raises(dualarm.ResultError, match=f"^result file {path}: "):
+    with pytest.raises(dualarm.ResultError, match=f"^result {path}: "):
         dualarm.load_result(path)

@@ -50,7 +50,7 @@ def test_a_pose_that_does_not_close_or_takes_the_other_elbow_is_refused():
 
 def test_scenario_and_result_construction_load_no_kernel(tmp_path):
     sc = dualarm.Scenario.paper().replace(t_control=0.05, t_end=0.1)
-    path = dualarm.save_result(dualarm.simulate(sc), tmp_path / "r.h5")
+    path = dualarm.save_result(dualarm.simulate(sc), tmp_path / "r.nc")
     toml = tmp_path / "s.toml"
     toml.write_text(sc.to_toml())
     code = (

@@ -1,4 +1,8 @@
-"""generated/ is exactly what derive writes, and the compiled kernels equal SymPy."""
+"""generated/ is exactly what derive writes, and the compiled kernels equal SymPy.
+
+All three use the session's one derivation (conftest ``derivation``); under xdist they
+share one worker (group ``derive``), so the suite derives once.
+"""
 
 from __future__ import annotations
 
@@ -7,18 +11,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import random_closed_state, random_state
+from conftest import random_closed_state, random_state, write_generated
 
 REPO = Path(__file__).resolve().parents[1]
 GENERATED = REPO / "generated"
 
-codegen = pytest.importorskip("derive.codegen")
+# SymPy and CasADi are imported by the fixtures (skipped without them), not at collection:
+# under xdist only the worker of this group pays for them.
+pytestmark = pytest.mark.xdist_group("derive")
 
 
-def test_generated_is_what_derive_writes(tmp_path):
+def test_generated_is_what_derive_writes(tmp_path, derivation, derived_kernels):
     """Regenerate into a temporary directory; compare the file sets, then the bytes."""
     fresh = tmp_path / "generated"
-    codegen.write_generated(fresh)
+    write_generated(fresh, derivation, derived_kernels)
     have = sorted(p.name for p in GENERATED.iterdir())
     want = sorted(p.name for p in fresh.iterdir())
     assert have == want, (
@@ -40,12 +46,11 @@ def test_generated_is_what_derive_writes(tmp_path):
 
 
 @pytest.fixture(scope="module")
-def sympy_functions():
+def sympy_functions(derivation):
     sp = pytest.importorskip("sympy")
     from derive import symbolic as s
-    from derive.kernels import derive_symbolic
 
-    dv = derive_symbolic()
+    dv = derivation
     params = [s.P[n] for n in s.PARAM_NAMES]
     subs = s.substitutions()
     args = [list(s.q), list(s.dq), params]
@@ -91,7 +96,7 @@ def test_compiled_kernels_equal_sympy(model, rng, sympy_functions):
         np.testing.assert_allclose(q[6:], want, atol=1e-12)
 
 
-def test_lambdify_composition_equals_forward_dynamics_kernel(model, rng):
+def test_lambdify_composition_equals_forward_dynamics_kernel(model, rng, derivation):
     """A third route to ddqf: lambdified SymPy pieces composed in NumPy (the baseline of
     make bench) against the CasADi closed-chain kernel."""
     import sys
@@ -99,11 +104,7 @@ def test_lambdify_composition_equals_forward_dynamics_kernel(model, rng):
     sys.path.insert(0, str(REPO / "bench"))
     import lambdify_baseline
 
-    from derive.kernels import derive_symbolic
-
-    fd = lambdify_baseline.closed_chain_forward_dynamics(
-        derive_symbolic(), model.params.as_vector()
-    )
+    fd = lambdify_baseline.closed_chain_forward_dynamics(derivation, model.params.as_vector())
     for _ in range(5):
         qf, dqf = random_closed_state(model, rng)
         tau = rng.uniform(-10, 10, 7)

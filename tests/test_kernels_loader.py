@@ -385,7 +385,10 @@ def test_derive_hash_and_stale_check(env, tmp_path, monkeypatch):
     (derive / "b.py").write_bytes(b"B = 2\n")
     (derive / "sub" / "a.py").write_bytes(b"A = 1\n")
     (derive / "notes.txt").write_text("ignored")
-    expect = hashlib.sha256(b"b.py\0B = 2\n\0sub/a.py\0A = 1\n\0").hexdigest()
+    fp = K.source_fingerprint  # the normalized syntax tree: code, not comments or docstrings
+    expect = hashlib.sha256(
+        b"b.py\0" + fp(b"B = 2\n") + b"\0sub/a.py\0" + fp(b"A = 1\n") + b"\0"
+    ).hexdigest()
     assert K.derive_sources_sha256(derive) == expect
 
     gen, so = _copy_build(env, tmp_path / "stale")

@@ -111,7 +111,7 @@ def test_unreadable_scenario_file(tmp_path):
 def test_result_file_round_trips_exactly(tmp_path):
     sc = dualarm.Scenario.paper().replace(t_control=0.05, t_end=0.1)
     result = dualarm.simulate(sc)
-    path = dualarm.save_result(result, tmp_path / "r.h5")
+    path = dualarm.save_result(result, tmp_path / "r.nc")
     back = dualarm.load_result(path)
     for name in result.ARRAYS:
         np.testing.assert_array_equal(getattr(back, name), getattr(result, name), err_msg=name)
@@ -121,7 +121,7 @@ def test_result_file_round_trips_exactly(tmp_path):
     assert back.capture.energy_loss == result.capture.energy_loss
     info = provenance(path)
     assert info["dualarm_version"] == dualarm.__version__ and info["git_revision"]
-    assert [p.name for p in tmp_path.iterdir()] == ["r.h5"]
+    assert [p.name for p in tmp_path.iterdir()] == ["r.nc"]
 
 
 def test_failed_save_leaves_no_file(tmp_path, monkeypatch):
@@ -133,9 +133,9 @@ def test_failed_save_leaves_no_file(tmp_path, monkeypatch):
     def broken(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(h5py.Group, "create_group", broken)
+    monkeypatch.setattr(h5py.Group, "create_dataset", broken)
     with pytest.raises(RuntimeError, match="disk full"):
-        dualarm.save_result(result, tmp_path / "r.h5")
+        dualarm.save_result(result, tmp_path / "r.nc")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -149,7 +149,13 @@ def test_cli_run_writes_results(tmp_path, capsys):
     assert summary["scenario"] == "short"
     assert summary["energy_lost_J"] > 0
     names = {p.name for p in out.iterdir()}
-    assert {"result.h5", "summary.json", "capture_geometry.png", "checks.png"} <= names
+    assert {
+        "result.nc",
+        "summary.json",
+        "manifest.json",
+        "capture_geometry.png",
+        "checks.png",
+    } <= names
     assert not [n for n in names if ".tmp" in n]
 
 

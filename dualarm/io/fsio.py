@@ -4,12 +4,14 @@
   removed on any failure (for writers that want a path, such as HDF5 or PNG);
 - :func:`atomic_write_bytes`, :func:`atomic_write_text`: the same for data in memory;
 - :func:`staged_directory`: a whole output directory, written into a hidden staging
-  directory and moved into place at the end, so a failed run leaves the target exactly
-  as it was (and does not create it).
+  directory beside it and published in one step (:func:`publish`: a rename, or an
+  atomic swap with the old directory), so a failed run leaves the target exactly as it
+  was (and does not create it), and two runs into one directory never mix.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import secrets
 import shutil
@@ -119,52 +121,136 @@ def _existing_ancestor(target: Path) -> tuple[Path, Path | None]:
     return p, top
 
 
-def _stage(target: Path, what: str) -> tuple[Path, Path, Path | None]:
-    """Create the staging directory: ``(stage, where files go, topmost missing dir)``."""
-    base, top = _existing_ancestor(target)
-    if not base.is_dir():
-        blocker = "it" if top is None else str(base)
-        kind = "a broken link" if base.is_symlink() and not base.exists() else "not a directory"
-        raise ValueError(f"{what} {target}: cannot write there ({blocker} is {kind})")
-    # A new directory is staged beside the topmost missing one and renamed into place;
-    # an existing one gets a hidden staging directory inside it.
-    stage = _temp_name(top) if top is not None else base / f".dualarm-stage-{secrets.token_hex(4)}"
+STAGE_MARK = ".dualarm-stage-"
+
+
+def _stage_name(beside: Path) -> Path:
+    """A hidden staging name beside ``beside`` that carries this process's id."""
+    return beside.with_name(f".{beside.name}{STAGE_MARK}{os.getpid()}-{secrets.token_hex(4)}")
+
+
+def remove_stale_stages(target: Path) -> list[Path]:
+    """Remove staging directories that killed runs left beside ``target`` (their process
+    is gone).
+
+    Parameters
+    ----------
+    target : Path
+        An output directory (need not exist).
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    removed = []
+    parent = target.parent
+    if not parent.is_dir():
+        return removed
+    for entry in parent.glob(f".{target.name}{STAGE_MARK}*"):
+        pid = entry.name.rsplit(STAGE_MARK, 1)[1].split("-", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
+def _alive(pid: int) -> bool:
     try:
-        os.mkdir(stage)
-        files = stage / target.relative_to(top) if top is not None else stage
-        files.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        shutil.rmtree(stage, ignore_errors=True)
-        raise ValueError(f"{what} {target}: cannot write there ({exc.strerror})") from None
-    return stage, files, top
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
-def _commit(target: Path, stage: Path, files: Path, top: Path | None) -> None:
-    """Move the staged files into ``target`` (a rename of the whole tree when new)."""
-    if top is not None:
-        os.rename(stage, top)
+_RENAME_EXCHANGE = 2
+_AT_FDCWD = -100
+
+
+def exchange(a: Path, b: Path) -> bool:
+    """Swap two directories atomically (Linux ``renameat2(RENAME_EXCHANGE)``).
+
+    Parameters
+    ----------
+    a, b : Path
+        Existing paths on one file system.
+
+    Returns
+    -------
+    bool
+        ``False`` where the system cannot (then nothing was changed).
+    """
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        renameat2 = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    renameat2.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                          ctypes.c_uint]  # fmt: skip
+    if renameat2(_AT_FDCWD, os.fsencode(a), _AT_FDCWD, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def publish(stage: Path, target: Path) -> None:
+    """Put the directory ``stage`` at ``target`` in one step, replacing a directory there.
+
+    A new ``target`` is a rename; an existing one is swapped with ``stage`` atomically
+    and then removed, so a reader (or a second run) sees the old directory or the new
+    one, never a mix. Where the swap is not available: rename the old one aside, rename
+    the new one in, remove the old.
+
+    Parameters
+    ----------
+    stage : Path
+        The complete new directory (same file system as ``target``).
+    target : Path
+        Where it goes.
+    """
+    try:
+        os.rename(stage, target)
         return
-    for entry in sorted(files.iterdir()):
-        os.replace(entry, target / entry.name)
-    stage.rmdir()
+    except OSError as exc:
+        if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY, errno.EISDIR):
+            raise
+    if exchange(stage, target):
+        shutil.rmtree(stage, ignore_errors=True)  # stage now holds the old directory
+        return
+    aside = _stage_name(target)
+    os.rename(target, aside)
+    os.rename(stage, target)
+    shutil.rmtree(aside, ignore_errors=True)
 
 
 @contextmanager
-def staged_directory(target: str | Path, what: str = "output directory") -> Iterator[Path]:
-    """Stage the files of an output directory; move them into ``target`` on success.
+def staged_directory(
+    target: str | Path, what: str = "output directory", replaceable=None
+) -> Iterator[Path]:
+    """Write an output directory as one unit: staged beside ``target``, then published.
 
-    Checks first that ``target`` can be written (it or its first existing ancestor is a
-    writable directory), by creating the staging directory. On any exception in the
-    block the staging directory is removed: ``target`` is left as it was, and is not
-    created if it did not exist.
+    Checks first that ``target`` can be written (its first existing ancestor is a
+    writable directory), by creating the staging directory, and removes stages that
+    killed runs left beside it. On any exception in the block the staging directory
+    is removed: ``target`` is left as it was, and is not created if it did not exist.
+    On success the staged directory replaces ``target`` whole (:func:`publish`).
 
     Parameters
     ----------
     target : str or Path
-        The output directory; may exist (its other files are kept, files of the same
-        name replaced) or not (it is created with its parents, in one rename).
+        The output directory; created with its parents if missing.
     what : str
         Name of the target in error messages (e.g. ``"--out"``).
+    replaceable : callable, optional
+        ``replaceable(target) -> str | None``: for an existing non-empty ``target``,
+        ``None`` if it may be replaced, else why not (the run is refused before it
+        starts). Default: an existing non-empty directory is refused.
 
     Yields
     ------
@@ -174,15 +260,34 @@ def staged_directory(target: str | Path, what: str = "output directory") -> Iter
     Raises
     ------
     ValueError
-        ``target`` cannot be written: naming it and the reason (before the block runs),
-        or the staged files cannot be moved into place.
+        ``target`` cannot be written or may not be replaced: naming it and the reason
+        (before the block runs), or the staged directory cannot be published.
     """
     target = Path(target)
-    stage, files, top = _stage(target, what)
+    base, top = _existing_ancestor(target)
+    if not base.is_dir():
+        blocker = "it" if top is None else str(base)
+        kind = "a broken link" if base.is_symlink() and not base.exists() else "not a directory"
+        raise ValueError(f"{what} {target}: cannot write there ({blocker} is {kind})")
+    if top is None and any(target.iterdir()):
+        why = replaceable(target) if replaceable is not None else "it is not empty"
+        if why is not None:
+            raise ValueError(f"{what} {target}: will not replace it ({why})")
+    remove_stale_stages(target if top is None else top)
+    # The new tree is staged beside the topmost missing directory (or beside target).
+    anchor = target if top is None else top
+    stage = _stage_name(anchor)
+    try:
+        os.mkdir(stage)
+        files = stage / target.relative_to(anchor)
+        files.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise ValueError(f"{what} {target}: cannot write there ({exc.strerror})") from None
     try:
         yield files
         try:
-            _commit(target, stage, files, top)
+            publish(stage, anchor)
         except OSError as exc:
             raise ValueError(
                 f"{what} {target}: cannot move the results into place ({exc.strerror})"

@@ -11,6 +11,9 @@ loaded, the manifest hash compiled into it is checked against the manifest that 
 with the package, and every kernel's inputs, outputs and shapes (read through
 :mod:`ctypes`) against its manifest entry. ``KernelLibrary.bind`` then hands out
 ``Kernel`` callables, which call a kernel with well under a microsecond of overhead.
+The flat vectors the kernels read and write (closed-loop state, record, parameters...)
+are declared by field in ``manifest["layouts"]``; :meth:`KernelLibrary.layout` and
+:meth:`KernelLibrary.port_layouts` hand them out as :class:`~dualarm.model.layout.Layout`.
 
 Typical use::
 
@@ -24,14 +27,17 @@ Environment
 -----------
 DUALARM_ALLOW_STALE_DERIVE
     Set to ``1`` to skip the check that ``generated/`` was written from the current
-    ``derive/`` sources (made only in a source checkout). For developers in the middle
-    of editing ``derive/`` only.
+    ``derive/`` sources and the law it traces (made only in a source checkout; it
+    compares code, so a comment or docstring edit never trips it). For developers in
+    the middle of editing ``derive/`` only.
 """
 
 from __future__ import annotations
 
+import ast
 import ctypes
 import hashlib
+import importlib
 import importlib.machinery
 import importlib.resources
 import importlib.util
@@ -48,6 +54,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from . import _buildrecord
+from .layout import Layout
 
 __all__ = [
     "EXTENSION",
@@ -55,6 +62,7 @@ __all__ = [
     "KernelError",
     "KernelLibrary",
     "derive_sources_sha256",
+    "source_fingerprint",
     "extension_module",
     "extension_path",
     "generated_dir",
@@ -181,35 +189,111 @@ def extension_path() -> Path:
 # --------------------------------------------------------------------------- manifest
 
 
-def derive_sources_sha256(derive_dir: Path) -> str:
-    """Hash of the derivation sources, as recorded in ``manifest["derive_sha256"]``.
+class _DropDocstrings(ast.NodeTransformer):
+    """Remove every statement that is a bare string: docstrings (of modules, classes,
+    functions) and string expressions used as comments; they change no generated code."""
+
+    def visit_Expr(self, node: ast.Expr) -> ast.AST | None:
+        if isinstance(node.value, ast.Constant) and isinstance(node.value.value, str):
+            return None
+        return node
+
+
+def _render(node: Any) -> str:
+    """A syntax tree as text: node type and fields, no positions, empty fields left out
+    (so that the text does not move between Python versions that add empty fields)."""
+    if isinstance(node, ast.AST):
+        fields = []
+        for name in node._fields:
+            value = getattr(node, name, None)
+            if value is None or (isinstance(value, list) and not value):
+                continue
+            fields.append(f"{name}={_render(value)}")
+        return f"{type(node).__name__}({', '.join(fields)})"
+    if isinstance(node, list):
+        return "[" + ", ".join(_render(v) for v in node) + "]"
+    return repr(node)
+
+
+def source_fingerprint(source: str | bytes) -> bytes:
+    """What the derive hash takes of one Python source: its syntax tree, normalized.
+
+    Comments are not in the tree; docstrings and other bare string statements are
+    dropped, and positions (line, column) are not rendered. So a comment, docstring or
+    formatting edit keeps the fingerprint, while any changed name, constant or
+    expression changes it.
+
+    Parameters
+    ----------
+    source : str or bytes
+        The module's source text (bytes are read as UTF-8).
+
+    Returns
+    -------
+    bytes
+        UTF-8 text of the normalized tree; a source that does not parse (mid-edit) is
+        returned as its own bytes, prefixed with ``b"unparsed\0"``.
+    """
+    text = source.decode("utf-8", errors="surrogateescape") if isinstance(source, bytes) else source
+    try:
+        tree = ast.parse(text)
+    except (SyntaxError, ValueError):
+        raw = source if isinstance(source, bytes) else source.encode("utf-8", "surrogateescape")
+        return b"unparsed\0" + raw
+    tree = _DropDocstrings().visit(tree)
+    return _render(tree).encode("utf-8", errors="surrogateescape")
+
+
+def _module_source(name: str) -> bytes:
+    """The source of module `name`, found through the import system (as derive finds it)."""
+    try:
+        module = importlib.import_module(name)
+    except ImportError as exc:
+        raise KernelError(f"derive traced module {name!r}, which does not import: {exc}") from None
+    origin = getattr(module, "__file__", None)
+    if not origin:
+        raise KernelError(f"derive traced module {name!r}, which has no source file")
+    return Path(origin).read_bytes()
+
+
+def derive_sources_sha256(derive_dir: Path, traced: Sequence[str] = ()) -> str:
+    """Hash of the derivation's mathematics, as recorded in ``manifest["derive_sha256"]``.
 
     Parameters
     ----------
     derive_dir : Path
         The ``derive/`` directory.
+    traced : sequence of str
+        Runtime modules the derivation reads as well (``manifest["traced_modules"]``:
+        the control law it traces into the closed-loop kernel, the layouts it writes),
+        by import name; their sources are found through the import system (the module
+        derive imports), never by a path.
 
     Returns
     -------
     str
         Hex SHA-256 over every ``*.py`` file below `derive_dir` (recursively), taken
         in order of relative POSIX path: for each file, the UTF-8 relative path,
-        ``b"\\0"``, the file's bytes, ``b"\\0"``; then the same for ``dualarm/sim/law.py``
-        (as ``"../dualarm/sim/law.py"``) when it stands beside `derive_dir`: derive traces it
-        into the closed-loop kernel.
+        ``b"\0"``, its :func:`source_fingerprint`, ``b"\0"``; then for each traced
+        module in order, ``"module:<name>"``, ``b"\0"``, the fingerprint of its source,
+        ``b"\0"``. Comments and docstrings do not count; code does.
+
+    Raises
+    ------
+    KernelError
+        A traced module does not import.
     """
     derive_dir = Path(derive_dir)
     files = sorted(
         (p.relative_to(derive_dir).as_posix(), p) for p in derive_dir.rglob("*.py") if p.is_file()
     )
-    law = derive_dir.parent / "dualarm" / "sim" / "law.py"  # the repository's, beside derive/
-    if law.is_file():
-        files.append(("../dualarm/sim/law.py", law))
     h = hashlib.sha256()
-    for rel, path in files:
-        h.update(rel.encode("utf-8"))
+    parts = [(rel, path.read_bytes()) for rel, path in files]
+    parts += [(f"module:{name}", _module_source(name)) for name in traced]
+    for label, source in parts:
+        h.update(label.encode("utf-8"))
         h.update(b"\0")
-        h.update(path.read_bytes())
+        h.update(source_fingerprint(source))
         h.update(b"\0")
     return h.hexdigest()
 
@@ -228,6 +312,41 @@ def _check_shape(path: Path, where: str, shape: Any) -> None:
         raise _manifest_error(path, f"{where}: shape must be [], [n] or [r, c], got {shape!r}")
 
 
+def _manifest_layouts(path: Path, m: dict[str, Any]) -> dict[str, Layout]:
+    """``manifest["layouts"]`` as :class:`Layout` objects (none when the key is absent),
+    each checked to add up, and every nested field's layout to exist with its size."""
+    entries = m.get("layouts", {})
+    if not isinstance(entries, dict):
+        raise _manifest_error(path, "'layouts' is not an object")
+    layouts = {}
+    for name, entry in entries.items():
+        try:
+            layouts[name] = Layout.from_manifest(name, entry)
+        except ValueError as exc:
+            raise _manifest_error(path, str(exc)) from None
+    for lay in layouts.values():
+        for f in lay.fields:
+            if f.layout is not None and (
+                f.layout not in layouts or layouts[f.layout].size != f.size
+            ):
+                raise _manifest_error(
+                    path, f"layout {lay.name!r}: field {f.name!r} ({f.size} entries) refers "
+                    f"to layout {f.layout!r}, which the manifest does not declare with that size",
+                )
+    return layouts
+
+
+def _check_port_layout(path: Path, where: str, port: dict[str, Any], layouts: dict) -> None:
+    name = port.get("layout")
+    if name is None:
+        return
+    size = int(np.prod(port["shape"], dtype=np.int64))
+    if not isinstance(name, str) or name not in layouts or layouts[name].size != size:
+        raise _manifest_error(
+            path, f"{where}: layout {name!r} is not a declared layout of {size} entries"
+        )
+
+
 def _validate_manifest(path: Path, m: Any) -> None:
     if not isinstance(m, dict):
         raise _manifest_error(path, "not a JSON object")
@@ -235,6 +354,12 @@ def _validate_manifest(path: Path, m: Any) -> None:
         raise _manifest_error(
             path, f"format {m.get('format')!r}, this runtime reads format {MANIFEST_FORMAT}"
         )
+    traced = m.get("traced_modules", [])
+    if not isinstance(traced, list) or not all(
+        isinstance(n, str) and n.startswith("dualarm.") for n in traced
+    ):
+        raise _manifest_error(path, "'traced_modules' must be a list of dualarm module names")
+    layouts = _manifest_layouts(path, m)
     kernels = m.get("kernels")
     if not isinstance(kernels, dict):
         raise _manifest_error(path, "'kernels' missing or not an object")
@@ -253,6 +378,7 @@ def _validate_manifest(path: Path, m: Any) -> None:
                 if not isinstance(port, dict) or not isinstance(port.get("name"), str):
                     raise _manifest_error(path, f"{where}: {key}[{i}] needs a 'name'")
                 _check_shape(path, f"{where}: {key}[{i}] {port['name']!r}", port.get("shape"))
+                _check_port_layout(path, f"{where}: {key}[{i}] {port['name']!r}", port, layouts)
 
 
 def load_manifest(gen_dir: Path | None = None) -> dict[str, Any]:
@@ -272,8 +398,10 @@ def load_manifest(gen_dir: Path | None = None) -> dict[str, Any]:
     ------
     KernelError
         If the manifest is missing or malformed, or if ``gen_dir.parent / "derive"``
-        exists (a source checkout) and its sources no longer hash to
-        ``manifest["derive_sha256"]`` (skipped when ``DUALARM_ALLOW_STALE_DERIVE=1``).
+        exists (a source checkout) and its code, with the modules of
+        ``manifest["traced_modules"]``, no longer hashes to ``manifest["derive_sha256"]``
+        (:func:`derive_sources_sha256`; comments and docstrings do not count; skipped
+        when ``DUALARM_ALLOW_STALE_DERIVE=1``).
     """
     return _read_manifest(Path(gen_dir) if gen_dir is not None else generated_dir())[0]
 
@@ -295,7 +423,8 @@ def _read_manifest(gen_dir: Path) -> tuple[dict[str, Any], str]:
 
     derive_dir = gen_dir.parent / "derive"
     if derive_dir.is_dir() and os.environ.get("DUALARM_ALLOW_STALE_DERIVE") != "1":
-        if derive_sources_sha256(derive_dir) != manifest.get("derive_sha256"):
+        traced = manifest.get("traced_modules", [])
+        if derive_sources_sha256(derive_dir, traced) != manifest.get("derive_sha256"):
             raise KernelError(
                 "generated/ is stale: derive/ changed since it was written; run `make derive`"
             )
@@ -433,6 +562,7 @@ class KernelLibrary:
         self.gen_dir = Path(gen_dir) if gen_dir is not None else generated_dir()
         self.manifest, self.manifest_sha256 = _read_manifest(self.gen_dir)
         self._kernels: dict[str, dict[str, Any]] = self.manifest["kernels"]
+        self._layouts = _manifest_layouts(self.gen_dir / "manifest.json", self.manifest)
         self.shared = Path(shared) if shared is not None else extension_path()
         record = _verified(self.shared)
         if record["manifest_sha256"] != self.manifest_sha256:
@@ -476,6 +606,51 @@ class KernelLibrary:
             ``symbol``, ``file``, ``sha256``, ``inputs``, ``outputs``, ``operations``...
         """
         return self._entry(kernel_name)
+
+    def layout(self, name: str) -> Layout:
+        """A vector layout of the manifest (``manifest["layouts"][name]``).
+
+        Parameters
+        ----------
+        name : str
+            Layout name, e.g. ``"closed_loop_state"``.
+
+        Returns
+        -------
+        Layout
+
+        Raises
+        ------
+        KernelError
+            If the manifest declares no such layout.
+        """
+        try:
+            return self._layouts[name]
+        except KeyError:
+            raise KernelError(
+                f"no layout {name!r} in {self.gen_dir / 'manifest.json'} "
+                f"(it has: {', '.join(self._layouts) or 'none'})"
+            ) from None
+
+    def port_layouts(self, kernel_name: str) -> dict[str, Layout]:
+        """The layouts of a kernel's ports, for the ports that have one.
+
+        Parameters
+        ----------
+        kernel_name : str
+            Kernel name, e.g. ``"closed_loop_step"``.
+
+        Returns
+        -------
+        dict
+            Port name (inputs, then outputs) -> :class:`~dualarm.model.layout.Layout`.
+        """
+        entry = self._entry(kernel_name)
+        return {
+            port["name"]: self.layout(port["layout"])
+            for port in [*entry["inputs"], *entry["outputs"]]
+            if port.get("layout") is not None
+        }
 
     def _entry(self, kernel_name: str) -> dict[str, Any]:
         try:

@@ -18,14 +18,44 @@ from typing import Any
 
 import numpy as np
 
-#: Layout of the controller constants vector ``c`` consumed by :func:`unpack` (paper's
-#: three rules): per subsystem k1, k2, p11, p12, p22, input scale m, goal q*, and the
-#: reference start q0, dq0; then lambda, eta, fuzzy switch, robust switch, reference
-#: start time t0 and blend time T, centres (3x5), inverse widths (3x5), Z (6x6,
-#: row-major), torque limit (7).
+from ..model.layout import Field, Layout
+
+#: The compiled law: the paper's three rules, for the subsystems th0, th1, th2, th3,
+#: each with the fuzzy inputs ``y = [q, dq, q_d, dq_d, ddq_d]``.
 N_RULES_COMPILED = 3
-PER_SUBSYSTEM = 9
-N_CONSTANTS = 4 * PER_SUBSYSTEM + 6 + 2 * 15 + 36 + 7
+N_SUBSYSTEMS = 4
+N_FUZZY_INPUTS = 5
+#: The controller constants vector ``c``: :func:`pack` writes it, :func:`unpack` reads
+#: it, and the compiled closed-loop kernel takes it as the ``controller`` part of its
+#: ``p``. Declared here only; ``derive/`` writes it into ``manifest.json["layouts"]``
+#: (the runtime checks that the compiled kernels read this very layout).
+CONSTANTS = Layout(
+    "controller_constants",
+    (
+        Field("gains", (N_SUBSYSTEMS, 6),
+              "per subsystem th0, th1, th2, th3: k1 [1/s^2], k2 [1/s], p11, p12, p22 of "
+              "P_i, input scale m_hat = Mbar_ii of the nominal model [kg m^2]"),
+        Field("goal", (N_SUBSYSTEMS,), "desired th0..th3, q* [rad]"),
+        Field("q0", (N_SUBSYSTEMS,),
+              "th0..th3 at the controller start, where a blended reference begins [rad]"),
+        Field("dq0", (N_SUBSYSTEMS,), "their rates at the controller start [rad/s]"),
+        Field("lam", (), "lambda of the robust term s / lambda [1]"),
+        Field("eta", (), "adaptation rate eta [1]"),
+        Field("fuzzy_on", (), "fuzzy term switch: 1 on, 0 off"),
+        Field("robust_on", (), "robust term switch: 1 on, 0 off"),
+        Field("t0", (), "controller start time [s]"),
+        Field("T", (), "blend time of the reference, 0 for the constant goal [s]"),
+        Field("centres", (N_RULES_COMPILED, N_FUZZY_INPUTS),
+              "membership centres a_jk, rule by rule, relative to the goal "
+              "[rad, rad/s, rad, rad/s, rad/s^2]"),
+        Field("inv_widths", (N_RULES_COMPILED, N_FUZZY_INPUTS),
+              "inverse membership widths 1 / b_jk, in the inverse units of the centres"),
+        Field("Z", (6, 6), "weight of the torque distribution (Eq. 39), row-major [1]"),
+        Field("limit", (7,), "torque limits of tau0, tau1..tau6, 1e300 for none [N m]"),
+    ),
+    doc="Controller constants c of the compiled law (dualarm.sim.law.pack)",
+)  # fmt: skip
+N_CONSTANTS = CONSTANTS.size
 
 
 class NumpyOps:
@@ -330,42 +360,28 @@ def saturate(ops, tau: Sequence[Any], limit: Sequence[Any]) -> list[Any]:
 
 
 def unpack(c: Sequence[Any]) -> dict[str, Any]:
-    """Split the constants vector ``c`` (layout above) into named pieces.
+    """Split the constants vector ``c`` into its named fields (:data:`CONSTANTS`).
 
     Parameters
     ----------
     c : sequence of scalar, length :data:`N_CONSTANTS`
-        Controller constants, as written by :func:`pack`.
+        Controller constants, as written by :func:`pack` (floats, or CasADi scalars
+        when ``derive/`` traces the law).
 
     Returns
     -------
     dict
-        ``gains`` (4 x 6), ``goal``, ``q0``, ``dq0`` (4 each), ``lam``, ``eta``,
-        ``fuzzy_on``, ``robust_on``, ``t0``, ``T``, ``centres`` and ``inv_widths``
-        (3 x 5), ``Z`` (6 x 6) and ``limit`` (7), as nested lists of entries of ``c``.
+        One entry per field of :data:`CONSTANTS`, in its order: ``gains`` (4 x 6),
+        ``goal``, ``q0``, ``dq0`` (4 each), ``lam``, ``eta``, ``fuzzy_on``,
+        ``robust_on``, ``t0``, ``T``, ``centres`` and ``inv_widths`` (3 x 5), ``Z``
+        (6 x 6) and ``limit`` (7), as entries, lists and lists of rows of entries of ``c``.
+
+    Raises
+    ------
+    ValueError
+        When ``c`` has another length than :data:`N_CONSTANTS`.
     """
-    out: dict[str, Any] = {}
-    k = 0
-    subs = []
-    for _ in range(4):
-        subs.append(list(c[k : k + PER_SUBSYSTEM]))
-        k += PER_SUBSYSTEM
-    out["gains"] = [s[:6] for s in subs]
-    out["goal"] = [s[6] for s in subs]
-    out["q0"] = [s[7] for s in subs]
-    out["dq0"] = [s[8] for s in subs]
-    out["lam"], out["eta"], out["fuzzy_on"], out["robust_on"], out["t0"], out["T"] = (
-        c[k + i] for i in range(6)
-    )
-    k += 6
-    out["centres"] = [[c[k + 5 * r + j] for j in range(5)] for r in range(3)]
-    k += 15
-    out["inv_widths"] = [[c[k + 5 * r + j] for j in range(5)] for r in range(3)]
-    k += 15
-    out["Z"] = [[c[k + 6 * r + j] for j in range(6)] for r in range(6)]
-    k += 36
-    out["limit"] = [c[k + i] for i in range(7)]
-    return out
+    return CONSTANTS.split(list(c))
 
 
 def _subsystems(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], k):
@@ -521,7 +537,7 @@ def pack(
     Returns
     -------
     ndarray, shape (N_CONSTANTS,)
-        ``c``, in the layout that :func:`unpack` reads.
+        ``c``, in the layout :data:`CONSTANTS` that :func:`unpack` reads.
 
     Raises
     ------
@@ -530,17 +546,15 @@ def pack(
     """
     if config.rules != "paper":
         raise ValueError("rules: the compiled path has the paper's three rules only")
-    c: list[float] = []
-    for i in range(4):
-        c += [config.K[i, 0], config.K[i, 1], P[i, 0, 0], P[i, 0, 1], P[i, 1, 1],
-              input_scale[i], goal[i], q0[i], dq0[i]]  # fmt: skip
-    c += [config.lam, config.eta, float(config.use_fuzzy), float(config.use_robust), t0,
-          config.blend_time]  # fmt: skip
-    c += list(np.asarray(config.centres, float).ravel())
-    c += list((1.0 / np.asarray(config.widths, float)).ravel())
-    c += list(np.asarray(config.Z, float).ravel())
+    K = np.asarray(config.K, float)
+    P = np.asarray(P, float)
+    gains = np.column_stack([K[:, 0], K[:, 1], P[:, 0, 0], P[:, 0, 1], P[:, 1, 1],
+                             np.asarray(input_scale, float)])  # fmt: skip
     limit = config.torque_limit if config.torque_limit is not None else np.full(7, 1e300)
-    c += list(limit)
-    out = np.array(c, dtype=float)
-    assert out.size == N_CONSTANTS
-    return out
+    return CONSTANTS.pack(
+        gains=gains, goal=goal, q0=q0, dq0=dq0, lam=config.lam, eta=config.eta,
+        fuzzy_on=float(config.use_fuzzy), robust_on=float(config.use_robust), t0=t0,
+        T=config.blend_time, centres=np.asarray(config.centres, float),
+        inv_widths=1.0 / np.asarray(config.widths, float), Z=np.asarray(config.Z, float),
+        limit=limit,
+    )  # fmt: skip

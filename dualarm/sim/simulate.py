@@ -20,7 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from ..model.kernels import KernelError
+from ..model.layout import Layout
 from ..model.model import ClosureError, Model, load_model
+from . import law
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
 from .scenario import Scenario
@@ -66,6 +69,60 @@ class Result:
         "t", "qf", "dqf", "q", "qm", "tau", "qf_desired", "momentum", "energy", "closure",
         "mass_centre", "weights",
     )  # fmt: skip
+
+    def momentum_balance(self) -> np.ndarray:
+        r"""How well the run keeps the momentum balance of robot + target (3,).
+
+        The base torque ``tau0`` is the only external torque (held over each step), so
+
+        .. math:: [\max|p_x - p_{x0}|,\ \max|p_y - p_{y0}|,\
+                  \max|L_z - L_{z0} - \textstyle\int_0^t \tau_0\,dt|]
+
+        is round-off for a correct run [N s, N s, N m s].
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
+        p = self.momentum
+        dt = np.diff(self.t)
+        impulse = np.concatenate([[0.0], np.cumsum(self.tau[:-1, 0] * dt)])
+        return np.array([
+            np.abs(p[:, 0] - p[0, 0]).max(),
+            np.abs(p[:, 1] - p[0, 1]).max(),
+            np.abs(p[:, 2] - p[0, 2] - impulse).max(),
+        ])  # fmt: skip
+
+    def __repr__(self) -> str:
+        s = self.scenario
+        cap = self.capture
+        control = f"on from {s.t_control:g} s" if s.controller else "none"
+        return (
+            f"Result(scenario={s.name!r}, samples={self.t.size}, "
+            f"t=[{self.t[0]:g}, {self.t[-1]:g}] s, dt={s.dt:g} s, "
+            f"controller={control}, "
+            f"energy_lost={cap.energy_loss:.4g} J, base_rate_jump={cap.base_rate_jump:+.4g} "
+            f"rad/s, final |qf error|={np.abs(self.qf_desired[-1] - self.qf[-1]).max():.3g}, "
+            f"arrays: qf/dqf {self.qf.shape}, q {self.q.shape}, tau {self.tau.shape}, "
+            f"weights {self.weights.shape})"
+        )
+
+    def to_xarray(self, attrs: dict[str, Any] | None = None):
+        """The run as a CF-1.10 :class:`xarray.Dataset` (what ``result.nc`` holds).
+
+        Parameters
+        ----------
+        attrs : dict, optional
+            More global attributes.
+
+        Returns
+        -------
+        xarray.Dataset
+            See :func:`dualarm.io.dataset.to_dataset`.
+        """
+        from ..io.dataset import to_dataset
+
+        return to_dataset(self, attrs)
 
     def sample(self, time: float) -> int:
         """Index of the sample nearest to ``time`` [s].
@@ -113,7 +170,7 @@ class Result:
                 "dqf": self.dqf[-1].tolist(),
             },
             "max_closure_residual": float(self.closure.max()),
-            "momentum_drift": (np.abs(self.momentum - self.momentum[0]).max(axis=0)).tolist(),
+            "momentum_balance": self.momentum_balance().tolist(),
             "peak_torque_Nm": np.abs(self.tau).max(axis=0).tolist(),
         }
         return out
@@ -160,6 +217,17 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
     -------
     Result
     """
+    compilable = _compilable(scenario, engine)
+    plant = load_model(scenario.params) if model is None else model
+    cap = _capture_state(scenario, plant)
+    controller = make_controller(scenario)
+    if engine != "numpy" and compilable:
+        return _simulate_compiled(scenario, plant, cap, controller)
+    return _simulate_numpy(scenario, plant, cap, controller)
+
+
+def _compilable(scenario: Scenario, engine: str) -> bool:
+    """Check the request; whether the compiled engine can run the scenario's controller."""
     if not isinstance(scenario, Scenario):
         raise ValueError(f"scenario: expected dualarm.Scenario, got {type(scenario).__name__}")
     if engine not in ENGINES:
@@ -168,14 +236,45 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
     if engine == "compiled" and not compilable:
         raise ValueError("engine: 'compiled' has the paper's three fuzzy rules; "
                          "controller.rules = 'grid' needs engine = 'numpy'")
-    plant = load_model(scenario.params) if model is None else model
+    return compilable
+
+
+def _capture_state(scenario: Scenario, plant: Model) -> CaptureResult:
+    """The impact at ``t = 0``: the target, spinning, grasped at the capture pose."""
     q0 = np.array(scenario.q_capture)
     qm0 = plant.target_pose(q0[:6])
-    cap = capture(plant, q0, scenario.dq_robot, qm0, scenario.dq_target)
-    controller = make_controller(scenario)
-    if engine != "numpy" and compilable:
-        return _simulate_compiled(scenario, plant, cap, controller)
-    return _simulate_numpy(scenario, plant, cap, controller)
+    return capture(plant, q0, scenario.dq_robot, qm0, scenario.dq_target)
+
+
+@dataclass(frozen=True)
+class _StepLayouts:
+    """The vectors of the compiled closed-loop step, by name (``manifest["layouts"]``)."""
+
+    state: Layout  # x and x_next: qf, dqf, weights, t
+    input: Layout  # u: active, dt
+    params: Layout  # p: plant, nominal, controller
+    record: Layout  # record: tau, q, qm, momentum, energy, closure, mass_centre
+
+
+def _step_layouts(plant: Model) -> _StepLayouts:
+    """The layouts of ``closed_loop_step``'s ports, from the manifest; the controller
+    constants it reads must be the law's own (:data:`dualarm.sim.law.CONSTANTS`).
+
+    Raises
+    ------
+    KernelError
+        When the compiled step reads the controller constants in another layout.
+    """
+    ports = plant.kernels.port_layouts("closed_loop_step")
+    lay = _StepLayouts(ports["x"], ports["u"], ports["p"], ports["record"])
+    compiled = plant.kernels.layout(lay.params.field("controller").layout or "")
+    if not compiled.matches(law.CONSTANTS):
+        raise KernelError(
+            "the compiled closed-loop step reads the controller constants as "
+            f"{compiled.describe('c')}, dualarm.sim.law packs them as "
+            f"{law.CONSTANTS.describe('c')}: generated/ is stale"
+        )
+    return lay
 
 
 def _desired(
@@ -194,6 +293,9 @@ def _diverged(exc: Exception, partial: Result | None) -> Exception:
     return exc
 
 
+# --------------------------------------------------------------------------- NumPy engine
+
+
 def _simulate_numpy(
     scenario: Scenario, plant: Model, cap: CaptureResult, controller: FuzzyHinfController | None
 ) -> Result:
@@ -202,13 +304,7 @@ def _simulate_numpy(
     n = scenario.n_steps
     n_free = _free_steps(scenario)
     t = np.arange(n + 1) * scenario.dt
-    out = {
-        "qf": np.empty((n + 1, 6)), "dqf": np.empty((n + 1, 6)), "q": np.empty((n + 1, 9)),
-        "qm": np.empty((n + 1, 3)), "tau": np.zeros((n + 1, 7)),
-        "momentum": np.empty((n + 1, 3)), "energy": np.empty(n + 1),
-        "closure": np.empty(n + 1), "mass_centre": np.empty((n + 1, 2)),
-        "weights": np.zeros((n + 1, n_w)),
-    }  # fmt: skip
+    out = _allocate(_step_layouts(plant), n + 1, n_w)
     done = [0]  # samples fully recorded
     try:
         _numpy_loop(scenario, plant, cap, controller, t, out, done)
@@ -223,6 +319,15 @@ def _simulate_numpy(
                   scenario=scenario, **out)  # fmt: skip
 
 
+def _allocate(lay: _StepLayouts, m: int, n_w: int) -> dict[str, np.ndarray]:
+    """Zeroed arrays for ``m`` samples, the same quantities as the compiled engine's:
+    ``qf``, ``dqf`` of the state, every record field, and ``n_w`` adaptive weights."""
+    out = {name: np.zeros((m, *lay.state.field(name).shape)) for name in ("qf", "dqf")}
+    out.update({f.name: np.zeros((m, *f.shape)) for f in lay.record.fields})
+    out["weights"] = np.zeros((m, n_w))
+    return out
+
+
 def _numpy_loop(
     scenario: Scenario,
     plant: Model,
@@ -235,27 +340,11 @@ def _numpy_loop(
     """Fill ``out`` sample by sample; ``done[0]``: how many samples are complete."""
     dt, n = scenario.dt, scenario.n_steps
     n_free = _free_steps(scenario)
-    fd = plant.forward_dynamics
     qf = np.array(scenario.q_capture[:6])
     dqf = cap.dqf.copy()
     z = controller.initial_state() if controller is not None else np.zeros(0)
-
-    def deriv(qf_, dqf_, z_, tau_, active, time):
-        ddqf = fd(qf_, dqf_, tau_)
-        dz = controller.state_derivative(qf_, dqf_, z_, time) if active else np.zeros_like(z_)
-        return dqf_, ddqf, dz
-
     for k in range(n + 1):
-        try:
-            q, dq, qm, dqm = plant.closed_state(qf, dqf)
-        except ClosureError as exc:
-            raise _left_reach(exc, t[k]) from None
-        out["qf"][k], out["dqf"][k], out["q"][k], out["qm"][k] = qf, dqf, q, qm
-        out["momentum"][k] = plant.momentum(q, dq, qm, dqm)
-        out["energy"][k] = plant.kinetic_energy(q, dq, qm, dqm)
-        out["closure"][k] = np.abs(plant.closure_residual(q)).max()
-        out["mass_centre"][k] = plant.mass_centre(q, qm)
-        out["weights"][k] = z
+        _record_sample(plant, out, k, t[k], qf, dqf, z)
         active = controller is not None and k >= n_free
         if active and k == n_free:
             controller.start(t[k], qf, dqf)
@@ -264,29 +353,64 @@ def _numpy_loop(
         done[0] = k + 1
         if k == n:
             break
-        # RK4, torques held over the step; time runs as a state, t_k + c_i dt.
-        tk = k * dt
-        try:
-            a1, b1, c1 = deriv(qf, dqf, z, tau, active, tk)
-            a2, b2, c2 = deriv(qf + 0.5 * dt * a1, dqf + 0.5 * dt * b1, z + 0.5 * dt * c1,
-                               tau, active, tk + 0.5 * dt)
-            a3, b3, c3 = deriv(qf + 0.5 * dt * a2, dqf + 0.5 * dt * b2, z + 0.5 * dt * c2,
-                               tau, active, tk + 0.5 * dt)
-            a4, b4, c4 = deriv(qf + dt * a3, dqf + dt * b3, z + dt * c3, tau, active, tk + dt)
-        except ClosureError as exc:
-            raise _left_reach(exc, tk) from None
-        except ValueError as exc:  # a kernel refusing a non-finite intermediate stage
-            raise FloatingPointError(
-                f"state: not finite in the step from t = {tk:.6g} s (the run diverged; {exc})"
-            ) from None
-        qf = qf + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        dqf = dqf + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-        z = z + dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4)
+        qf, dqf, z = _rk4_step(plant, controller, (qf, dqf, z), tau, active, k * dt, dt)
         if not (np.all(np.isfinite(qf)) and np.all(np.isfinite(dqf))):
             raise FloatingPointError(
-                f"state: not finite at t = {t[k + 1]:.6g} s, in the step from t = {tk:.6g} s "
-                f"(the run diverged; dt = {dt:g} s)"
+                f"state: not finite at t = {t[k + 1]:.6g} s, in the step from t = {k * dt:.6g} "
+                f"s (the run diverged; dt = {dt:g} s)"
             )
+
+
+def _record_sample(
+    plant: Model, out: dict[str, np.ndarray], k: int, t_k: float,
+    qf: np.ndarray, dqf: np.ndarray, z: np.ndarray,
+) -> None:
+    """Sample ``k`` of ``out`` (all but the torques) at the state ``(qf, dqf, z)``."""
+    try:
+        q, dq, qm, dqm = plant.closed_state(qf, dqf)
+    except ClosureError as exc:
+        raise _left_reach(exc, t_k) from None
+    out["qf"][k], out["dqf"][k], out["q"][k], out["qm"][k] = qf, dqf, q, qm
+    out["momentum"][k] = plant.momentum(q, dq, qm, dqm)
+    out["energy"][k] = plant.kinetic_energy(q, dq, qm, dqm)
+    out["closure"][k] = np.abs(plant.closure_residual(q)).max()
+    out["mass_centre"][k] = plant.mass_centre(q, qm)
+    out["weights"][k] = z
+
+
+def _rk4_step(
+    plant: Model, controller: FuzzyHinfController | None,
+    state: tuple[np.ndarray, np.ndarray, np.ndarray], tau: np.ndarray, active: bool,
+    tk: float, dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One RK4 step of ``(qf, dqf, z)`` from ``tk``, the torques held; time runs as a
+    state, ``t_k + c_i dt``. A kernel refusing a non-finite stage is a divergence."""
+    fd = plant.forward_dynamics
+    qf, dqf, z = state
+
+    def deriv(qf_, dqf_, z_, time):
+        ddqf = fd(qf_, dqf_, tau)
+        dz = controller.state_derivative(qf_, dqf_, z_, time) if active else np.zeros_like(z_)
+        return dqf_, ddqf, dz
+
+    try:
+        a1, b1, c1 = deriv(qf, dqf, z, tk)
+        a2, b2, c2 = deriv(qf + 0.5 * dt * a1, dqf + 0.5 * dt * b1, z + 0.5 * dt * c1,
+                           tk + 0.5 * dt)
+        a3, b3, c3 = deriv(qf + 0.5 * dt * a2, dqf + 0.5 * dt * b2, z + 0.5 * dt * c2,
+                           tk + 0.5 * dt)
+        a4, b4, c4 = deriv(qf + dt * a3, dqf + dt * b3, z + dt * c3, tk + dt)
+    except ClosureError as exc:
+        raise _left_reach(exc, tk) from None
+    except ValueError as exc:  # a kernel refusing a non-finite intermediate stage
+        raise FloatingPointError(
+            f"state: not finite in the step from t = {tk:.6g} s (the run diverged; {exc})"
+        ) from None
+    return (
+        qf + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
+        dqf + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4),
+        z + dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4),
+    )
 
 
 def _free_steps(scenario: Scenario) -> int:
@@ -304,31 +428,67 @@ def _left_reach(exc: ClosureError, t: float) -> ClosureError:
     )
 
 
-def _check_reach_along(plant: Model, X: np.ndarray, R: np.ndarray, t: np.ndarray) -> None:
-    """The compiled kernel clamps the law-of-cosines argument instead of failing; a
-    clamped (unclosed) sample shows as a closure residual, which is refused here.
-
-    Raises
-    ------
-    ClosureError or FloatingPointError
-        With ``rows = (X[:k], R[:k])``: the samples before the bad sample ``k``.
-    """
-    bad = np.flatnonzero(R[:, 23] > CLOSURE_TOL)
-    if bad.size:
-        k = int(bad[0])
-        try:
-            plant.solve_closure(X[k, :6])
-        except ClosureError as exc:
-            err: Exception = _left_reach(exc, t[k])
-        else:
-            err = FloatingPointError(
-                f"state: closure residual {R[k, 23]:.3g} at t = {t[k]:.6g} s (the run diverged)"
-            )
-        err.rows = (X[:k], R[:k])  # type: ignore[attr-defined]
-        raise err
+# --------------------------------------------------------------------------- compiled engine
 
 
-def _rollout(step, x0: np.ndarray, n: int, active: float, dt: float, first: int):
+def _simulate_compiled(
+    scenario: Scenario, plant: Model, cap: CaptureResult, controller: FuzzyHinfController | None
+) -> Result:
+    """The same run as the NumPy loop, each phase one call into C (``Kernel.rollout``)."""
+    lay = _step_layouts(plant)
+    # Without a controller the constants are still needed to keep the (switched-off)
+    # law finite; the default settings serve.
+    law_ctrl = controller or FuzzyHinfController(ControllerConfig(), scenario.desired)
+    pc = lay.params.pack(
+        plant=plant.params.as_vector(), nominal=law_ctrl.config.nominal.as_vector(),
+        controller=law_ctrl.constants(),
+    )  # fmt: skip
+    step = plant.kernels.bind("closed_loop_step", pc)
+    n, dt = scenario.n_steps, scenario.dt
+    n_free = _free_steps(scenario) if controller is not None else n
+    x0 = lay.state.pack(
+        qf=scenario.q_capture[:6], dqf=cap.dqf,
+        weights=np.zeros(lay.state.field("weights").shape), t=0.0,
+    )  # fmt: skip
+    t = np.arange(n + 1) * dt
+    try:
+        rows = _compiled_phases(step, lay, x0, law_ctrl, pc, t, n_free, dt)
+        _check_reach_along(plant, lay, *rows, t)
+    except (ClosureError, FloatingPointError) as exc:
+        rows = _closed_rows(lay, getattr(exc, "rows", None))
+        partial = None if rows is None else _compiled_result(
+            scenario, lay, cap, controller, rows, t, n_free)  # fmt: skip
+        raise _diverged(exc, partial) from None
+    return _compiled_result(scenario, lay, cap, controller, rows, t, n_free)
+
+
+def _compiled_phases(
+    step, lay: _StepLayouts, x0: np.ndarray, law_ctrl: FuzzyHinfController, pc: np.ndarray,
+    t: np.ndarray, n_free: int, dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(X, R)`` of both phases (free motion, control) on the grid ``t``; on divergence
+    the raised error carries ``rows``: both phases up to the last good state."""
+    n = len(t) - 1
+    X, R = _rollout(step, lay, x0, n_free, 0.0, dt, 0)
+    if n_free >= n:
+        return X, R
+    # Switch on: the reference starts from this state; the bound constants are read by
+    # the next rollout, so they are updated in place.
+    now = lay.state.split(X[-1])
+    law_ctrl.start(t[n_free], now["qf"], now["dqf"])
+    pc[lay.params["controller"]] = law_ctrl.constants()
+    try:
+        X2, R2 = _rollout(step, lay, X[-1], n - n_free, 1.0, dt, n_free)
+    except FloatingPointError as exc:
+        if exc.rows is not None:  # type: ignore[attr-defined]
+            X2, R2 = exc.rows  # type: ignore[attr-defined]
+            exc.rows = (np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2]))  # type: ignore
+        raise
+    return np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2])
+
+
+def _rollout(step, lay: _StepLayouts, x0: np.ndarray, n: int, active: float, dt: float,
+             first: int):
     """One phase in C; a diverging state is reported with its time.
 
     Raises
@@ -337,7 +497,7 @@ def _rollout(step, x0: np.ndarray, n: int, active: float, dt: float, first: int)
         With ``rows = (X, R)``: the phase up to the last good state (recomputed: the C
         loop keeps nothing of a failed rollout), or ``None`` when the step is unknown.
     """
-    inputs = np.array([active, dt])
+    inputs = lay.input.pack(active=active, dt=dt)
     try:
         return step.rollout(x0, n, inputs)
     except FloatingPointError as exc:
@@ -352,81 +512,62 @@ def _rollout(step, x0: np.ndarray, n: int, active: float, dt: float, first: int)
     raise err from None
 
 
-def _compiled_phases(
-    step, x0: np.ndarray, law_ctrl: FuzzyHinfController, pc: np.ndarray,
-    t: np.ndarray, n_free: int, dt: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(X, R)`` of both phases (free motion, control) on the grid ``t``; on divergence
-    the raised error carries ``rows``: both phases up to the last good state."""
-    n = len(t) - 1
-    X, R = _rollout(step, x0, n_free, 0.0, dt, 0)
-    if n_free >= n:
-        return X, R
-    # Switch on: the reference starts from this state; the bound constants are read by
-    # the next rollout, so they are updated in place.
-    law_ctrl.start(t[n_free], X[-1, :6], X[-1, 6:12])
-    pc[-law_ctrl.constants().size:] = law_ctrl.constants()
-    try:
-        X2, R2 = _rollout(step, X[-1], n - n_free, 1.0, dt, n_free)
-    except FloatingPointError as exc:
-        if exc.rows is not None:  # type: ignore[attr-defined]
-            X2, R2 = exc.rows  # type: ignore[attr-defined]
-            exc.rows = (np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2]))  # type: ignore
-        raise
-    return np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2])
+def _check_reach_along(
+    plant: Model, lay: _StepLayouts, X: np.ndarray, R: np.ndarray, t: np.ndarray
+) -> None:
+    """The compiled kernel clamps the law-of-cosines argument instead of failing; a
+    clamped (unclosed) sample shows as a closure residual, which is refused here.
+
+    Raises
+    ------
+    ClosureError or FloatingPointError
+        With ``rows = (X[:k], R[:k])``: the samples before the bad sample ``k``.
+    """
+    closure = lay.record.split(R)["closure"]
+    bad = np.flatnonzero(closure > CLOSURE_TOL)
+    if bad.size:
+        k = int(bad[0])
+        try:
+            plant.solve_closure(lay.state.split(X[k])["qf"])
+        except ClosureError as exc:
+            err: Exception = _left_reach(exc, t[k])
+        else:
+            err = FloatingPointError(
+                f"state: closure residual {closure[k]:.3g} at t = {t[k]:.6g} s (the run "
+                "diverged)"
+            )
+        err.rows = (X[:k], R[:k])  # type: ignore[attr-defined]
+        raise err
 
 
-def _closed_rows(rows: tuple[np.ndarray, np.ndarray] | None):
+def _closed_rows(lay: _StepLayouts, rows: tuple[np.ndarray, np.ndarray] | None):
     """``rows`` up to the first sample that does not close the chain (the check of
     :func:`_check_reach_along`); ``None`` when no sample is left."""
     if rows is None:
         return None
     X, R = rows
-    bad = np.flatnonzero(R[:, 23] > CLOSURE_TOL)
+    bad = np.flatnonzero(lay.record.split(R)["closure"] > CLOSURE_TOL)
     m = int(bad[0]) if bad.size else len(X)
     return (X[:m], R[:m]) if m else None
 
 
 def _compiled_result(
-    scenario: Scenario, cap: CaptureResult, controller: FuzzyHinfController | None,
-    rows: tuple[np.ndarray, np.ndarray], t: np.ndarray, n_free: int,
+    scenario: Scenario, lay: _StepLayouts, cap: CaptureResult,
+    controller: FuzzyHinfController | None, rows: tuple[np.ndarray, np.ndarray],
+    t: np.ndarray, n_free: int,
 ) -> Result:
     """A :class:`Result` from the rollout's states ``X`` and records ``R`` (the first
-    ``len(X)`` samples of the grid ``t``)."""
+    ``len(X)`` samples of the grid ``t``), read by field name."""
     X, R = rows
     t = t[: len(X)].copy()
-    n_w = 12 if controller is not None else 0
+    x, r = lay.state.split(X), lay.record.split(R)
+    weights = x["weights"] if controller is not None else np.zeros((len(X), 0))
     return Result(
-        t=t, qf=X[:, :6], dqf=X[:, 6:12], q=R[:, 7:16], qm=R[:, 16:19],
-        tau=R[:, :7], qf_desired=_desired(scenario, controller, t, n_free),
-        momentum=R[:, 19:22], energy=R[:, 22], closure=R[:, 23], mass_centre=R[:, 24:26],
-        weights=X[:, 12:12 + n_w], capture=cap, scenario=scenario,
+        t=t, qf=x["qf"], dqf=x["dqf"], q=r["q"], qm=r["qm"], tau=r["tau"],
+        qf_desired=_desired(scenario, controller, t, n_free), momentum=r["momentum"],
+        energy=r["energy"], closure=r["closure"], mass_centre=r["mass_centre"],
+        weights=weights, capture=cap, scenario=scenario,
     )  # fmt: skip
-
-
-def _simulate_compiled(
-    scenario: Scenario, plant: Model, cap: CaptureResult, controller: FuzzyHinfController | None
-) -> Result:
-    """The same run as the NumPy loop, each phase one call into C (``Kernel.rollout``)."""
-    # Without a controller the constants are still needed to keep the (switched-off)
-    # law finite; the default settings serve.
-    law_ctrl = controller or FuzzyHinfController(ControllerConfig(), scenario.desired)
-    pc = np.r_[plant.params.as_vector(), law_ctrl.config.nominal.as_vector(),
-               law_ctrl.constants()]  # fmt: skip
-    step = plant.kernels.bind("closed_loop_step", pc)
-    n, dt = scenario.n_steps, scenario.dt
-    n_free = _free_steps(scenario) if controller is not None else n
-    x0 = np.r_[scenario.q_capture[:6], cap.dqf, np.zeros(12), 0.0]
-    t = np.arange(n + 1) * dt
-    try:
-        rows = _compiled_phases(step, x0, law_ctrl, pc, t, n_free, dt)
-        _check_reach_along(plant, *rows, t)
-    except (ClosureError, FloatingPointError) as exc:
-        rows = _closed_rows(getattr(exc, "rows", None))
-        partial = None if rows is None else _compiled_result(
-            scenario, cap, controller, rows, t, n_free)  # fmt: skip
-        raise _diverged(exc, partial) from None
-    return _compiled_result(scenario, cap, controller, rows, t, n_free)
 
 
 class _Job:

@@ -1,0 +1,286 @@
+"""A run as a CF-1.10 labelled dataset (xarray): named dimensions, one unit per variable.
+
+The :class:`~dualarm.sim.simulate.Result` arrays mix units (``q`` holds metres and
+radians), so each is split here into variables of one unit, which UDUNITS and pint both
+parse. :data:`SERIES` (the time series) and :data:`CAPTURE` (the impact) declare the
+split once; :func:`to_dataset` and :func:`from_dataset` both read them, so the file
+round-trips every array exactly.
+
+Dimensions: ``time`` (s, the coordinate variable), ``xy`` (``x``, ``y``), ``joint``
+(``th1..th6``), ``left_joint`` (``th1..th3``), ``actuator`` (``tau0..tau6``),
+``weight`` (``W0_0..W3_{N-1}``: subsystem, rule), ``hand`` (``left``, ``right``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    import xarray as xr
+
+    from ..sim.simulate import Result
+
+CONVENTIONS = "CF-1.10"
+FORMAT = "dualarm-result"
+FORMAT_VERSION = 2
+
+LABELS: dict[str, list[str]] = {
+    "xy": ["x", "y"],
+    "joint": [f"th{i}" for i in range(1, 7)],
+    "left_joint": ["th1", "th2", "th3"],
+    "actuator": [f"tau{i}" for i in range(7)],
+    "hand": ["left", "right"],
+}
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One variable of the file: columns ``cols`` of the Result array ``source``.
+
+    Attributes
+    ----------
+    name : str
+        Variable name in the file.
+    source : str
+        Attribute of the Result (or CaptureResult) it comes from.
+    cols : slice, int or None
+        Which columns (the last axis) of the source; ``None``: all of it.
+    dims : tuple of str
+        Dimensions after ``time`` (none for a scalar series).
+    units : str
+        UDUNITS / pint unit string.
+    long_name : str
+        What it is.
+    """
+
+    name: str
+    source: str
+    cols: slice | int | None
+    dims: tuple[str, ...]
+    units: str
+    long_name: str
+
+
+_XY, _TH = slice(0, 2), 2
+#: The time series of a Result; ``qf = q[:, :6]`` is not stored twice.
+SERIES: tuple[Variable, ...] = (
+    Variable("base_position", "q", _XY, ("xy",), "m", "base mass-centre position x0, y0"),
+    Variable("base_attitude", "q", _TH, (), "rad", "base attitude th0"),
+    Variable("joint_angle", "q", slice(3, 9), ("joint",), "rad", "joint angles th1..th6"),
+    Variable("base_velocity", "dqf", _XY, ("xy",), "m/s", "base mass-centre velocity"),
+    Variable("base_rate", "dqf", _TH, (), "rad/s", "base attitude rate"),
+    Variable("left_joint_rate", "dqf", slice(3, 6), ("left_joint",), "rad/s",
+             "left-arm joint rates (the closed chain's coordinates)"),
+    Variable("target_position", "qm", _XY, ("xy",), "m", "target mass-centre position"),
+    Variable("target_attitude", "qm", _TH, (), "rad", "target attitude thm"),
+    Variable("torque", "tau", None, ("actuator",), "N m",
+             "applied torques, held from time[k] to time[k+1]"),
+    Variable("desired_base_position", "qf_desired", _XY, ("xy",), "m",
+             "desired base position"),
+    Variable("desired_base_attitude", "qf_desired", _TH, (), "rad", "desired base attitude"),
+    Variable("desired_left_joint_angle", "qf_desired", slice(3, 6), ("left_joint",), "rad",
+             "desired left-arm joint angles"),
+    Variable("linear_momentum", "momentum", _XY, ("xy",), "N s",
+             "linear momentum of robot + target"),
+    Variable("angular_momentum", "momentum", _TH, (), "N m s",
+             "angular momentum of robot + target about the origin"),
+    Variable("kinetic_energy", "energy", None, (), "J", "kinetic energy of robot + target"),
+    Variable("closure_residual", "closure", None, (), "1",
+             "largest closure residual max(|dx|/m, |dy|/m, |dphi|/rad)"),
+    Variable("mass_centre", "mass_centre", None, ("xy",), "m",
+             "mass centre of robot + target"),
+    Variable("adaptive_weight", "weights", None, ("weight",), "rad/s^2",
+             "adaptive fuzzy weights W_i (subsystems th0..th3, rules)"),
+)  # fmt: skip
+
+#: The impact (no time dimension).
+CAPTURE: tuple[Variable, ...] = (
+    Variable("capture_linear_impulse", "impulse", None, ("hand", "xy"), "N s",
+             "linear impulse of the target on each hand (inertial frame)"),
+    Variable("capture_angular_impulse", "impulse", None, ("hand",), "N m s",
+             "angular impulse of the target on each hand"),
+    Variable("capture_base_velocity_before", "dq_before", _XY, ("xy",), "m/s",
+             "base velocity just before the impact"),
+    Variable("capture_base_rate_before", "dq_before", _TH, (), "rad/s",
+             "base attitude rate just before the impact"),
+    Variable("capture_joint_rate_before", "dq_before", slice(3, 9), ("joint",), "rad/s",
+             "joint rates just before the impact"),
+    Variable("capture_base_velocity_after", "dq", _XY, ("xy",), "m/s",
+             "base velocity just after the impact"),
+    Variable("capture_base_rate_after", "dq", _TH, (), "rad/s",
+             "base attitude rate just after the impact"),
+    Variable("capture_joint_rate_after", "dq", slice(3, 9), ("joint",), "rad/s",
+             "joint rates just after the impact"),
+    Variable("capture_target_velocity_before", "dqm_before", _XY, ("xy",), "m/s",
+             "target velocity just before the impact"),
+    Variable("capture_target_rate_before", "dqm_before", _TH, (), "rad/s",
+             "target rate just before the impact"),
+    Variable("capture_target_velocity_after", "dqm", _XY, ("xy",), "m/s",
+             "target velocity just after the impact"),
+    Variable("capture_target_rate_after", "dqm", _TH, (), "rad/s",
+             "target rate just after the impact"),
+    Variable("capture_linear_momentum_before", "momentum_before", _XY, ("xy",), "N s",
+             "linear momentum before the impact"),
+    Variable("capture_angular_momentum_before", "momentum_before", _TH, (), "N m s",
+             "angular momentum about the origin before the impact"),
+    Variable("capture_linear_momentum_after", "momentum_after", _XY, ("xy",), "N s",
+             "linear momentum after the impact"),
+    Variable("capture_angular_momentum_after", "momentum_after", _TH, (), "N m s",
+             "angular momentum about the origin after the impact"),
+    Variable("capture_energy_before", "energy_before", None, (), "J",
+             "kinetic energy before the impact"),
+    Variable("capture_energy_after", "energy_after", None, (), "J",
+             "kinetic energy after the impact"),
+    Variable("capture_energy_loss", "energy_loss", None, (), "J",
+             "kinetic energy lost in the impact"),
+)  # fmt: skip
+
+
+def _impulse_columns(name: str, impulse: np.ndarray) -> np.ndarray:
+    """``[PxL, PyL, MzL, PxR, PyR, MzR]`` split by unit: (2, 2) linear, (2,) angular."""
+    per_hand = np.asarray(impulse, dtype=float).reshape(2, 3)
+    return per_hand[:, :2] if name == "capture_linear_impulse" else per_hand[:, 2]
+
+
+def _take(array: np.ndarray, cols: slice | int | None) -> np.ndarray:
+    return array if cols is None else array[..., cols]
+
+
+def to_dataset(result: Result, attrs: dict[str, Any] | None = None) -> xr.Dataset:
+    """The run as a CF-1.10 :class:`xarray.Dataset`.
+
+    Parameters
+    ----------
+    result : Result
+        The run.
+    attrs : dict, optional
+        More global attributes (run id, versions, hashes).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``time`` with its coordinate in seconds; every variable of
+        :data:`SERIES` and :data:`CAPTURE` with ``units`` and ``long_name``; global
+        attributes ``Conventions``, ``title``, ``format``, ``format_version``,
+        ``scenario_toml`` and `attrs`.
+
+    Raises
+    ------
+    ValueError
+        If ``result.qf`` is not the first six columns of ``result.q`` (the file stores
+        them once).
+    """
+    import xarray as xr
+
+    if not np.array_equal(result.q[:, :6], result.qf):
+        raise ValueError("result: qf differs from q[:, :6]; cannot store it once")
+    data_vars: dict[str, Any] = {}
+    for v in SERIES:
+        data_vars[v.name] = (("time", *v.dims), _take(getattr(result, v.source), v.cols))
+    cap = result.capture
+    for v in CAPTURE:
+        value = getattr(cap, v.source)
+        if v.source == "impulse":
+            value = _impulse_columns(v.name, value)
+        data_vars[v.name] = (v.dims, _take(np.asarray(value, dtype=float), v.cols))
+    n_rules = result.weights.shape[1] // 4
+    coords = {
+        "time": ("time", result.t),
+        **{dim: (dim, labels) for dim, labels in LABELS.items()},
+        "weight": ("weight", [f"W{i}_{k}" for i in range(4) for k in range(n_rules)]),
+    }
+    ds = xr.Dataset(data_vars, coords=coords)
+    ds["time"].attrs.update(units="s", long_name="time since the impact", standard_name="time",
+                            axis="T")  # fmt: skip
+    for v in (*SERIES, *CAPTURE):
+        ds[v.name].attrs.update(units=v.units, long_name=v.long_name)
+    ds.attrs.update(
+        Conventions=CONVENTIONS,
+        title=f"dualarm run: {result.scenario.name}",
+        format=FORMAT,
+        format_version=FORMAT_VERSION,
+        scenario_name=result.scenario.name,
+        scenario_toml=result.scenario.to_toml(),
+        **(attrs or {}),
+    )
+    return ds
+
+
+def from_dataset(ds: xr.Dataset) -> Result:
+    """The :class:`~dualarm.sim.simulate.Result` in a dataset of :func:`to_dataset`.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        As written by :func:`to_dataset` (or read back from a file).
+
+    Returns
+    -------
+    Result
+        Every array exactly as it was written; the scenario rebuilt from its TOML.
+
+    Raises
+    ------
+    ValueError
+        If the dataset is not a dualarm result of this format version (the message
+        says what is missing), or its scenario does not validate.
+    """
+    import tomllib
+
+    from ..sim.impact import CaptureResult
+    from ..sim.scenario import Scenario
+    from ..sim.simulate import Result
+
+    if ds.attrs.get("format") != FORMAT:
+        raise ValueError("not a dualarm result (global attribute 'format' missing)")
+    if ds.attrs.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"format_version {ds.attrs.get('format_version')!r}, this version reads "
+            f"{FORMAT_VERSION}"
+        )
+    missing = [v.name for v in (*SERIES, *CAPTURE) if v.name not in ds]
+    if missing:
+        raise ValueError(f"variable {missing[0]!r} missing")
+    scenario = Scenario.from_mapping(tomllib.loads(str(ds.attrs["scenario_toml"])))
+    arrays = _assemble(ds, SERIES, {"time": ds.sizes["time"]})
+    arrays["qf"] = arrays["q"][:, :6].copy()
+    cap_arrays = _assemble(ds, CAPTURE, {})
+    cap_arrays["dqf"] = cap_arrays["dq"][:6].copy()
+    cap = CaptureResult(
+        **{k: v for k, v in cap_arrays.items() if not k.startswith("energy")},
+        **{k: float(v) for k, v in cap_arrays.items() if k.startswith("energy")},
+    )
+    return Result(
+        t=np.array(ds["time"].values, dtype=float), capture=cap, scenario=scenario, **arrays
+    )
+
+
+_WIDTHS = {"q": 9, "dqf": 6, "qm": 3, "qf_desired": 6, "momentum": 3, "dqm_before": 3,
+           "dqm": 3, "momentum_before": 3, "momentum_after": 3, "dq": 9,
+           "dq_before": 9}  # fmt: skip
+
+
+def _assemble(ds: xr.Dataset, variables: tuple[Variable, ...], lead: dict[str, int]):
+    """The source arrays of `variables`, put back together from their columns."""
+    out: dict[str, np.ndarray] = {}
+    shape0 = tuple(lead.values())
+    for v in variables:
+        value = np.array(ds[v.name].values, dtype=float)
+        if v.source == "impulse":
+            imp = out.setdefault("impulse", np.zeros((2, 3)))
+            if v.name == "capture_linear_impulse":
+                imp[:, :2] = value
+            else:
+                imp[:, 2] = value
+            continue
+        if v.cols is None:
+            out[v.source] = value
+            continue
+        arr = out.setdefault(v.source, np.zeros((*shape0, _WIDTHS[v.source])))
+        arr[..., v.cols] = value
+    if "impulse" in out:
+        out["impulse"] = out["impulse"].reshape(6)
+    return out

@@ -1,0 +1,230 @@
+"""Results a scientist can open anywhere: CF NetCDF, checksummed run directories."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import dualarm
+from dualarm.cli import main as cli_main
+from dualarm.io.dataset import CAPTURE, SERIES
+from dualarm.io.results import RESULT_NAME
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def paper_run() -> dualarm.Result:
+    return dualarm.simulate(dualarm.Scenario.paper())
+
+
+@pytest.fixture(scope="module")
+def paper_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("paper") / "run"
+    assert cli_main(["run", "--out", str(out), "--no-figures"]) == 0
+    return out
+
+
+def _short(tmp_path: Path, t_end: float = 0.2, name: str = "short") -> Path:
+    sc = dualarm.Scenario.paper().replace(t_control=0.1, t_end=t_end, name=name)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(sc.to_toml())
+    return path
+
+
+# ----------------------------------------------------------------------------- the file
+
+
+def test_dataset_is_cf_with_named_dimensions_and_one_parsable_unit_each(paper_run):
+    import cf_units
+    import pint
+
+    ds = paper_run.to_xarray()
+    assert ds.attrs["Conventions"] == "CF-1.10"
+    assert ds["time"].attrs["units"] == "s" and ds.sizes["time"] == paper_run.t.size
+    assert list(ds["joint"].values) == [f"th{i}" for i in range(1, 7)]
+    assert list(ds["actuator"].values) == [f"tau{i}" for i in range(7)]
+    assert not [d for d in ds.dims if d.startswith("phony")]
+    ureg = pint.UnitRegistry()
+    for name, var in ds.data_vars.items():
+        units = var.attrs["units"]
+        ureg.parse_units(units)
+        cf_units.Unit(units)
+        assert "," not in units and " x " not in units, (name, units)
+        assert var.attrs["long_name"]
+    np.testing.assert_array_equal(ds["torque"].sel(actuator="tau0").values, paper_run.tau[:, 0])
+    np.testing.assert_array_equal(ds["joint_angle"].sel(joint="th4").values, paper_run.q[:, 6])
+
+
+def test_result_file_is_compressed_checksummed_and_round_trips_exactly(paper_run, tmp_path):
+    import h5py
+
+    path = dualarm.save_result(paper_run, tmp_path / RESULT_NAME, run_id="r-1")
+    assert path.stat().st_size <= 4.5e6, path.stat().st_size
+    with h5py.File(path, "r") as f:
+        ds = f["joint_angle"]
+        assert ds.compression == "gzip" and ds.shuffle and ds.fletcher32
+        assert f.attrs["run_id"] == "r-1"
+        for key in ("dualarm_version", "git_revision", "kernel_manifest_sha256",
+                    "scenario_toml"):  # fmt: skip
+            assert f.attrs[key]
+    back = dualarm.load_result(path)
+    for name in ("t", "qf", "dqf", "q", "qm", "tau", "qf_desired", "momentum", "energy",
+                 "closure", "mass_centre", "weights"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(back, name), getattr(paper_run, name), name)
+    for name in ("impulse", "dq", "dqm", "dqf", "energy_loss", "momentum_after"):
+        np.testing.assert_array_equal(getattr(back.capture, name),
+                                      getattr(paper_run.capture, name))  # fmt: skip
+    assert back.scenario.to_toml() == paper_run.scenario.to_toml()
+    ds = paper_run.to_xarray()
+    assert set(ds.data_vars) == {v.name for v in (*SERIES, *CAPTURE)}
+
+
+def test_a_flipped_bit_in_a_data_chunk_is_an_error_not_a_number(paper_run, tmp_path):
+    import h5py
+
+    path = dualarm.save_result(paper_run, tmp_path / "r.nc")
+    with h5py.File(path, "r") as f:
+        offset = f["joint_angle"].id.get_chunk_info(0).byte_offset
+    data = bytearray(path.read_bytes())
+    data[offset + 40] ^= 0x04
+    path.write_bytes(bytes(data))
+    with pytest.raises(dualarm.ResultError, match=r"r\.nc"):
+        dualarm.load_result(path)
+
+
+@pytest.mark.parametrize("what", ["random", "truncated", "empty"])
+def test_damaged_result_files_are_refused(paper_run, tmp_path, what):
+    path = dualarm.save_result(paper_run, tmp_path / "r.nc")
+    data = path.read_bytes()
+    rng = np.random.default_rng(1)
+    path.write_bytes({"random": rng.bytes(len(data)), "truncated": data[: len(data) // 2],
+                      "empty": b""}[what])  # fmt: skip
+    with pytest.raises(dualarm.ResultError, match=r"r\.nc"):
+        dualarm.load_result(path)
+
+
+def test_repr_is_short_and_says_what_it_is(paper_run):
+    text = repr(paper_run)
+    assert len(text) <= 1024
+    assert "'paper'" in text and "15001" in text and "energy_lost" in text
+
+
+def test_momentum_balance_is_round_off_on_the_paper_run(paper_run):
+    balance = paper_run.momentum_balance()
+    assert balance.shape == (3,) and np.all(balance <= 1e-8), balance
+    # The base torque is external: without its integral, Lz visibly changes.
+    assert np.abs(paper_run.momentum[:, 2] - paper_run.momentum[0, 2]).max() > 1e-3
+    assert paper_run.summary()["momentum_balance"] == balance.tolist()
+
+
+# ----------------------------------------------------------------------------- the directory
+
+
+def test_run_directory_lists_every_file_with_its_hash_and_the_run_id(paper_dir):
+    manifest = json.loads((paper_dir / "manifest.json").read_text())
+    names = {p.name for p in paper_dir.iterdir()} - {"manifest.json"}
+    assert set(manifest["files"]) == names == {RESULT_NAME, "summary.json"}
+    run_id = manifest["run_id"]
+    assert json.loads((paper_dir / "summary.json").read_text())["run_id"] == run_id
+    assert dualarm.io.results.provenance(paper_dir)["run_id"] == run_id
+    for name, entry in manifest["files"].items():
+        assert entry["bytes"] == (paper_dir / name).stat().st_size
+
+
+@pytest.mark.parametrize("damage", ["flip", "extra", "missing", "swap"])
+def test_damaged_run_directory_names_the_file(paper_dir, tmp_path, damage, capsys):
+    import shutil
+
+    run = shutil.copytree(paper_dir, tmp_path / "run")
+    if damage == "flip":
+        data = bytearray((run / RESULT_NAME).read_bytes())
+        data[len(data) // 2] ^= 0x01
+        (run / RESULT_NAME).write_bytes(bytes(data))
+        culprit = RESULT_NAME
+    elif damage == "extra":
+        (run / "stray.png").write_bytes(b"png")
+        culprit = "stray.png"
+    elif damage == "missing":
+        (run / "summary.json").unlink()
+        culprit = "summary.json"
+    else:  # a summary from another run
+        summary = json.loads((run / "summary.json").read_text())
+        summary["energy_lost_J"] = 0.0
+        (run / "summary.json").write_text(json.dumps(summary))
+        culprit = "summary.json"
+    with pytest.raises(dualarm.ResultError, match=culprit):
+        dualarm.load_result(run)
+    assert cli_main(["summary", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dualarm: error: ") and err.count("\n") == 1 and culprit in err
+
+
+def test_summary_command_prints_a_verified_run(paper_dir, capsys):
+    assert cli_main(["summary", str(paper_dir)]) == 0
+    out = capsys.readouterr().out
+    assert "files verified" in out and "momentum balance" in out and "energy lost 0.5156" in out
+
+
+def test_a_later_run_replaces_a_run_directory_whole_but_never_a_foreign_one(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_short(tmp_path)), "--out", str(out)]) == 0
+    first = json.loads((out / "manifest.json").read_text())["run_id"]
+    assert cli_main(["run", str(_short(tmp_path)), "--out", str(out), "--no-figures"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["run_id"] != first
+    assert {p.name for p in out.iterdir()} == {*manifest["files"], "manifest.json"}
+    foreign = tmp_path / "mine"
+    foreign.mkdir()
+    (foreign / "thesis.tex").write_text("years of work")
+    assert cli_main(["run", str(_short(tmp_path)), "--out", str(foreign)]) == 2
+    assert "will not replace it" in capsys.readouterr().err
+    assert [p.name for p in foreign.iterdir()] == ["thesis.tex"]
+
+
+def _dualarm(*args: str) -> list[str]:
+    return [sys.executable, "-m", "dualarm", *args]
+
+
+def test_a_killed_run_leaves_the_old_directory_and_the_next_run_cleans_up(tmp_path):
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_short(tmp_path)), "--out", str(out), "--no-figures"]) == 0
+    old = (out / "manifest.json").read_text()
+    long = _short(tmp_path, t_end=30.0, name="long")  # grid rules, numpy engine: a minute
+    sc = dualarm.Scenario.from_toml(long)
+    long.write_text(sc.replace(controller=sc.controller.replace(rules="grid")).to_toml())
+    proc = subprocess.Popen(_dualarm("run", str(long), "--out", str(out)), cwd=REPO,
+                            stderr=subprocess.DEVNULL, stdout=subprocess.DEVNULL)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not list(tmp_path.glob(".out.dualarm-stage-*")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert list(tmp_path.glob(".out.dualarm-stage-*")), "the run never staged"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert (out / "manifest.json").read_text() == old  # untouched
+    dualarm.load_result(out)
+    assert cli_main(["run", str(_short(tmp_path)), "--out", str(out), "--no-figures"]) == 0
+    assert not list(tmp_path.glob(".out.dualarm-stage-*"))  # the killed run's stage is gone
+
+
+def test_two_runs_into_one_directory_one_wins_whole(tmp_path):
+    out = tmp_path / "out"
+    runs = [
+        subprocess.Popen(_dualarm("run", str(_short(tmp_path, name=f"r{i}")), "--out", str(out)),
+                         cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        for i in range(2)
+    ]  # fmt: skip
+    errors = [p.communicate()[1] for p in runs]
+    assert all(p.returncode == 0 for p in runs), errors
+    result = dualarm.load_result(out)  # verifies every file against one manifest
+    summary = json.loads((out / "summary.json").read_text())
+    assert result.scenario.name == summary["scenario"] in ("r0", "r1")
+    assert not list(tmp_path.glob(".out.dualarm-stage-*"))
