@@ -24,7 +24,9 @@ import sys
 import time
 import timeit
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -46,6 +48,7 @@ def per_call_us(fn: Callable[[], object], repeat: int = 9) -> float:
 
 
 def per_run_s(fn: Callable[[], object], repeat: int = 5) -> float:
+    """Median wall time of ``repeat`` calls of ``fn`` after one warm-up call [s]."""
     fn()  # warm-up (kernel cache, imports)
     runs = []
     for _ in range(repeat):
@@ -56,6 +59,8 @@ def per_run_s(fn: Callable[[], object], repeat: int = 5) -> float:
 
 
 class Table:
+    """The Markdown table of :func:`main`: one row per measurement, beside its peer."""
+
     def __init__(self) -> None:
         self.rows: list[str] = []
 
@@ -148,202 +153,212 @@ def peak_memory_mb() -> float:
     return int(out.stdout.strip().splitlines()[-1]) / 1024.0
 
 
-def main() -> int:
-    model = dualarm.load_model()
-    rng = np.random.default_rng(0)
-    q = np.r_[0.3, 0.3, rng.uniform(-np.pi, np.pi, 7)]
-    dq = rng.uniform(-1, 1, 9)
-    dqf = rng.uniform(-0.3, 0.3, 6)
-    tau = rng.uniform(-5, 5, 7)
-    table = Table()
-    figures: dict[str, float] = {}
+@dataclass
+class Bench:
+    """What the steps of :func:`main` share: the model, the random state the per-call
+    figures are taken at, the table and the figures being filled, and the peers that the
+    per-call step found installed (``None`` when not)."""
 
-    # ------------------------------------------------------------------ per call
-    ours_dyn = per_call_us(lambda: (model.mass_matrix(q), model.bias(q, dq)))
-    figures["mass_matrix+bias_us"] = ours_dyn
+    model: dualarm.Model
+    q: np.ndarray
+    dq: np.ndarray
+    dqf: np.ndarray
+    tau: np.ndarray
+    table: Table = field(default_factory=Table)
+    figures: dict[str, float] = field(default_factory=dict)
+    mj: tuple[Any, Any] | None = None  # MuJoCo (model, data)
+    lam_fd: Callable[..., Any] | None = None  # lambdify closed-chain forward dynamics
+    ours_dyn: float = 0.0  # mass_matrix + bias [us]
+    ours_fd: float = 0.0  # forward_dynamics [us]
+
+    @classmethod
+    def seeded(cls, model: dualarm.Model, seed: int = 0) -> Bench:
+        """A bench at a random state drawn with ``seed``."""
+        rng = np.random.default_rng(seed)
+        q = np.r_[0.3, 0.3, rng.uniform(-np.pi, np.pi, 7)]
+        dq = rng.uniform(-1, 1, 9)
+        dqf = rng.uniform(-0.3, 0.3, 6)
+        tau = rng.uniform(-5, 5, 7)
+        return cls(model, q, dq, dqf, tau)
+
+
+def pinocchio_peer(bench: Bench) -> None:
+    """``mass_matrix`` + ``bias`` against Pinocchio's ``crba`` + ``nonLinearEffects``."""
+    what = "`mass_matrix` + `bias`, 9 DOF"
     try:
         import oracles
         import pinocchio as pin
-
-        pm, pd = oracles.pinocchio_robot(model.params)
-
-        def pin_dyn() -> None:
-            pin.crba(pm, pd, q)
-            pin.nonLinearEffects(pm, pd, q, dq)
-
-        pin_us = per_call_us(pin_dyn)
-        figures["pinocchio_us"] = pin_us
-        table.add(
-            "`mass_matrix` + `bias`, 9 DOF",
-            ours_dyn,
-            "us",
-            "Pinocchio `crba` + `nonLinearEffects`",
-            pin_us,
-            "<= 0.5x",
-        )
     except ImportError as exc:
-        table.add("`mass_matrix` + `bias`, 9 DOF", ours_dyn, "us", f"Pinocchio ({exc})", None)
+        bench.table.add(what, bench.ours_dyn, "us", f"Pinocchio ({exc})", None)
+        return
+    pm, pd = oracles.pinocchio_robot(bench.model.params)
+    q, dq = bench.q, bench.dq  # locals: no attribute look-ups in the timed call
 
-    ours_fd = per_call_us(lambda: model.forward_dynamics(QF0, dqf, tau))
-    figures["forward_dynamics_us"] = ours_fd
-    mj = None
+    def pin_dyn() -> None:
+        pin.crba(pm, pd, q)
+        pin.nonLinearEffects(pm, pd, q, dq)
+
+    pin_us = per_call_us(pin_dyn)
+    bench.figures["pinocchio_us"] = pin_us
+    peer = "Pinocchio `crba` + `nonLinearEffects`"
+    bench.table.add(what, bench.ours_dyn, "us", peer, pin_us, "<= 0.5x")
+
+
+def mujoco_forward_peer(bench: Bench) -> None:
+    """``forward_dynamics`` against MuJoCo's ``mj_forward``; keeps the MuJoCo model."""
+    what = "`forward_dynamics`, closed chain"
     try:
         import mujoco_peer
-
-        mj_model, mj_data = mujoco_peer.load(model.params)
-        mj = (mj_model, mj_data)
-        mj_fwd = mujoco_peer.time_mj_forward(mj_model, mj_data)
-        figures["mj_forward_us"] = mj_fwd
-        table.add(
-            "`forward_dynamics`, closed chain",
-            ours_fd,
-            "us",
-            "MuJoCo `mj_forward`",
-            mj_fwd,
-            "<= 0.5x",
-        )
     except ImportError as exc:
-        table.add("`forward_dynamics`, closed chain", ours_fd, "us", f"MuJoCo ({exc})", None)
+        bench.table.add(what, bench.ours_fd, "us", f"MuJoCo ({exc})", None)
+        return
+    bench.mj = mujoco_peer.load(bench.model.params)
+    mj_fwd = mujoco_peer.time_mj_forward(*bench.mj)
+    bench.figures["mj_forward_us"] = mj_fwd
+    bench.table.add(what, bench.ours_fd, "us", "MuJoCo `mj_forward`", mj_fwd, "<= 0.5x")
 
+
+def symbolic_baselines(bench: Bench) -> None:
+    """SymPy ``lambdify`` and ``casadi.Function`` calls of the same expressions; keeps
+    the lambdify forward dynamics for the per-run step."""
     try:
+        import lambdify_baseline
         import sympy as sp
 
         from derive import symbolic as s
         from derive.kernels import build_kernels, derive_symbolic
-
-        dv = derive_symbolic()
-        fns = {k.name: k.function for k in build_kernels(dv)}
-        p = model.params.as_vector()
-        f_D, f_h, f_fd = fns["mass_matrix"], fns["bias"], fns["forward_dynamics"]
-        args = [list(s.q), list(s.dq), [s.P[n] for n in s.PARAM_NAMES]]
-        lam_D = sp.lambdify(args, dv.D.subs(s.substitutions()), "numpy", cse=True)
-        lam_h = sp.lambdify(args, dv.h.subs(s.substitutions()), "numpy", cse=True)
-        table.add(
-            "`mass_matrix` + `bias`",
-            ours_dyn,
-            "us",
-            "SymPy lambdify (NumPy, CSE)",
-            per_call_us(lambda: (lam_D(q, dq, p), lam_h(q, dq, p))),
-        )
-        table.add(
-            "`mass_matrix` + `bias`",
-            ours_dyn,
-            "us",
-            "casadi.Function call",
-            per_call_us(lambda: (f_D(q, p), f_h(q, dq, p))),
-        )
-        table.add(
-            "`forward_dynamics`",
-            ours_fd,
-            "us",
-            "casadi.Function call",
-            per_call_us(lambda: f_fd(QF0, dqf, tau, p)),
-        )
-        import lambdify_baseline
-
-        lam_fd = lambdify_baseline.closed_chain_forward_dynamics(dv, p)
-        table.add(
-            "`forward_dynamics`",
-            ours_fd,
-            "us",
-            "SymPy lambdify pieces + NumPy composition",
-            per_call_us(lambda: lam_fd(QF0, dqf, tau)),
-        )
     except ImportError as exc:
         print(f"(lambdify / CasADi baselines skipped: {exc})")
+        return
+    q, dq, dqf, tau = bench.q, bench.dq, bench.dqf, bench.tau
+    dv = derive_symbolic()
+    fns = {k.name: k.function for k in build_kernels(dv)}
+    p = bench.model.params.as_vector()
+    f_D, f_h, f_fd = fns["mass_matrix"], fns["bias"], fns["forward_dynamics"]
+    args = [list(s.q), list(s.dq), [s.P[n] for n in s.PARAM_NAMES]]
+    lam_D = sp.lambdify(args, dv.D.subs(s.substitutions()), "numpy", cse=True)
+    lam_h = sp.lambdify(args, dv.h.subs(s.substitutions()), "numpy", cse=True)
+    bench.lam_fd = lam_fd = lambdify_baseline.closed_chain_forward_dynamics(dv, p)
+    for what, ours, peer, fn in (
+        ("`mass_matrix` + `bias`", bench.ours_dyn, "SymPy lambdify (NumPy, CSE)",
+         lambda: (lam_D(q, dq, p), lam_h(q, dq, p))),
+        ("`mass_matrix` + `bias`", bench.ours_dyn, "casadi.Function call",
+         lambda: (f_D(q, p), f_h(q, dq, p))),
+        ("`forward_dynamics`", bench.ours_fd, "casadi.Function call",
+         lambda: f_fd(QF0, dqf, tau, p)),
+        ("`forward_dynamics`", bench.ours_fd, "SymPy lambdify pieces + NumPy composition",
+         lambda: lam_fd(QF0, dqf, tau)),
+    ):  # fmt: skip
+        bench.table.add(what, ours, "us", peer, per_call_us(fn))
 
-    # ------------------------------------------------------------------ per run
+
+def per_call_peers(bench: Bench) -> None:
+    """Per-call figures of the kernels, each beside its peers."""
+    model, q, dq, dqf, tau = bench.model, bench.q, bench.dq, bench.dqf, bench.tau  # locals
+    bench.ours_dyn = per_call_us(lambda: (model.mass_matrix(q), model.bias(q, dq)))
+    bench.figures["mass_matrix+bias_us"] = bench.ours_dyn
+    pinocchio_peer(bench)
+    bench.ours_fd = per_call_us(lambda: model.forward_dynamics(QF0, dqf, tau))
+    bench.figures["forward_dynamics_us"] = bench.ours_fd
+    mujoco_forward_peer(bench)
+    symbolic_baselines(bench)
+
+
+def per_run_peers(bench: Bench) -> None:
+    """The paper run end to end against MuJoCo's rollout, the NumPy reference loop and
+    a lambdify RK4 loop (the peers the per-call step found)."""
     paper = dualarm.Scenario.paper()
     ours_run = per_run_s(lambda: dualarm.simulate(paper))
-    figures["paper_run_s"] = ours_run
-    figures["paper_run_us_per_step"] = ours_run / paper.n_steps * 1e6
-    if mj is not None:
-        total, _ = mujoco_peer.time_rollout(*mj, nstep=paper.n_steps)
-        figures["mujoco_rollout_s"] = total
-        table.add(
-            f"paper run, {paper.n_steps} RK4 steps, closed loop",
-            ours_run * 1e3,
-            "ms",
-            "MuJoCo `rollout`, same steps, open loop",
-            total * 1e3,
-            "<= 0.3x",
-        )
+    bench.figures["paper_run_s"] = ours_run
+    bench.figures["paper_run_us_per_step"] = ours_run / paper.n_steps * 1e6
+    if bench.mj is not None:
+        import mujoco_peer
+
+        total, _ = mujoco_peer.time_rollout(*bench.mj, nstep=paper.n_steps)
+        bench.figures["mujoco_rollout_s"] = total
+        bench.table.add(
+            f"paper run, {paper.n_steps} RK4 steps, closed loop", ours_run * 1e3, "ms",
+            "MuJoCo `rollout`, same steps, open loop", total * 1e3, "<= 0.3x",
+        )  # fmt: skip
     numpy_run = per_run_s(lambda: dualarm.simulate(paper, engine="numpy"), repeat=1)
-    table.add(
-        "paper run (compiled engine)",
-        ours_run * 1e3,
-        "ms",
-        "dualarm NumPy reference loop",
+    bench.table.add(
+        "paper run (compiled engine)", ours_run * 1e3, "ms", "dualarm NumPy reference loop",
         numpy_run * 1e3,
-    )
-    if "lam_fd" in locals():
+    )  # fmt: skip
+    if bench.lam_fd is not None:
+        import lambdify_baseline
+
         cap = dualarm.capture(
-            model,
-            paper.q_capture,
-            paper.dq_robot,
-            model.target_pose(paper.q_capture[:6]),
-            paper.dq_target,
-        )
+            bench.model, paper.q_capture, paper.dq_robot,
+            bench.model.target_pose(paper.q_capture[:6]), paper.dq_target,
+        )  # fmt: skip
         steps = 300
         t0 = time.perf_counter()
-        lambdify_baseline.rk4_run(lam_fd, paper.q_capture[:6], cap.dqf, paper.dt, steps)
+        lambdify_baseline.rk4_run(bench.lam_fd, paper.q_capture[:6], cap.dqf, paper.dt, steps)
         lam_run = (time.perf_counter() - t0) * paper.n_steps / steps
-        table.add(
-            "paper run (compiled engine)",
-            ours_run * 1e3,
-            "ms",
-            f"lambdify RK4 loop, open loop ({steps} steps, scaled)",
-            lam_run * 1e3,
-        )
+        bench.table.add(
+            "paper run (compiled engine)", ours_run * 1e3, "ms",
+            f"lambdify RK4 loop, open loop ({steps} steps, scaled)", lam_run * 1e3,
+        )  # fmt: skip
 
-    batch = random_targets(32)
+
+def batch(bench: Bench) -> None:
+    """``simulate_many`` over random targets: all cores against one (paired, median),
+    the machine's own ceiling, and the cost of sending full results back."""
+    runs = random_targets(32)
     summary = dualarm.Result.summary
-    dualarm.simulate_many(batch[:2], processes=2, reduce=summary)  # warm the pool path
+    dualarm.simulate_many(runs[:2], processes=2, reduce=summary)  # warm the pool path
     cores = os.cpu_count() or 1
     # Alternate the two so that a slow spell of the shared host hits both; median ratio.
     pairs = [
-        paired(lambda: dualarm.simulate_many(batch, processes=1, reduce=summary),
-               lambda: dualarm.simulate_many(batch, reduce=summary))
+        paired(lambda: dualarm.simulate_many(runs, processes=1, reduce=summary),
+               lambda: dualarm.simulate_many(runs, reduce=summary))
         for _ in range(5)
     ]  # fmt: skip
     one = statistics.median(a for a, _ in pairs)
     many = statistics.median(b for _, b in pairs)
     speedup = statistics.median(a / b for a, b in pairs)
-    figures["batch_speedup"] = speedup
-    table.add(
-        f"`simulate_many`, {len(batch)} random targets, {cores} cores, reduce=summary",
-        many,
-        "s",
-        "same batch on 1 core",
-        one,
+    bench.figures["batch_speedup"] = speedup
+    bench.table.add(
+        f"`simulate_many`, {len(runs)} random targets, {cores} cores, reduce=summary", many,
+        "s", "same batch on 1 core", one,
         f">= 1.8x throughput: {speedup:.2f}x (median of 5 paired)",
-    )
-    ceiling = machine_ceiling(model)
-    figures["machine_ceiling"] = ceiling
-    table.add(
-        f"reference: bare C rollouts, 1 vs {cores} processes, nothing returned",
-        ceiling,
-        "x",
-        "",
-        None,
-        "what this VM gives (median of 5 paired)",
-    )
-    full = per_run_s(lambda: dualarm.simulate_many(batch), 1)
-    table.add(
-        f"`simulate_many`, {len(batch)} targets, full 7 MB results back",
-        full,
-        "s",
-        "same batch on 1 core (reduced)",
-        one,
-        f"{one / full:.2f}x",
-    )
-    mem = peak_memory_mb()
-    figures["peak_memory_mb"] = mem
-    table.add("peak memory, paper run (fresh process)", mem, "MB", "", None, "< 200 MB")
+    )  # fmt: skip
+    ceiling = machine_ceiling(bench.model)
+    bench.figures["machine_ceiling"] = ceiling
+    bench.table.add(
+        f"reference: bare C rollouts, 1 vs {cores} processes, nothing returned", ceiling,
+        "x", "", None, "what this VM gives (median of 5 paired)",
+    )  # fmt: skip
+    full = per_run_s(lambda: dualarm.simulate_many(runs), 1)
+    bench.table.add(
+        f"`simulate_many`, {len(runs)} targets, full 7 MB results back", full, "s",
+        "same batch on 1 core (reduced)", one, f"{one / full:.2f}x",
+    )  # fmt: skip
 
-    table.print()
+
+def memory(bench: Bench) -> None:
+    """Peak resident memory of the paper run in a fresh process."""
+    mem = peak_memory_mb()
+    bench.figures["peak_memory_mb"] = mem
+    bench.table.add("peak memory, paper run (fresh process)", mem, "MB", "", None, "< 200 MB")
+
+
+def print_table(bench: Bench) -> None:
+    """The Markdown table, then the figures as one JSON line."""
+    bench.table.print()
     print()
-    print("figures:", json.dumps({k: round(v, 4) for k, v in figures.items()}))
+    print("figures:", json.dumps({k: round(v, 4) for k, v in bench.figures.items()}))
+
+
+def main() -> int:
+    """``make bench``: every step in turn, then the table."""
+    bench = Bench.seeded(dualarm.load_model())
+    per_call_peers(bench)
+    per_run_peers(bench)
+    batch(bench)
+    memory(bench)
+    print_table(bench)
     return 0
 
 

@@ -1,9 +1,20 @@
-"""Figures a person looks at after a run (PNG, matplotlib with the Agg backend).
+"""The figures of a run: one ``plot_<what>(result, ax=None)`` per figure, and the PNGs.
 
-Only the CLI imports this module, so ``import dualarm`` never pulls in matplotlib.
+Each ``plot_`` function draws into the Axes it is given, or, with ``ax=None``, into a
+new :class:`matplotlib.figure.Figure` of its own (titled, laid out, exactly the figure
+:func:`write_figures` saves), and returns the Axes it drew into. A one-panel figure
+takes and returns one Axes; a multi-panel figure takes any sequence (or array) of
+Axes, in row-major order, and returns them as a NumPy array of the documented shape.
 
->>> from dualarm.plots import write_figures
->>> paths = write_figures(result, model, Path("out"))   # doctest: +SKIP
+>>> from dualarm.viz import plot_base_attitude, write_figures
+>>> axes = plot_base_attitude(result)                    # doctest: +SKIP
+>>> axes[0].figure.savefig("base.png")                   # doctest: +SKIP
+>>> paths = write_figures(result, model, Path("out"))     # doctest: +SKIP
+
+This module never picks a matplotlib backend and never imports :mod:`matplotlib.pyplot`:
+its figures are plain ``Figure`` objects, and :func:`write_figures` renders them with
+the Agg canvas. Only :mod:`dualarm.viz` and the CLI import it, so ``import dualarm``
+never pulls in matplotlib.
 
 Angles are drawn in degrees, everything else in SI units. Every time plot of a run with
 a controller carries a dashed vertical line at ``t_control`` ("controller on").
@@ -11,33 +22,40 @@ a controller carries a dashed vertical line at ``t_control`` ("controller on").
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
-matplotlib.use("Agg")
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.ticker import MaxNLocator  # noqa: E402
-
-from ..io.fsio import atomic_path  # noqa: E402
+from ..io.fsio import atomic_path
 
 if TYPE_CHECKING:
     from ..model.model import Model
     from ..sim.simulate import Result
 
-DPI = 120
+#: Resolution of the written PNG files [dots per inch].
+DPI = 150
 #: Floor for quantities drawn on a log scale (exact zeros would vanish).
 LOG_FLOOR = 1e-17
 #: Number of instants drawn in ``capture_geometry.png``.
 N_SNAPSHOTS = 6
+#: Panels per row of the capture-geometry figure.
+GEOMETRY_COLUMNS = 3
 
 _DEG = 180.0 / np.pi
+
+#: Axes argument of the ``plot_`` functions: one Axes, a sequence or array of them.
+AxesLike = Axes | Sequence[Axes] | np.ndarray
+#: One curve of a time plot: (values, colour, legend label).
+_Series = tuple[np.ndarray, str, str]
+#: One panel of a time plot: (curves, y-axis label, title).
+_Panel = tuple[Sequence[_Series], str, str]
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -77,116 +95,388 @@ def _rate(x: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.gradient(x, t)
 
 
-def _save(fig: Figure, out_dir: Path, name: str) -> Path:
-    """Save ``fig`` atomically as ``out_dir / name`` and close it."""
-    path = out_dir / name
-    try:
-        with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=DPI, format="png")
-    finally:
-        plt.close(fig)
-    return path
+def _given_axes(ax: AxesLike, what: str, n: int | None) -> np.ndarray:
+    """``ax`` as a flat object array, checked to hold ``n`` Axes (at least one if
+    ``n`` is None)."""
+    flat = np.ravel(np.asarray(ax, dtype=object))
+    if not all(isinstance(a, Axes) for a in flat):
+        raise TypeError(f"{what}: ax must be a matplotlib Axes or a sequence of them")
+    if (n is not None and flat.size != n) or flat.size == 0:
+        raise ValueError(f"{what}: ax holds {flat.size} Axes, needs {n or 'at least 1'}")
+    return flat
 
 
-def _suptitle(fig: Figure, result: Result, what: str) -> None:
-    fig.suptitle(f"{what} - scenario '{result.scenario.name}'", fontsize="large")
+def _new_axes(
+    result: Result,
+    title: str,
+    shape: tuple[int, int],
+    figsize: tuple[float, float],
+    layout: str = "tight",
+    **subplots: Any,
+) -> np.ndarray:
+    """A new titled :class:`Figure` (no pyplot, no backend) and its ``shape`` grid of
+    Axes, as a 2-D object array."""
+    fig = Figure(figsize=figsize, layout=layout)
+    fig.suptitle(f"{title} - scenario '{result.scenario.name}'", fontsize="large")
+    return fig.subplots(*shape, squeeze=False, **subplots)
 
 
-# ----------------------------------------------------------------------------- figures
-def _base_attitude(result: Result, model: Model) -> Figure:
-    t = result.t
-    th0 = np.unwrap(result.qf[:, 2]) * _DEG
-    dth0 = result.dqf[:, 2] * _DEG
-    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
-    ax1.plot(t, th0, color="C0", label=r"$\theta_0$")
-    _finish_time_axes(ax1, result, r"$\theta_0$ [deg]", "Base attitude")
-    ax2.plot(t, dth0, color="C1", label=r"$\dot\theta_0$")
-    _finish_time_axes(ax2, result, r"$\dot\theta_0$ [deg/s]", "Base angular rate")
-    ax3.plot(t, result.qf[:, 0], color="C2", label=r"$x_0$")
-    ax3.plot(t, result.qf[:, 1], color="C3", label=r"$y_0$")
-    _finish_time_axes(ax3, result, "position [m]", "Base mass-centre position")
-    for ax in (ax1, ax2):
-        ax.set_xlabel("")
-    _suptitle(fig, result, "Base motion")
-    fig.tight_layout()
-    return fig
+def _drop_inner_xlabels(column: np.ndarray) -> None:
+    """Clear the x label of each panel of ``column`` whose x-axis is shared with the
+    bottom one (the bottom one says it once)."""
+    bottom = column[-1]
+    for ax in column[:-1]:
+        if ax.get_shared_x_axes().joined(ax, bottom):
+            ax.set_xlabel("")
 
 
-def _joint_angles(result: Result, model: Model) -> Figure:
-    t = result.t
+def _time_panels(
+    result: Result,
+    ax: AxesLike | None,
+    panels: Sequence[_Panel],
+    *,
+    what: str,
+    title: str,
+    figsize: tuple[float, float],
+    zero_line: bool = False,
+) -> np.ndarray:
+    """Draw ``panels`` (one above the other) against ``result.t``; returns the (n,) Axes."""
+    if ax is None:
+        axes = _new_axes(result, title, (len(panels), 1), figsize, sharex=True)[:, 0]
+    else:
+        axes = _given_axes(ax, what, len(panels))
+    for a, (series, ylabel, panel_title) in zip(axes, panels, strict=True):
+        for y, colour, label in series:
+            a.plot(result.t, y, color=colour, label=label)
+        if zero_line:
+            a.axhline(0.0, color="0.5", linewidth=0.8)
+        _finish_time_axes(a, result, ylabel, panel_title)
+    _drop_inner_xlabels(axes)
+    return axes
+
+
+# ----------------------------------------------------------------------------- time plots
+def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray:
+    """Base motion: attitude, angular rate and mass-centre position against time.
+
+    Top: ``theta_0`` (unwrapped) [deg]; middle: ``dtheta_0/dt`` [deg/s]; bottom: the
+    base mass centre ``x_0``, ``y_0`` [m]; all against ``t`` [s].
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run.
+    ax : sequence of 3 matplotlib.axes.Axes, optional
+        The panels to draw into, top to bottom; default: a new figure.
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes, shape (3,)
+    """
+    panels = (
+        ([(np.unwrap(result.qf[:, 2]) * _DEG, "C0", r"$\theta_0$")],
+         r"$\theta_0$ [deg]", "Base attitude"),
+        ([(result.dqf[:, 2] * _DEG, "C1", r"$\dot\theta_0$")],
+         r"$\dot\theta_0$ [deg/s]", "Base angular rate"),
+        ([(result.qf[:, 0], "C2", r"$x_0$"), (result.qf[:, 1], "C3", r"$y_0$")],
+         "position [m]", "Base mass-centre position"),
+    )  # fmt: skip
+    return _time_panels(
+        result, ax, panels, what="plot_base_attitude", title="Base motion", figsize=(9, 9)
+    )
+
+
+def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
+    """Joint angles of both arms against time.
+
+    Top: left arm ``theta_1..theta_3``; bottom: right arm ``theta_4..theta_6``; each
+    unwrapped, in degrees, against ``t`` [s].
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run.
+    ax : sequence of 2 matplotlib.axes.Axes, optional
+        The panels (left arm, right arm); default: a new figure.
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes, shape (2,)
+    """
     q = np.unwrap(result.q[:, 3:9], axis=0) * _DEG
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    for j in range(3):
-        ax1.plot(t, q[:, j], color=f"C{j}", label=rf"$\theta_{j + 1}$")
-        ax2.plot(t, q[:, 3 + j], color=f"C{j}", label=rf"$\theta_{j + 4}$")
-    _finish_time_axes(ax1, result, "joint angle [deg]", r"Left arm $\theta_1..\theta_3$")
-    _finish_time_axes(ax2, result, "joint angle [deg]", r"Right arm $\theta_4..\theta_6$")
-    ax1.set_xlabel("")
-    _suptitle(fig, result, "Joint angles")
-    fig.tight_layout()
-    return fig
+    panels = [
+        ([(q[:, j], f"C{j % 3}", rf"$\theta_{j + 1}$") for j in joints],
+         "joint angle [deg]", title)
+        for joints, title in (
+            (range(3), r"Left arm $\theta_1..\theta_3$"),
+            (range(3, 6), r"Right arm $\theta_4..\theta_6$"),
+        )
+    ]  # fmt: skip
+    return _time_panels(
+        result, ax, panels, what="plot_joint_angles", title="Joint angles", figsize=(9, 7)
+    )
 
 
-def _target_attitude(result: Result, model: Model) -> Figure:
-    t = result.t
+def plot_target_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray:
+    """Attitude and angular rate of the captured target (the load) against time.
+
+    Top: ``theta_m`` (unwrapped) [deg]; bottom: ``dtheta_m/dt`` [deg/s], the numerical
+    derivative of ``theta_m`` (``numpy.gradient``); against ``t`` [s].
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run.
+    ax : sequence of 2 matplotlib.axes.Axes, optional
+        The panels (attitude, rate); default: a new figure.
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes, shape (2,)
+    """
     thm = np.unwrap(result.qm[:, 2])
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
-    ax1.plot(t, thm * _DEG, color="C0", label=r"$\theta_m$")
-    _finish_time_axes(ax1, result, r"$\theta_m$ [deg]", "Target attitude")
-    ax2.plot(t, _rate(thm, t) * _DEG, color="C1", label=r"$\dot\theta_m$ (numerical)")
-    _finish_time_axes(ax2, result, r"$\dot\theta_m$ [deg/s]", "Target angular rate")
-    ax1.set_xlabel("")
-    _suptitle(fig, result, "Target (load) attitude")
-    fig.tight_layout()
-    return fig
+    panels = (
+        ([(thm * _DEG, "C0", r"$\theta_m$")], r"$\theta_m$ [deg]", "Target attitude"),
+        ([(_rate(thm, result.t) * _DEG, "C1", r"$\dot\theta_m$ (numerical)")],
+         r"$\dot\theta_m$ [deg/s]", "Target angular rate"),
+    )  # fmt: skip
+    return _time_panels(
+        result, ax, panels, what="plot_target_attitude", title="Target (load) attitude",
+        figsize=(9, 7),
+    )  # fmt: skip
 
 
-def _checks(result: Result, model: Model) -> Figure:
+def _error_panel(
+    result: Result,
+    ax: Axes | None,
+    series: Sequence[_Series],
+    what: str,
+    figure: str,
+    title: str,
+) -> Axes:
+    """One panel of tracking errors [deg] with a zero line (the paper's Figs. 3-5)."""
+    panel = [(series, "error [deg]", title)]
+    return _time_panels(
+        result, ax, panel, what=what, title=figure, figsize=(9, 4.2), zero_line=True
+    )[0]
+
+
+def plot_attitude_errors(result: Result, ax: Axes | None = None) -> Axes:
+    """The paper's Fig. 3: attitude tracking errors of the base and of the load.
+
+    ``e_theta0 = theta_0,desired - theta_0`` and ``e_thetam = theta_m(0) - theta_m``
+    (the load is held at its attitude just after the capture), in degrees, against
+    ``t`` [s], with a zero line.
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run (meaningful with a controller).
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; default: a new figure.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    series = (
+        ((result.qf_desired[:, 2] - result.qf[:, 2]) * _DEG, "C0", r"$e_{\theta_0}$ (base)"),
+        ((result.qm[0, 2] - np.unwrap(result.qm[:, 2])) * _DEG, "C3",
+         r"$e_{\theta_m}$ (load, w.r.t. $\theta_m(0)$)"),
+    )  # fmt: skip
+    return _error_panel(
+        result, ax, series, "plot_attitude_errors", "Fig. 3",
+        "Attitude tracking errors of base and load",
+    )  # fmt: skip
+
+
+def _joint_series(errors: np.ndarray, first: int) -> list[_Series]:
+    return [(errors[:, j], f"C{j}", rf"$e_{{\theta_{j + first}}}$") for j in range(3)]
+
+
+def plot_left_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
+    """The paper's Fig. 4: joint tracking errors of the left arm.
+
+    ``e_thetaj = theta_j,desired - theta_j`` for ``j = 1, 2, 3``, in degrees, against
+    ``t`` [s], with a zero line.
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run (meaningful with a controller).
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; default: a new figure.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    errors = (result.qf_desired[:, 3:6] - result.qf[:, 3:6]) * _DEG
+    return _error_panel(
+        result, ax, _joint_series(errors, 1), "plot_left_arm_errors", "Fig. 4",
+        "Joint tracking errors of the left arm",
+    )  # fmt: skip
+
+
+def plot_right_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
+    """The paper's Fig. 5: joint tracking errors of the right arm.
+
+    The right arm's angles follow from the closure, so its errors are taken with respect
+    to its angles at ``t = 0``: ``e_thetaj = theta_j(0) - theta_j`` for ``j = 4, 5, 6``,
+    in degrees, against ``t`` [s], with a zero line.
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run (meaningful with a controller).
+    ax : matplotlib.axes.Axes, optional
+        Where to draw; default: a new figure.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    errors = (result.q[0, 6:9] - result.q[:, 6:9]) * _DEG
+    return _error_panel(
+        result, ax, _joint_series(errors, 4), "plot_right_arm_errors", "Fig. 5",
+        "Joint tracking errors of the right arm (w.r.t. angles at t = 0)",
+    )  # fmt: skip
+
+
+def _robust_limits(x: np.ndarray, keep: np.ndarray) -> tuple[float, float] | None:
+    """Y-limits covering ``x[keep]`` (with a margin), or ``None`` if nothing is kept."""
+    if not np.any(keep):
+        return None
+    lo, hi = float(np.min(x[keep])), float(np.max(x[keep]))
+    span = max(hi - lo, 1e-3 * max(abs(lo), abs(hi)), 1e-9)
+    return lo - 0.08 * span, hi + 0.08 * span
+
+
+def _clip_to_run(ax: Axes, sel: np.ndarray, after: np.ndarray) -> None:
+    """Scale ``ax`` to the torques ``sel`` after the onset transient (``after``) when the
+    transient is over three times larger, and print its peak in the panel."""
+    peak = float(np.max(np.abs(sel))) if sel.size else 0.0
+    lim = _robust_limits(sel, np.broadcast_to(after[:, None], sel.shape))
+    if lim is None or peak <= 3.0 * max(abs(lim[0]), abs(lim[1])):
+        return
+    ax.set_ylim(*lim)
+    ax.text(
+        0.99, 0.04, f"clipped: peak $|\\tau|$ = {peak:.3g} N m (see zoom)",
+        transform=ax.transAxes, ha="right", va="bottom", fontsize="small",
+        bbox={"facecolor": "white", "edgecolor": "0.7", "alpha": 0.9},
+    )  # fmt: skip
+
+
+def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
+    """Applied torques over the whole run (left column) and around the controller onset
+    (right column).
+
+    Rows: the base attitude torque ``tau_0``, the left-arm joint torques
+    ``tau_1..tau_3``, the right-arm joint torques ``tau_4..tau_6``, all in N m against
+    ``t`` [s], drawn as steps (each held from ``t[k]`` to ``t[k+1]``). The onset transient
+    is usually far larger than the rest of the run; a left panel is then scaled to the run
+    after the transient (its peak printed in the panel) and the right column shows the
+    transient at full scale, from ``t_control - 0.02 s`` to ``t_control + 0.2 s`` (turned
+    off when the run does not reach ``t_control``).
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run (meaningful with a controller).
+    ax : sequence of 6 matplotlib.axes.Axes, optional
+        The panels in row-major order (whole run, zoom) per row; default: a new figure.
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes, shape (3, 2)
+    """
+    t, tau = result.t, result.tau
+    tc = float(result.scenario.t_control)
+    groups = (
+        ((0,), r"Base attitude torque $\tau_0$"),
+        ((1, 2, 3), r"Left-arm joint torques $\tau_1..\tau_3$"),
+        ((4, 5, 6), r"Right-arm joint torques $\tau_4..\tau_6$"),
+    )
+    t_last = float(t[-1]) if t.size else 0.0
+    zoom = (max(float(t[0]) if t.size else 0.0, tc - 0.02), min(t_last, tc + 0.2))
+    has_zoom = t.size > 1 and zoom[1] > zoom[0] and tc <= t_last
+    if ax is None:
+        axes = _new_axes(
+            result, "Applied torques", (3, 2), (14, 10), sharex="col",
+            gridspec_kw={"width_ratios": (2.2, 1.0)},
+        )  # fmt: skip
+    else:
+        axes = _given_axes(ax, "plot_torques", 6).reshape(3, 2)
+    after = t > tc + 0.3
+    for (cols, title), (main, axz) in zip(groups, axes, strict=True):
+        for i, j in enumerate(cols):
+            color = "k" if j == 0 else f"C{i}"
+            for a in (main, axz):
+                a.plot(t, tau[:, j], color=color, drawstyle="steps-post", label=rf"$\tau_{j}$")
+        _finish_time_axes(main, result, "torque [N m]", title)
+        _clip_to_run(main, tau[:, list(cols)], after)
+        if has_zoom:
+            _mark_control(axz, result)
+            axz.set_xlim(*zoom)
+            axz.xaxis.set_major_locator(MaxNLocator(nbins=4))
+            axz.set_title("controller onset (zoom)")
+            axz.set_ylabel("torque [N m]")
+            axz.grid(True, alpha=0.3)
+        else:
+            axz.axis("off")
+    _drop_inner_xlabels(axes[:, 0])
+    if has_zoom:
+        axes[-1, 1].set_xlabel("t [s]")
+    return axes
+
+
+# ----------------------------------------------------------------------------- checks
+def _free_energy_drift(result: Result) -> float:
+    """Largest ``|E - E(0)|`` [J] while no controller acts (the whole run without one)."""
+    energy = np.asarray(result.energy, dtype=float)
     t = result.t
-    mom = result.momentum
-    ctrl = _has_controller(result)
-    fig, axes = plt.subplots(2, 3, figsize=(15, 8))
-    ax_p, ax_l, ax_e, ax_c, ax_g, ax_txt = axes.ravel()
+    free = t < result.scenario.t_control if _has_controller(result) else np.ones(t.shape, bool)
+    return float(np.max(np.abs(energy[free] - energy[0]))) if np.any(free) else 0.0
 
+
+def _plot_momentum(ax_p: Axes, ax_l: Axes, result: Result) -> None:
+    """Linear momentum drift (log) and angular momentum: ``L_z`` itself with a controller
+    (the base torque changes it), else its drift (log)."""
+    t, mom = result.t, result.momentum
     drift = mom - mom[:1]
     ax_p.semilogy(t, _log_floor(drift[:, 0]), color="C0", label=r"$|p_x - p_x(0)|$")
     ax_p.semilogy(t, _log_floor(drift[:, 1]), color="C1", label=r"$|p_y - p_y(0)|$")
     _finish_time_axes(ax_p, result, "momentum drift [N s]", "Linear momentum drift")
-
-    if ctrl:
+    if _has_controller(result):
         ax_l.plot(t, mom[:, 2], color="C2", label=r"$L_z$ (changed by $\tau_0$)")
         _finish_time_axes(ax_l, result, r"$L_z$ [N m s]", "Angular momentum about O")
     else:
         ax_l.semilogy(t, _log_floor(drift[:, 2]), color="C2", label=r"$|L_z - L_z(0)|$")
         _finish_time_axes(
-            ax_l,
-            result,
-            "drift [N m s]",
+            ax_l, result, "drift [N m s]",
             f"Angular momentum drift ($L_z(0)$ = {mom[0, 2]:.4g} N m s)",
-        )
+        )  # fmt: skip
 
+
+def _plot_energy(ax: Axes, result: Result) -> None:
+    """Kinetic energy; a constant one (to plot accuracy) as a flat line, not noise."""
     energy = np.asarray(result.energy, dtype=float)
-    ax_e.plot(t, energy, color="C3", label="kinetic energy")
-    _finish_time_axes(ax_e, result, "energy [J]", "Kinetic energy (robot + target)")
-    ax_e.ticklabel_format(axis="y", useOffset=False)
-    free = t < result.scenario.t_control if ctrl else np.ones(t.shape, dtype=bool)
-    e_drift = float(np.max(np.abs(energy[free] - energy[0]))) if np.any(free) else 0.0
+    ax.plot(result.t, energy, color="C3", label="kinetic energy")
+    _finish_time_axes(ax, result, "energy [J]", "Kinetic energy (robot + target)")
+    ax.ticklabel_format(axis="y", useOffset=False)
     if energy.size:
         scale = max(abs(float(energy[0])), 1e-12)
-        if float(np.ptp(energy)) <= 1e-6 * scale:  # constant to plot accuracy: a flat line
-            ax_e.set_ylim(energy[0] - 0.05 * scale, energy[0] + 0.05 * scale)
+        if float(np.ptp(energy)) <= 1e-6 * scale:
+            ax.set_ylim(energy[0] - 0.05 * scale, energy[0] + 0.05 * scale)
 
-    ax_c.semilogy(t, _log_floor(result.closure), color="C4", label="max |closure residual|")
-    _finish_time_axes(ax_c, result, "residual [m or rad]", "Closure residual")
 
-    mc = result.mass_centre - result.mass_centre[:1]
-    ax_g.semilogy(
-        t, _log_floor(np.hypot(mc[:, 0], mc[:, 1])), color="C5", label=r"$|r_c(t) - r_c(0)|$"
-    )
-    _finish_time_axes(ax_g, result, "drift [m]", "System mass-centre drift")
-
+def _checks_text(result: Result) -> str:
+    """The capture's impulses and energy loss, and the integration's largest drifts."""
     cap = result.capture
     imp = np.asarray(cap.impulse, dtype=float)
+    mom = result.momentum
+    mc = result.mass_centre - result.mass_centre[:1]
+    ctrl = " (t < t_control)" if _has_controller(result) else ""
     lines = [
         "Capture (impact at t = 0)",
         "",
@@ -200,35 +490,65 @@ def _checks(result: Result, model: Model) -> Figure:
         "",
         "Integration",
         "",
-        f"max |p - p(0)|:   {np.abs(drift[:, :2]).max():.2e} N s",
-        f"max |E - E(0)|:   {e_drift:.2e} J" + (" (t < t_control)" if ctrl else ""),
+        f"max |p - p(0)|:   {np.abs(mom[:, :2] - mom[:1, :2]).max():.2e} N s",
+        f"max |E - E(0)|:   {_free_energy_drift(result):.2e} J{ctrl}",
         f"max closure:      {np.abs(result.closure).max():.2e}",
         f"max c.o.m. drift: {np.abs(mc).max():.2e} m",
     ]
+    return "\n".join(lines)
+
+
+def plot_checks(result: Result, ax: AxesLike | None = None) -> np.ndarray:
+    """Conservation and consistency checks of a run, against time ``t`` [s].
+
+    Panels, row-major: linear momentum drift ``|p - p(0)|`` [N s] (log); angular momentum
+    about O, ``L_z`` [N m s] with a controller (its base torque changes it), else its
+    drift ``|L_z - L_z(0)|`` (log); kinetic energy of robot + target [J]; the largest
+    closure residual [m or rad] (log); the system mass-centre drift ``|r_c - r_c(0)|`` [m]
+    (log); a text panel with the capture's impulses [N s, N m s], its energy loss [J] and
+    the largest drifts. Log-scale values are floored at :data:`LOG_FLOOR`.
+
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run.
+    ax : sequence of 6 matplotlib.axes.Axes, optional
+        The panels, row-major; default: a new figure (2 rows of 3).
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes, shape (2, 3)
+    """
+    if ax is None:
+        axes = _new_axes(result, "Conservation and consistency checks", (2, 3), (15, 8))
+    else:
+        axes = _given_axes(ax, "plot_checks", 6).reshape(2, 3)
+    ax_p, ax_l, ax_e, ax_c, ax_g, ax_txt = axes.ravel()
+    t = result.t
+    _plot_momentum(ax_p, ax_l, result)
+    _plot_energy(ax_e, result)
+    ax_c.semilogy(t, _log_floor(result.closure), color="C4", label="max |closure residual|")
+    _finish_time_axes(ax_c, result, "residual [m or rad]", "Closure residual")
+    mc = result.mass_centre - result.mass_centre[:1]
+    ax_g.semilogy(
+        t, _log_floor(np.hypot(mc[:, 0], mc[:, 1])), color="C5", label=r"$|r_c(t) - r_c(0)|$"
+    )
+    _finish_time_axes(ax_g, result, "drift [m]", "System mass-centre drift")
     ax_txt.axis("off")
     ax_txt.text(
-        0.02,
-        0.98,
-        "\n".join(lines),
-        transform=ax_txt.transAxes,
-        va="top",
-        ha="left",
-        family="monospace",
-        fontsize="medium",
-    )
-
-    _suptitle(fig, result, "Conservation and consistency checks")
-    fig.tight_layout()
-    return fig
+        0.02, 0.98, _checks_text(result), transform=ax_txt.transAxes, va="top", ha="left",
+        family="monospace", fontsize="medium",
+    )  # fmt: skip
+    return axes
 
 
-def _snapshot_indices(result: Result) -> np.ndarray:
-    n = result.t.size
-    if n == 0:
+# ----------------------------------------------------------------------------- geometry
+def _snapshot_indices(result: Result, instants: int) -> np.ndarray:
+    """Samples nearest to ``instants`` evenly spaced times (fewer if they coincide)."""
+    if result.t.size == 0:
         return np.zeros(0, dtype=int)
-    times = np.linspace(result.t[0], result.t[-1], N_SNAPSHOTS)
-    idx = np.unique([result.sample(float(s)) for s in times])
-    return idx
+    times = np.linspace(result.t[0], result.t[-1], instants)
+    return np.unique([result.sample(float(s)) for s in times])
 
 
 def _geometry_at(result: Result, model: Model, k: int) -> dict[str, np.ndarray]:
@@ -252,67 +572,39 @@ def _geometry_at(result: Result, model: Model, k: int) -> dict[str, np.ndarray]:
     }
 
 
-def _draw_robot(
-    ax: Axes,
-    geo: dict[str, np.ndarray],
-    *,
-    alpha: float = 1.0,
-    ghost: bool = False,
-    labels: bool = False,
-) -> None:
+def _draw_ghost(ax: Axes, geo: dict[str, np.ndarray]) -> None:
+    """The robot and target at ``t = 0`` in light grey, as a reference."""
+    style = {"color": "0.75", "linewidth": 1.5, "zorder": 1}
+    poly = np.c_[geo["base"], geo["base"][:, :1]]
+    ax.plot(poly[0], poly[1], label="t = 0 (reference)", **style)
+    for key in ("left", "right", "bar"):
+        ax.plot(geo[key][0], geo[key][1], **style)
+
+
+def _draw_robot(ax: Axes, geo: dict[str, np.ndarray], *, labels: bool = False) -> None:
+    """Base, arms, target bar and the two mass centres (legend labels if ``labels``)."""
+
     def lab(text: str) -> str | None:
         return text if labels else None
 
-    if ghost:
-        style = {"color": "0.75", "linewidth": 1.5, "zorder": 1}
-        poly = np.c_[geo["base"], geo["base"][:, :1]]
-        ax.plot(poly[0], poly[1], label=lab("t = 0 (reference)"), **style)
-        for key in ("left", "right", "bar"):
-            ax.plot(geo[key][0], geo[key][1], **style)
-        return
     ax.fill(
-        geo["base"][0],
-        geo["base"][1],
-        facecolor="lightsteelblue",
-        edgecolor="navy",
-        linewidth=1.5,
-        alpha=alpha,
-        zorder=2,
-        label=lab("base"),
-    )
+        geo["base"][0], geo["base"][1], facecolor="lightsteelblue", edgecolor="navy",
+        linewidth=1.5, zorder=2, label=lab("base"),
+    )  # fmt: skip
     ax.plot(*geo["O0"], marker="s", color="navy", markersize=4, zorder=5)
     for side, colour in (("left", "C0"), ("right", "C1")):
         ax.plot(
-            geo[side][0],
-            geo[side][1],
-            "-o",
-            color=colour,
-            linewidth=3.5,
-            markersize=4,
-            alpha=alpha,
-            zorder=3,
-            label=lab(f"{side} arm"),
-        )
+            geo[side][0], geo[side][1], "-o", color=colour, linewidth=3.5, markersize=4,
+            zorder=3, label=lab(f"{side} arm"),
+        )  # fmt: skip
     ax.plot(
-        geo["bar"][0],
-        geo["bar"][1],
-        "-",
-        color="C3",
-        linewidth=6,
-        alpha=alpha,
-        solid_capstyle="butt",
-        zorder=4,
-        label=lab("target"),
-    )
+        geo["bar"][0], geo["bar"][1], "-", color="C3", linewidth=6, solid_capstyle="butt",
+        zorder=4, label=lab("target"),
+    )  # fmt: skip
     ax.plot(
-        *geo["Om"],
-        marker="o",
-        markersize=7,
-        markerfacecolor="white",
-        markeredgecolor="k",
-        zorder=6,
-        label=lab("target mass centre"),
-    )
+        *geo["Om"], marker="o", markersize=7, markerfacecolor="white", markeredgecolor="k",
+        zorder=6, label=lab("target mass centre"),
+    )  # fmt: skip
     ax.plot(
         *geo["rc"], marker="+", markersize=10, color="k", zorder=6, label=lab("system mass centre")
     )
@@ -345,218 +637,139 @@ def _draw_impulses(ax: Axes, result: Result, model: Model, scale: float) -> None
     )  # fmt: skip
 
 
-def _capture_geometry(result: Result, model: Model) -> Figure:
-    idx = _snapshot_indices(result)
-    geos = [_geometry_at(result, model, int(k)) for k in idx]
-    allpts = (
-        np.concatenate(
-            [
-                np.concatenate([g[key] for key in ("base", "left", "right", "bar")], axis=1)
-                for g in geos
-            ],
-            axis=1,
-        )
-        if geos
-        else np.zeros((2, 1))
-    )
-    lo, hi = allpts.min(axis=1), allpts.max(axis=1)
-    pad = 0.12 * max(float(np.max(hi - lo)), 1.0)  # room for the impulse arrows
-    lo, hi = lo - pad, hi + pad
+def _bounds(geos: Sequence[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """Lower and upper corners [m] of a box around every drawn point, with room for the
+    impulse arrows."""
+    keys = ("base", "left", "right", "bar")
+    pts = np.concatenate([g[k] for g in geos for k in keys], axis=1) if geos else np.zeros((2, 1))
+    lo, hi = pts.min(axis=1), pts.max(axis=1)
+    pad = 0.12 * max(float(np.max(hi - lo)), 1.0)
+    return lo - pad, hi + pad
 
-    ncol = 3
-    nrow = max(1, int(np.ceil(len(geos) / ncol)))
-    fig, axes = plt.subplots(
-        nrow,
-        ncol,
-        figsize=(4.4 * ncol, 4.9 * nrow + 0.8),
-        dpi=DPI,
-        squeeze=False,
-        layout="constrained",
-    )
-    ref = geos[0] if geos else None
-    for i, ax in enumerate(axes.ravel()):
-        if i >= len(geos):
-            ax.axis("off")
-            continue
-        k = int(idx[i])
-        if i > 0 and ref is not None:
-            _draw_robot(ax, ref, ghost=True, labels=True)
-        _draw_robot(ax, geos[i], labels=(i == 0))
-        if i == 0:
-            _draw_impulses(ax, result, model, scale=0.07 * float(np.max(hi - lo)))
-        th0 = result.q[k, 2] * _DEG
-        thm = result.qm[k, 2] * _DEG
-        ax.set_title(
-            f"t = {result.t[k]:.2f} s\n"
-            rf"$\theta_0$ = {th0:.2f} deg, $\theta_m$ = {thm:.2f} deg",
-            fontsize="medium",
-        )
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.grid(True, alpha=0.3)
+
+def _legend_below(fig: Figure, axes: Sequence[Axes]) -> None:
+    """One figure legend below the panels, of the distinct labels of ``axes``."""
     handles, labels = [], []
-    for ax in axes.ravel()[: min(2, len(geos))]:
+    for ax in axes:
         for h, lab in zip(*ax.get_legend_handles_labels(), strict=True):
             if lab not in labels:
                 handles.append(h)
                 labels.append(lab)
     if handles:
         fig.legend(
-            handles,
-            labels,
-            loc="outside lower center",
-            ncol=min(len(labels), 4),
-            fontsize="medium",
-            frameon=False,
-        )
-    _suptitle(fig, result, "Capture geometry")
-    fig.get_layout_engine().set(h_pad=0.12, hspace=0.04)
-    return fig
+            handles, labels, loc="outside lower center", ncol=min(len(labels), 4),
+            fontsize="medium", frameon=False,
+        )  # fmt: skip
 
 
-def _robust_limits(x: np.ndarray, keep: np.ndarray) -> tuple[float, float] | None:
-    """Y-limits covering ``x[keep]`` (with a margin), or ``None`` if nothing is kept."""
-    if not np.any(keep):
-        return None
-    lo, hi = float(np.min(x[keep])), float(np.max(x[keep]))
-    span = max(hi - lo, 1e-3 * max(abs(lo), abs(hi)), 1e-9)
-    return lo - 0.08 * span, hi + 0.08 * span
+def plot_capture_geometry(
+    result: Result,
+    ax: AxesLike | None = None,
+    *,
+    model: Model | None = None,
+    instants: int = N_SNAPSHOTS,
+) -> np.ndarray:
+    """The robot and the target drawn at ``instants`` evenly spaced times of the run.
 
+    One panel per instant, in the plane, ``x`` and ``y`` in metres (equal aspect, the
+    same limits in every panel): the base polygon, both arms (joints as dots), the
+    target's grasp bar, the target and system mass centres, and, from the second panel
+    on, the configuration at ``t = 0`` in grey. The first panel also draws the linear
+    impulse on each hand at the capture (arrows, labelled in N s) and the target's spin
+    before it [rad/s]. Each panel's title gives ``t`` [s], ``theta_0`` and ``theta_m``
+    [deg]. The legend labels sit on the artists of the first two panels; a figure made
+    here shows them as one legend below the panels.
 
-def _torques(result: Result, model: Model) -> Figure:
-    """Torques over the whole run (left) and around the controller onset (right).
+    Parameters
+    ----------
+    result : dualarm.Result
+        A simulated run.
+    ax : sequence of matplotlib.axes.Axes, optional
+        One Axes per instant (spare ones are turned off); default: a new figure,
+        :data:`GEOMETRY_COLUMNS` panels a row.
+    model : dualarm.Model, optional
+        The plant model; default ``dualarm.load_model(result.scenario.params)``.
+    instants : int, optional
+        How many instants to draw, from ``t[0]`` to ``t[-1]`` (default
+        :data:`N_SNAPSHOTS`; fewer if two fall on the same sample).
 
-    The onset transient is usually far larger than the rest of the run; the left column is
-    then scaled to the run after the transient (the peak is printed in the panel) and the
-    right column shows the transient at full scale.
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes
+        Shaped like ``ax``; by default (rows, :data:`GEOMETRY_COLUMNS`).
+
+    Raises
+    ------
+    ValueError
+        ``ax`` holds fewer Axes than there are instants to draw, or ``instants < 1``.
     """
-    t = result.t
-    tau = result.tau
-    tc = float(result.scenario.t_control)
-    groups = (
-        ((0,), r"Base attitude torque $\tau_0$"),
-        ((1, 2, 3), r"Left-arm joint torques $\tau_1..\tau_3$"),
-        ((4, 5, 6), r"Right-arm joint torques $\tau_4..\tau_6$"),
-    )
-    t_last = float(t[-1]) if t.size else 0.0
-    zoom = (max(float(t[0]) if t.size else 0.0, tc - 0.02), min(t_last, tc + 0.2))
-    has_zoom = t.size > 1 and zoom[1] > zoom[0] and tc <= t_last
-    fig, axes = plt.subplots(
-        3,
-        2,
-        figsize=(14, 10),
-        sharex="col",
-        gridspec_kw={"width_ratios": (2.2, 1.0)},
-        squeeze=False,
-    )
-    after = t > tc + 0.3
-    for row, (cols, title) in enumerate(groups):
-        ax, axz = axes[row]
-        for i, j in enumerate(cols):
-            color = "k" if j == 0 else f"C{i}"
-            for a in (ax, axz):
-                a.plot(t, tau[:, j], color=color, drawstyle="steps-post", label=rf"$\tau_{j}$")
-        _finish_time_axes(ax, result, "torque [N m]", title)
-        sel = tau[:, list(cols)]
-        peak = float(np.max(np.abs(sel))) if sel.size else 0.0
-        lim = _robust_limits(sel, np.broadcast_to(after[:, None], sel.shape))
-        if lim is not None and peak > 3.0 * max(abs(lim[0]), abs(lim[1])):
-            ax.set_ylim(*lim)
-            ax.text(
-                0.99,
-                0.04,
-                f"clipped: peak $|\\tau|$ = {peak:.3g} N m (see zoom)",
-                transform=ax.transAxes,
-                ha="right",
-                va="bottom",
-                fontsize="small",
-                bbox={"facecolor": "white", "edgecolor": "0.7", "alpha": 0.9},
+    if instants < 1:
+        raise ValueError(f"plot_capture_geometry: instants = {instants}, needs >= 1")
+    if model is None:
+        from ..model.model import load_model
+
+        model = load_model(result.scenario.params)
+    idx = _snapshot_indices(result, instants)
+    geos = [_geometry_at(result, model, int(k)) for k in idx]
+    if ax is None:
+        nrow = max(1, -(-len(geos) // GEOMETRY_COLUMNS))
+        axes = _new_axes(
+            result, "Capture geometry", (nrow, GEOMETRY_COLUMNS),
+            (4.4 * GEOMETRY_COLUMNS, 4.9 * nrow + 0.8), layout="constrained",
+        )  # fmt: skip
+    else:
+        axes = _given_axes(ax, "plot_capture_geometry", None).reshape(np.shape(ax) or (1,))
+        if axes.size < len(geos):
+            raise ValueError(
+                f"plot_capture_geometry: ax holds {axes.size} Axes, needs {len(geos)} "
+                "(one per instant)"
             )
-        if has_zoom:
-            _mark_control(axz, result)
-            axz.set_xlim(*zoom)
-            axz.xaxis.set_major_locator(MaxNLocator(nbins=4))
-            axz.set_title("controller onset (zoom)")
-            axz.set_ylabel("torque [N m]")
-            axz.grid(True, alpha=0.3)
-        else:
-            axz.axis("off")
-        if row < 2:
-            ax.set_xlabel("")
-        elif has_zoom:
-            axz.set_xlabel("t [s]")
-    _suptitle(fig, result, "Applied torques")
-    fig.tight_layout()
-    return fig
+    lo, hi = _bounds(geos)
+    flat = axes.ravel()
+    for i, a in enumerate(flat):
+        if i >= len(geos):
+            a.axis("off")
+            continue
+        k = int(idx[i])
+        if i > 0:
+            _draw_ghost(a, geos[0])
+        _draw_robot(a, geos[i], labels=(i == 0))
+        if i == 0:
+            _draw_impulses(a, result, model, scale=0.07 * float(np.max(hi - lo)))
+        a.set_title(
+            f"t = {result.t[k]:.2f} s\n"
+            rf"$\theta_0$ = {result.q[k, 2] * _DEG:.2f} deg, "
+            rf"$\theta_m$ = {result.qm[k, 2] * _DEG:.2f} deg",
+            fontsize="medium",
+        )
+        a.set_xlim(lo[0], hi[0])
+        a.set_ylim(lo[1], hi[1])
+        a.set_aspect("equal", adjustable="box")
+        a.set_xlabel("x [m]")
+        a.set_ylabel("y [m]")
+        a.grid(True, alpha=0.3)
+    if ax is None:
+        fig = flat[0].figure
+        _legend_below(fig, flat[: min(2, len(geos))])
+        fig.get_layout_engine().set(h_pad=0.12, hspace=0.04)
+    return axes
 
 
-def _errors(result: Result) -> dict[str, np.ndarray]:
-    return {
-        "th0": (result.qf_desired[:, 2] - result.qf[:, 2]) * _DEG,
-        "thm": (result.qm[0, 2] - np.unwrap(result.qm[:, 2])) * _DEG,
-        "left": (result.qf_desired[:, 3:6] - result.qf[:, 3:6]) * _DEG,
-        "right": (result.q[0, 6:9] - result.q[:, 6:9]) * _DEG,
-    }
-
-
-def _figure3(result: Result, model: Model) -> Figure:
-    """Paper's Fig. 3: attitude tracking errors of base and load."""
-    e = _errors(result)
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    ax.plot(result.t, e["th0"], color="C0", label=r"$e_{\theta_0}$ (base)")
-    ax.plot(result.t, e["thm"], color="C3", label=r"$e_{\theta_m}$ (load, w.r.t. $\theta_m(0)$)")
-    ax.axhline(0.0, color="0.5", linewidth=0.8)
-    _finish_time_axes(ax, result, "error [deg]", "Attitude tracking errors of base and load")
-    _suptitle(fig, result, "Fig. 3")
-    fig.tight_layout()
-    return fig
-
-
-def _arm_errors(result: Result, right: bool) -> Figure:
-    e = _errors(result)["right" if right else "left"]
-    first = 4 if right else 1
-    fig, ax = plt.subplots(figsize=(9, 4.2))
-    for j in range(3):
-        ax.plot(result.t, e[:, j], color=f"C{j}", label=rf"$e_{{\theta_{j + first}}}$")
-    ax.axhline(0.0, color="0.5", linewidth=0.8)
-    title = (
-        "Joint tracking errors of the right arm (w.r.t. angles at t = 0)"
-        if right
-        else "Joint tracking errors of the left arm"
+# ----------------------------------------------------------------------------- files
+def _figures(model: Model | None) -> tuple[tuple[str, Callable[[Result], object], bool], ...]:
+    """(file name, plot function of the result, needs a controller), in the order written;
+    the capture geometry drawn with ``model``."""
+    return (
+        ("base_attitude.png", plot_base_attitude, False),
+        ("joint_angles.png", plot_joint_angles, False),
+        ("target_attitude.png", plot_target_attitude, False),
+        ("checks.png", plot_checks, False),
+        ("capture_geometry.png", partial(plot_capture_geometry, model=model), False),
+        ("torques.png", plot_torques, True),
+        ("figure3_attitude_errors.png", plot_attitude_errors, True),
+        ("figure4_left_arm_errors.png", plot_left_arm_errors, True),
+        ("figure5_right_arm_errors.png", plot_right_arm_errors, True),
     )
-    _finish_time_axes(ax, result, "error [deg]", title)
-    _suptitle(fig, result, "Fig. 5" if right else "Fig. 4")
-    fig.tight_layout()
-    return fig
-
-
-def _figure4(result: Result, model: Model) -> Figure:
-    """Paper's Fig. 4: joint tracking errors of the left arm."""
-    return _arm_errors(result, right=False)
-
-
-def _figure5(result: Result, model: Model) -> Figure:
-    """Paper's Fig. 5: joint tracking errors of the right arm."""
-    return _arm_errors(result, right=True)
-
-
-_Builder = Callable[["Result", "Model"], Figure]
-
-#: (file name, builder, needs a controller)
-_FIGURES: tuple[tuple[str, _Builder, bool], ...] = (
-    ("base_attitude.png", _base_attitude, False),
-    ("joint_angles.png", _joint_angles, False),
-    ("target_attitude.png", _target_attitude, False),
-    ("checks.png", _checks, False),
-    ("capture_geometry.png", _capture_geometry, False),
-    ("torques.png", _torques, True),
-    ("figure3_attitude_errors.png", _figure3, True),
-    ("figure4_left_arm_errors.png", _figure4, True),
-    ("figure5_right_arm_errors.png", _figure5, True),
-)
 
 
 def figure_names(with_controller: bool) -> list[str]:
@@ -572,21 +785,42 @@ def figure_names(with_controller: bool) -> list[str]:
     list of str
         PNG file names, in the order they are written.
     """
-    return [name for name, _, needs in _FIGURES if with_controller or not needs]
+    return [name for name, _, needs in _figures(None) if with_controller or not needs]
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    """Render ``fig`` with the Agg canvas into ``path`` (PNG, :data:`DPI`), atomically."""
+    FigureCanvasAgg(fig)  # attaches itself to fig: no backend, no pyplot
+    # Lay out once at the file's resolution, then draw once: savefig with a layout engine
+    # would draw every artist an extra time just to run the engine.
+    fig.set_dpi(DPI)
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
+        fig.set_layout_engine("none")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=DPI, format="png")
+    return path
 
 
 def write_figures(result: Result, model: Model, out_dir: Path) -> list[Path]:
     """Write the post-run figures of ``result`` as PNG files into ``out_dir``.
 
-    Always: ``base_attitude.png``, ``joint_angles.png``, ``target_attitude.png``,
-    ``checks.png``, ``capture_geometry.png``; with a controller also ``torques.png`` and
-    the paper's Figs. 3-5 (``figure3_attitude_errors.png``, ``figure4_left_arm_errors.png``,
-    ``figure5_right_arm_errors.png``). Each file is written atomically (a hidden temporary file in
-    ``out_dir`` that is then renamed), so a reader never sees a half-written image.
+    Always: ``base_attitude.png`` (:func:`plot_base_attitude`), ``joint_angles.png``
+    (:func:`plot_joint_angles`), ``target_attitude.png`` (:func:`plot_target_attitude`),
+    ``checks.png`` (:func:`plot_checks`), ``capture_geometry.png``
+    (:func:`plot_capture_geometry`); with a controller also ``torques.png``
+    (:func:`plot_torques`) and the paper's Figs. 3-5: ``figure3_attitude_errors.png``
+    (:func:`plot_attitude_errors`), ``figure4_left_arm_errors.png``
+    (:func:`plot_left_arm_errors`), ``figure5_right_arm_errors.png``
+    (:func:`plot_right_arm_errors`). Each is the function's own figure, rendered by the
+    Agg canvas at :data:`DPI` dpi (no backend is selected) and written atomically (a
+    hidden temporary file in ``out_dir`` that is then renamed), so a reader never sees a
+    half-written image.
 
     Parameters
     ----------
-    result : dualarm.simulate.Result
+    result : dualarm.Result
         A simulated run.
     model : dualarm.Model
         The plant model, ``dualarm.load_model(result.scenario.params)``; used to draw the
@@ -603,18 +837,9 @@ def write_figures(result: Result, model: Model, out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     ctrl = _has_controller(result)
     written: list[Path] = []
-    for name, build, needs in _FIGURES:
-        if needs and not ctrl:
-            continue
-        before = set(plt.get_fignums())
-        try:
-            fig = build(result, model)
-        except BaseException:
-            for num in set(plt.get_fignums()) - before:
-                plt.close(num)
-            raise
-        written.append(_save(fig, out_dir, name))
+    for name, plot, needs in _figures(model):
+        if ctrl or not needs:
+            fig = np.ravel(np.asarray(plot(result), dtype=object))[0].figure
+            written.append(_save(fig, out_dir / name))
     return written
 
-
-__all__ = ["DPI", "LOG_FLOOR", "figure_names", "write_figures"]
