@@ -1,0 +1,92 @@
+r"""How well a run tracks: the one place the tracking error and its derived numbers are
+computed (summary, figures, studies, sweeps).
+
+The controlled coordinates are ``th0, th1, th2, th3`` (``qf[2:6]``); the tracking error
+is :math:`e = q_{f,d} - q_f` on them [rad].
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .simulate import Result
+
+#: Columns of ``qf`` under control: th0, th1, th2, th3.
+CONTROLLED = slice(2, 6)
+#: Default threshold of :func:`settle_time` [rad].
+SETTLE_TOLERANCE = 1e-3
+
+
+def tracking_error(result: Result) -> np.ndarray:
+    """``qf_desired - qf`` on th0..th3, (n, 4) [rad].
+
+    Parameters
+    ----------
+    result : Result
+        A run.
+
+    Returns
+    -------
+    ndarray, shape (n, 4)
+    """
+    return result.qf_desired[:, CONTROLLED] - result.qf[:, CONTROLLED]
+
+
+def final_error(result: Result, window: float = 1.0) -> float:
+    """Largest ``|tracking error|`` over the last `window` seconds of the run [rad].
+
+    Parameters
+    ----------
+    result : Result
+        A run.
+    window : float
+        Length of the final window [s].
+
+    Returns
+    -------
+    float
+    """
+    last = result.t >= result.t[-1] - window - 1e-12
+    return float(np.abs(tracking_error(result)[last]).max())
+
+
+def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
+    """The time from which every ``|tracking error|`` stays below `tolerance` [s].
+
+    Parameters
+    ----------
+    result : Result
+        A run.
+    tolerance : float
+        Threshold [rad].
+
+    Returns
+    -------
+    float
+        Seconds since the impact (``t[0]`` if the error never exceeds it); NaN if the
+        error is above `tolerance` at the end of the run.
+    """
+    above = np.flatnonzero(np.abs(tracking_error(result)).max(axis=1) >= tolerance)
+    if above.size == 0:
+        return float(result.t[0])
+    if above[-1] == result.t.size - 1:
+        return float("nan")
+    return float(result.t[above[-1] + 1])
+
+
+def peak_torque(result: Result) -> float:
+    """Largest ``|tau|`` over time and actuators [N m].
+
+    Parameters
+    ----------
+    result : Result
+        A run.
+
+    Returns
+    -------
+    float
+    """
+    return float(np.abs(result.tau).max())
