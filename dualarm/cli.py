@@ -152,8 +152,9 @@ def _write(out: Path, name: str, write: Any) -> Any:
 
 
 def _write_outputs(
-    result: Result, summary: dict, stage: Path, out: Path, figures: bool, run_id: str
-) -> list[Path]:
+    result: Result, summary: dict, stage: Path, out: Path, figures: bool, run_id: str,
+    progress: bool = False,
+) -> list[Path]:  # fmt: skip
     """Write result.nc, summary.json, (``figures``) the PNG figures and manifest.json
     into ``stage``, each tagged with ``run_id``; return their final paths in ``out``."""
     from .io.fsio import atomic_write_text
@@ -172,7 +173,7 @@ def _write_outputs(
         from .viz.plots import write_figures
 
         model = load_model(result.scenario.params)
-        pngs = _write(out, "the figures", lambda: write_figures(result, model, stage))
+        pngs = _write(out, "the figures", lambda: write_figures(result, model, stage, progress))
         names += [png.name for png in pngs]
     _write(out, MANIFEST, lambda: write_manifest(stage, run_id))
     return [out / name for name in [*names, MANIFEST]]
@@ -192,6 +193,7 @@ def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
 def cmd_run(args: argparse.Namespace) -> int:
     from .io.fsio import staged_directory
     from .io.rundir import new_run_id, replaceable
+    from .progress import enabled
     from .sim.scenario import Scenario
 
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
@@ -202,7 +204,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         result, elapsed, failure = _simulate(scenario, args.keep_partial)
         summary = _summary(result, elapsed, failure)
         figures = failure is None and not args.no_figures
-        written = _write_outputs(result, summary, stage, out, figures, run_id)
+        written = _write_outputs(result, summary, stage, out, figures, run_id,
+                                 progress=enabled(args.quiet))  # fmt: skip
     if failure is not None:
         raise RunFailed(f"{failure}; the run up to t = {result.t[-1]:.6g} s is in {out} "
                         "(summary.json: \"partial\": true)")
@@ -268,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", type=Path,
                      help="output directory (default: out/<scenario name>)")
     run.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    run.add_argument("--quiet", action="store_true",
+                     help="no progress bars (they are off anyway when stderr is not a terminal)")
     run.add_argument("--keep-partial", action="store_true",
                      help="if the run diverges, write its result up to there (marked "
                      "partial in summary.json) instead of nothing")

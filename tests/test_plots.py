@@ -189,14 +189,14 @@ def test_plot_checks(controlled: dualarm.Result, free: dualarm.Result) -> None:
             r"$|p_x - p_x(0)|$": floor(drift[:, 0]), r"$|p_y - p_y(0)|$": floor(drift[:, 1]),
         })  # fmt: skip
         _check_time_axes(ax_p, "momentum drift [N s]")
-        if r is controlled:
-            _check_series(ax_l, r.t, {r"$L_z$ (changed by $\tau_0$)": r.momentum[:, 2]})
-            _check_time_axes(ax_l, r"$L_z$ [N m s]")
-            assert ax_l.get_yscale() == "linear"
-        else:
-            _check_series(ax_l, r.t, {r"$|L_z - L_z(0)|$": floor(drift[:, 2])})
-            _check_time_axes(ax_l, "drift [N m s]")
-            assert ax_l.get_yscale() == "log"
+        # The base torque is the only external torque: Lz minus its integral is kept.
+        impulse = np.concatenate([[0.0], np.cumsum(r.tau[:-1, 0] * np.diff(r.t))])
+        _check_series(ax_l, r.t, {
+            r"$|L_z - L_z(0) - \int\tau_0\,dt|$": floor(drift[:, 2] - impulse),
+        })  # fmt: skip
+        _check_time_axes(ax_l, "balance [N m s]")
+        assert ax_l.get_yscale() == "log"
+        assert r.momentum_balance()[2] == pytest.approx(np.abs(drift[:, 2] - impulse).max())
         _check_series(ax_e, r.t, {"kinetic energy": r.energy})
         _check_time_axes(ax_e, "energy [J]")
         _check_series(ax_c, r.t, {"max |closure residual|": floor(r.closure)})

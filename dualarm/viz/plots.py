@@ -22,7 +22,10 @@ a controller carries a dashed vertical line at ``t_control`` ("controller on").
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -34,6 +37,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ..io.fsio import atomic_path
+from ..progress import bar
 
 if TYPE_CHECKING:
     from ..model.model import Model
@@ -440,22 +444,21 @@ def _free_energy_drift(result: Result) -> float:
 
 
 def _plot_momentum(ax_p: Axes, ax_l: Axes, result: Result) -> None:
-    """Linear momentum drift (log) and angular momentum: ``L_z`` itself with a controller
-    (the base torque changes it), else its drift (log)."""
+    """Linear momentum drift (log) and the angular momentum balance (log):
+    ``|L_z - L_z(0) - int tau0 dt|``, the base torque being the only external torque."""
     t, mom = result.t, result.momentum
     drift = mom - mom[:1]
     ax_p.semilogy(t, _log_floor(drift[:, 0]), color="C0", label=r"$|p_x - p_x(0)|$")
     ax_p.semilogy(t, _log_floor(drift[:, 1]), color="C1", label=r"$|p_y - p_y(0)|$")
     _finish_time_axes(ax_p, result, "momentum drift [N s]", "Linear momentum drift")
-    if _has_controller(result):
-        ax_l.plot(t, mom[:, 2], color="C2", label=r"$L_z$ (changed by $\tau_0$)")
-        _finish_time_axes(ax_l, result, r"$L_z$ [N m s]", "Angular momentum about O")
-    else:
-        ax_l.semilogy(t, _log_floor(drift[:, 2]), color="C2", label=r"$|L_z - L_z(0)|$")
-        _finish_time_axes(
-            ax_l, result, "drift [N m s]",
-            f"Angular momentum drift ($L_z(0)$ = {mom[0, 2]:.4g} N m s)",
-        )  # fmt: skip
+    impulse = np.concatenate([[0.0], np.cumsum(result.tau[:-1, 0] * np.diff(t))])
+    balance = np.abs(drift[:, 2] - impulse)
+    ax_l.semilogy(t, _log_floor(balance), color="C2",
+                  label=r"$|L_z - L_z(0) - \int\tau_0\,dt|$")  # fmt: skip
+    _finish_time_axes(
+        ax_l, result, "balance [N m s]",
+        f"Angular momentum balance ($L_z(0)$ = {mom[0, 2]:.4g} N m s)",
+    )  # fmt: skip
 
 
 def _plot_energy(ax: Axes, result: Result) -> None:
@@ -803,7 +806,9 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
-def write_figures(result: Result, model: Model, out_dir: Path) -> list[Path]:
+def write_figures(
+    result: Result, model: Model, out_dir: Path, progress: bool = False
+) -> list[Path]:
     """Write the post-run figures of ``result`` as PNG files into ``out_dir``.
 
     Always: ``base_attitude.png`` (:func:`plot_base_attitude`), ``joint_angles.png``
@@ -827,6 +832,8 @@ def write_figures(result: Result, model: Model, out_dir: Path) -> list[Path]:
         robot and the target.
     out_dir : pathlib.Path
         Output directory; created if missing.
+    progress : bool
+        Show a progress bar on stderr (:mod:`dualarm.progress`).
 
     Returns
     -------
@@ -836,10 +843,54 @@ def write_figures(result: Result, model: Model, out_dir: Path) -> list[Path]:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     ctrl = _has_controller(result)
-    written: list[Path] = []
-    for name, plot, needs in _figures(model):
-        if ctrl or not needs:
-            fig = np.ravel(np.asarray(plot(result), dtype=object))[0].figure
-            written.append(_save(fig, out_dir / name))
-    return written
+    todo = [(name, plot) for name, plot, needs in _figures(model) if ctrl or not needs]
+    jobs = min(len(todo), _workers())
+    with bar(len(todo), "figures", progress, unit="fig") as shown:
+        if jobs > 1:
+            return _render_in_processes(result, todo, out_dir, jobs, shown)
+        written = []
+        for name, plot in todo:
+            written.append(_render(result, plot, out_dir / name))
+            shown.update()
+        return written
+
+
+def _render_in_processes(result, todo, out_dir: Path, jobs: int, shown) -> list[Path]:
+    """:func:`_render` of every ``(name, plot)`` in ``todo`` in `jobs` forked processes."""
+    # Matplotlib's text and tick layout is single-threaded Python: render the figures
+    # in forked processes, one per core (fork: the result is shared, not pickled).
+    global _SHARED
+    _SHARED = (result, dict(todo), out_dir)
+    ctx = multiprocessing.get_context("fork")
+    try:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+            written = []
+            for path in pool.map(_render_shared, [name for name, _ in todo]):
+                written.append(path)
+                shown.update()
+            return written
+    finally:
+        _SHARED = None
+
+
+_SHARED: tuple[Result, dict, Path] | None = None
+
+
+def _workers() -> int:
+    """Processes for :func:`write_figures`: the usable cores (1 where fork is missing)."""
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return 1
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+
+
+def _render(result: Result, plot: Callable[[Result], object], path: Path) -> Path:
+    """Draw one figure of ``result`` and write it to ``path``."""
+    return _save(np.ravel(np.asarray(plot(result), dtype=object))[0].figure, path)
+
+
+def _render_shared(name: str) -> Path:
+    """:func:`_render` of figure ``name`` in a forked worker of :func:`write_figures`."""
+    assert _SHARED is not None
+    result, plots, out_dir = _SHARED
+    return _render(result, plots[name], out_dir / name)
 
