@@ -344,6 +344,31 @@ def memory(bench: Bench) -> None:
     bench.table.add("peak memory, paper run (fresh process)", mem, "MB", "", None, "< 200 MB")
 
 
+def figures_cost(bench: Bench, pairs: int = 3) -> None:
+    """``dualarm run`` wall time with the figures against ``--no-figures`` (paired runs of
+    the command itself, in fresh processes, into temporary directories)."""
+    import tempfile
+
+    def run(*extra: str) -> Callable[[], object]:
+        def go() -> None:
+            with tempfile.TemporaryDirectory() as tmp:
+                cmd = [sys.executable, "-m", "dualarm", "run", "--quiet", "--out",
+                       f"{tmp}/run", *extra]  # fmt: skip
+                subprocess.run(cmd, check=True, capture_output=True)
+
+        return go
+
+    times = [paired(run(), run("--no-figures")) for _ in range(pairs)]
+    with_figs = statistics.median(a for a, _ in times)
+    without = statistics.median(b for _, b in times)
+    ratio = statistics.median(a / b for a, b in times)
+    bench.figures["run_with_figures_s"] = with_figs
+    bench.figures["run_without_figures_s"] = without
+    bench.table.add("`dualarm run`, paper, with figures", with_figs, "s",
+                    "same, `--no-figures`", without,
+                    f"<= 2.5x: {ratio:.2f}x (median of {pairs} paired)")  # fmt: skip
+
+
 def print_table(bench: Bench) -> None:
     """The Markdown table, then the figures as one JSON line."""
     bench.table.print()
@@ -358,6 +383,7 @@ def main() -> int:
     per_run_peers(bench)
     batch(bench)
     memory(bench)
+    figures_cost(bench)
     print_table(bench)
     return 0
 
