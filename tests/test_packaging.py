@@ -115,7 +115,8 @@ def test_installed_wheel_runs_from_anywhere_without_a_compiler(installed, tmp_pa
     where = _run(installed, tmp_path, "--version")
     assert where.returncode == 0 and where.stdout.startswith("dualarm "), where.stderr
     code = (
-        "import dualarm, dualarm.kernels as k; print(dualarm.__file__); print(k.extension_path())"
+        "import dualarm, dualarm.model.kernels as k\n"
+        "print(dualarm.__file__); print(k.extension_path())"
     )
     py = subprocess.run(
         [str(installed / "bin" / "python"), "-c", code],
