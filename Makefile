@@ -35,7 +35,7 @@ derive: $(STAMP)
 TEST_JOBS ?= auto
 test: $(STAMP)
 	$(BIN)/ruff check derive dualarm tests bench setup.py
-	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
 
 ## run: the paper's capture scenario into out/paper/
 study: $(STAMP)

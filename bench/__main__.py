@@ -11,7 +11,8 @@ ratios). Peers, each built from MODEL.md:
 
 Targets (issues): ``mass_matrix`` + ``bias`` <= 0.5x Pinocchio; ``forward_dynamics`` <=
 0.5x ``mj_forward``; the paper run end to end <= 0.3x MuJoCo's rollout of as many RK4
-steps; ``simulate_many`` on 2 cores >= 1.8x the throughput of one; paper run < 200 MB.
+steps (the 100 Hz run with limits, friction and noise <= 0.2x); ``simulate_many`` on 2
+cores >= 1.8x the throughput of one; paper run < 200 MB.
 """
 
 from __future__ import annotations
@@ -337,6 +338,73 @@ def batch(bench: Bench) -> None:
     )  # fmt: skip
 
 
+def capture_planner(bench: Bench) -> None:
+    """``plan_capture`` on the paper's target, each objective (median of 3 wall times),
+    beside a random search over as many feasible poses as the issue's (2000, judged
+    by ``dualarm.capture``): its time and best value."""
+    from dualarm.sim import plan as planner
+
+    paper = dualarm.Scenario.paper()
+    model = bench.model
+    qm = model.target_pose(paper.q_capture[:6])
+    geo = planner.GraspGeometry(paper.params, qm)
+    rng = np.random.default_rng(14)
+    box = geo.box()
+
+    def random_search(n: int = 2000) -> dict[str, float]:
+        best = {"impulse": np.inf, "energy_loss": np.inf, "base_rate": np.inf}
+        found = 0
+        while found < n:
+            z = np.r_[rng.uniform(*box[0]), rng.uniform(*box[1]), rng.uniform(-np.pi, np.pi)]
+            c, _ = geo.cosines(z[None])
+            if np.any(c**2 > 1 - 0.1**2):
+                continue
+            q = geo.pose(z[None], int(rng.choice([-1, 1])))[0]
+            cap = dualarm.capture(model, q, np.zeros(9), qm, paper.dq_target)
+            vals = {"impulse": sum(cap.hand_impulse_norms()), "energy_loss": cap.energy_loss,
+                    "base_rate": abs(cap.base_rate_jump)}  # fmt: skip
+            best = {k: min(best[k], vals[k]) for k in best}
+            found += 1
+        return best
+
+    t0 = time.perf_counter()
+    rand = random_search()
+    t_rand = time.perf_counter() - t0
+    for objective, (_, unit) in planner.OBJECTIVES.items():
+        walls = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            plan = dualarm.plan_capture(paper, objective)
+            walls.append(time.perf_counter() - t0)
+        wall = statistics.median(walls)
+        bench.figures[f"plan_{objective}_s"] = wall
+        bench.figures[f"plan_{objective}_value"] = plan.value
+        bench.table.add(
+            f"`plan_capture`, paper target, {objective}", wall, "s",
+            "random search, 2000 feasible poses (`capture`)", t_rand,
+            f"<= 60 s (goal 5 s); value {plan.value:.4g} vs random best "
+            f"{rand[objective]:.4g} {unit}",
+        )  # fmt: skip
+
+
+def flight_computer_run(bench: Bench) -> None:
+    """``scenarios/flight_computer.toml`` (the law at 100 Hz with its torques held, 100 N m
+    limits, joint friction, sensor noise; 20 s) end to end against MuJoCo's rollout of as
+    many RK4 steps (issue 12: <= 0.2x)."""
+    sc = dualarm.Scenario.from_toml(REPO / "scenarios" / "flight_computer.toml")
+    ours = per_run_s(lambda: dualarm.simulate(sc))
+    bench.figures["flight_computer_run_s"] = ours
+    if bench.mj is not None:
+        import mujoco_peer
+
+        total, _ = mujoco_peer.time_rollout(*bench.mj, nstep=sc.n_steps)
+        bench.figures["flight_computer_mujoco_rollout_s"] = total
+        bench.table.add(
+            f"100 Hz law, limits, friction, noise, {sc.n_steps} RK4 steps", ours * 1e3, "ms",
+            "MuJoCo `rollout`, same steps, open loop", total * 1e3, "<= 0.2x",
+        )  # fmt: skip
+
+
 def memory(bench: Bench) -> None:
     """Peak resident memory of the paper run in a fresh process."""
     mem = peak_memory_mb()
@@ -376,13 +444,116 @@ def print_table(bench: Bench) -> None:
     print("figures:", json.dumps({k: round(v, 4) for k, v in bench.figures.items()}))
 
 
+SWEEP_SPEC = """\
+# make bench: Monte Carlo over unknown targets (mass, inertia, spin), the paper's run
+scenario = "paper"
+samples = {n}
+seed = {seed}
+method = "random"
+[fixed]
+t_end = {t_end}
+[vary]
+"params.mm" = {{ uniform = [25.0, 75.0] }}
+"params.Im" = {{ uniform = [5.0, 15.0] }}
+"dq_target[2]" = {{ uniform = [0.1, 0.7] }}
+"""
+
+
+def _sweep_spec(folder: Path, n: int, seed: int = 7, t_end: float = 15.0) -> Path:
+    path = folder / f"sweep_{n}_{seed}.toml"
+    path.write_text(SWEEP_SPEC.format(n=n, seed=seed, t_end=t_end))
+    return path
+
+
+def sweep_throughput(bench: Bench, n: int = 128, repeats: int = 3) -> None:
+    """``dualarm.sweep`` samples/s on 1 and 2 workers (the computing part: cluster start
+    and report excluded, so the marginal rate) against ``simulate`` in a loop in one
+    process (one BLAS thread, as on a worker), over the same samples; the three in turn,
+    ``repeats`` times, medians of the paired ratios (the host's speed drifts)."""
+    import tempfile
+
+    from threadpoolctl import threadpool_limits
+
+    from dualarm.sim.study import StudySpec
+    from dualarm.sim.sweep import run_sweep
+
+    rates: dict[str, list[float]] = {"loop": [], "1": [], "2": []}
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in range(repeats):
+            spec = _sweep_spec(Path(tmp), n, seed=r)
+            study = StudySpec.from_toml(spec)
+            scenarios = [study.scenario_for(row) for row in study.sample_values()]
+            with threadpool_limits(1):
+                dualarm.simulate(scenarios[0])  # warm
+                t0 = time.perf_counter()
+                for sc in scenarios:
+                    dualarm.simulate(sc)
+                rates["loop"].append(n / (time.perf_counter() - t0))
+            for workers in (1, 2):
+                _, stats = run_sweep(spec, Path(tmp) / f"r{r}w{workers}.zarr", workers=workers,
+                                     report=False)  # fmt: skip
+                rates[str(workers)].append(stats.rate)
+    serial = statistics.median(rates["loop"])
+    bench.figures["simulate_loop_samples_per_s"] = serial
+    for workers in (1, 2):
+        ratio = statistics.median(a / b for a, b in zip(rates[str(workers)], rates["loop"],
+                                                        strict=True))  # fmt: skip
+        rate = statistics.median(rates[str(workers)])
+        bench.figures[f"sweep_{workers}_workers_samples_per_s"] = rate
+        bench.figures[f"sweep_{workers}_workers_vs_loop"] = ratio
+        target = f">= 1.5x (goal 1.9x): {ratio:.2f}x paired" if workers == 2 else (
+            f"{ratio:.2f}x paired")  # fmt: skip
+        bench.table.add(
+            f"`dualarm sweep`, {n} random targets, {workers} worker(s), samples/s", rate, "/s",
+            "`simulate` in a loop, one process", serial, target,
+        )  # fmt: skip
+
+
+def sweep_memory(bench: Bench, first: int = 200, total: int = 10_000) -> None:
+    """Worker memory (RSS) after ``first`` samples and after ``total`` (short runs, 2 s
+    of control), on one 2-worker cluster: flat means nothing accumulates per sample.
+    ``BENCH_SWEEP_SAMPLES`` sets ``total`` (0 skips the step)."""
+    import logging
+    import tempfile
+
+    from distributed import Client, LocalCluster
+
+    total = int(os.environ.get("BENCH_SWEEP_SAMPLES", total))
+    if total <= first:
+        return
+
+    def rss_mb() -> float:
+        import psutil
+
+        return psutil.Process().memory_info().rss / 2**20
+
+    with tempfile.TemporaryDirectory() as tmp, LocalCluster(
+        n_workers=2, threads_per_worker=1, dashboard_address=":0", silence_logs=logging.ERROR
+    ) as cluster, Client(cluster) as client:  # fmt: skip
+        run = []
+        for n, seed in ((first, 1), (total, 2)):
+            spec = _sweep_spec(Path(tmp), n, seed, t_end=4.0)
+            dualarm.sweep(spec, Path(tmp) / f"m{n}.zarr", scheduler=cluster.scheduler_address,
+                          report=False)  # fmt: skip
+            run.append(max(client.run(rss_mb).values()))
+    bench.figures["sweep_worker_rss_mb"] = run[1]
+    bench.table.add(
+        f"worker memory after {first} then {total} sweep samples", run[1], "MB",
+        f"after {first}", run[0], "flat",
+    )  # fmt: skip
+
+
 def main() -> int:
     """``make bench``: every step in turn, then the table."""
     bench = Bench.seeded(dualarm.load_model())
     per_call_peers(bench)
     per_run_peers(bench)
+    flight_computer_run(bench)
     batch(bench)
+    sweep_throughput(bench)
+    sweep_memory(bench)
     memory(bench)
+    capture_planner(bench)
     figures_cost(bench)
     print_table(bench)
     return 0

@@ -1,20 +1,27 @@
-"""``make study``: robustness and ablation of the controller, as Markdown tables.
+"""``make study``: what each part of the law buys on a flight computer, as a Markdown
+table and a figure.
 
-Same controller settings (``Scenario.paper()``) on the nominal plant and on mismatched
-ones (target mass and inertia 50 % lower / higher, target spinning twice as fast). Three
-variants of the law: the full adaptive fuzzy H-infinity law, no adaptation (``eta = 0``,
-so ``u_f = 0``: PD + robust term), PD only (``u_f = u_h = 0``), and the full law tracking
-a 2 s quintic reference from the state at switch-on instead of the constant goal.
+The controller runs at 100 Hz (``period = 0.01`` s, torques held in between) on a 1 ms
+RK4 plant, every actuator limited to 100 N m, for 20 s (controller from 2 s). Three laws
+with the same gains (``Scenario.paper()``'s ``[controller]``):
 
-Errors are measured against the goal (the capture configuration), not the reference.
+- PD only: ``u_f = u_h = 0`` (``use_fuzzy = use_robust = false``);
+- PD + robust term: ``u_h = -B^T P e / lambda``, no fuzzy term (``use_fuzzy = false``);
+- the full adaptive fuzzy H-infinity law.
 
-Metrics, from the controller start ``t_control`` to ``t_end``:
+Plants: the paper's; the target 50 % heavier or lighter (mass and inertia) than the
+controller's model; the target spinning twice and three times as fast (the latter drives
+the base torque onto its limit); the paper's with much tighter limits (10 N m on the
+base, 5 N m on each joint: every actuator saturates, the arms' torques are
+redistributed); joint friction (2.0 N m s/rad
+viscous, 0.5 N m Coulomb, on every joint) with sensor noise (1e-5 rad, 1e-4 rad/s), alone
+and with the heavier target; a constant external torque of 0.5 N m on the base.
 
-- settling time: after it every controlled error (th0, th1..th3, target attitude) stays
-  below 1e-3 rad and every controlled rate below 1e-3 rad/s [s after t_control];
-- last-second maxima of the errors, the rates and the base-position error;
-- peak |tau| over all seven actuators [N m];
-- the integral of sum_i e_i^T Q e_i [rad^2 s].
+Numbers (:mod:`dualarm.sim.metrics`, errors of th0..th3 against the goal): the settling
+time (every error below 1e-3 rad from then on, seconds after the controller start), the
+largest error over the last second, the peak torque and the share of the control samples
+with an actuator on its limit. The figure (``docs/control_study.png``, or the path given
+as the first argument) shows the largest error over time, one panel per plant.
 """
 
 from __future__ import annotations
@@ -29,71 +36,121 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 import dualarm  # noqa: E402
+from dualarm.sim import metrics  # noqa: E402
+from dualarm.sim.scenario import Disturbance  # noqa: E402
 
-TOL = 1e-3
+LIMIT = 100.0
+PERIOD = 0.01
+FIGURE = REPO / "docs" / "control_study.png"
+NOISY_FRICTION = Disturbance(joint_viscous=2.0, joint_coulomb=0.5, sensor_noise=[1e-5, 1e-4],
+                             seed=0)  # fmt: skip
+
+
+def flight_computer() -> dualarm.Scenario:
+    """The paper's scenario at 100 Hz with 100 N m limits, for 20 s."""
+    base = dualarm.Scenario.paper()
+    ctrl = base.controller.replace(period=PERIOD, torque_limit=[LIMIT] * 7)
+    return base.replace(t_end=20.0, controller=ctrl)
 
 
 def plants(base: dualarm.Scenario) -> dict[str, dualarm.Scenario]:
     p = base.params
+    heavy = p.replace(mm=1.5 * p.mm, Im=1.5 * p.Im)
     return {
-        "nominal": base,
-        "mm, Im -50 %": base.replace(params=p.replace(mm=0.5 * p.mm, Im=0.5 * p.Im)),
-        "mm, Im +50 %": base.replace(params=p.replace(mm=1.5 * p.mm, Im=1.5 * p.Im)),
-        "spin x2": base.replace(dq_target=base.dq_target * 2),
+        "paper": base,
+        "target +50 %": base.replace(params=heavy),
+        "target -50 %": base.replace(params=p.replace(mm=0.5 * p.mm, Im=0.5 * p.Im)),
+        "spin x2": base.replace(dq_target=2 * base.dq_target),
+        "spin x3 (saturates)": base.replace(dq_target=3 * base.dq_target),
+        "limits 10 N m base, 5 N m arms": base.replace(
+            controller=base.controller.replace(torque_limit=[10.0] + [5.0] * 6)),
+        "friction + noise": base.replace(disturbance=NOISY_FRICTION),
+        "friction + noise, target +50 %": base.replace(params=heavy, disturbance=NOISY_FRICTION),
+        "base torque 0.5 N m": base.replace(disturbance=Disturbance(base_torque=0.5)),
     }
 
 
-def variants(base: dualarm.Scenario) -> dict[str, dualarm.Scenario]:
+def laws(base: dualarm.Scenario) -> dict[str, dualarm.Scenario]:
     c = base.controller
     return {
-        "full law": base,
-        "no adaptation (eta = 0)": base.replace(controller=c.replace(eta=0.0)),
-        "PD only": base.replace(controller=c.replace(use_fuzzy=False, use_robust=False)),
-        "full law, 2 s blended reference": base.replace(controller=c.replace(blend_time=2.0)),
+        "PD": base.replace(controller=c.replace(use_fuzzy=False, use_robust=False)),
+        "PD + robust": base.replace(controller=c.replace(use_fuzzy=False)),
+        "full adaptive fuzzy": base,
     }
 
 
-def metrics(r: dualarm.Result) -> dict[str, float]:
+def numbers(r: dualarm.Result) -> dict[str, float]:
     sc = r.scenario
-    on = r.t >= sc.t_control - 1e-12
-    e = sc.desired - r.qf
-    err = np.column_stack([e[:, 2:6], r.qm[:, 2] - r.qm[0, 2]])
-    rate = np.column_stack([r.dqf[:, 2:6], np.gradient(r.qm[:, 2], r.t)])
-    ok = (np.abs(err).max(axis=1) < TOL) & (np.abs(rate).max(axis=1) < TOL)
-    bad = np.flatnonzero(~ok & on)
-    settle = np.inf if bad.size and bad[-1] == len(r.t) - 1 else (
-        (r.t[bad[-1] + 1] if bad.size else sc.t_control) - sc.t_control
-    )
-    last = r.t >= r.t[-1] - 1.0
-    Q = sc.controller.Q
-    de = np.stack([e[:, 2:6], -r.dqf[:, 2:6]], axis=2)  # (n, 4, 2): e_i against the goal
-    eqe = np.einsum("nij,jk,nik->n", de, Q, de)
+    k0 = round(sc.t_control / sc.dt)
+    samples = r.tau[k0 :: sc.period_steps]
+    limit = sc.controller.torque_limit
     return {
-        "settle": settle,
-        "err": float(np.abs(err[last]).max()),
-        "rate": float(np.abs(rate[last]).max()),
-        "base": float(np.abs(e[last][:, :2]).max()),
-        "peak": float(np.abs(r.tau).max()),
-        "ieqe": float(np.trapezoid(eqe[on], r.t[on])),
+        "settle": metrics.settle_time(r) - sc.t_control,
+        "final": metrics.final_error(r),
+        "peak": metrics.peak_torque(r),
+        "saturated": float(np.mean(np.any(np.abs(samples) >= limit, axis=1))),
     }
 
 
-def main() -> int:
-    base = dualarm.Scenario.paper()
-    cases = [(pn, vn, vs) for pn, ps in plants(base).items() for vn, vs in variants(ps).items()]
+def figure(results: dict[tuple[str, str], dualarm.Result], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(dict.fromkeys(p for p, _ in results))
+    cols = 3
+    rows = -(-len(names) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.0 * cols, 3.0 * rows), sharex=True,
+                             sharey=True, squeeze=False)  # fmt: skip
+    for ax in axes.flat[len(names):]:
+        ax.set_visible(False)
+    for ax, plant in zip(axes.flat, names, strict=False):
+        for (p, law_name), r in results.items():
+            if p != plant:
+                continue
+            on = r.t >= r.scenario.t_control
+            err = np.abs(metrics.tracking_error(r)).max(axis=1)
+            ax.semilogy(r.t[on], np.maximum(err[on], 1e-9), label=law_name, lw=1.2)
+        ax.axhline(metrics.SETTLE_TOLERANCE, color="0.5", lw=0.8, ls=":")
+        ax.set_title(plant, fontsize=10)
+        ax.set_ylim(1e-8, 1.0)
+        ax.grid(True, which="major", lw=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("max |e| over th0..th3 [rad]")
+    for ax in axes[-1, :]:
+        ax.set_xlabel("t [s]")
+    axes.flat[0].legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"100 Hz controller, |tau| <= {LIMIT:g} N m unless the panel says otherwise: "
+                 "largest tracking error "
+                 "(dotted: 1e-3 rad)", fontsize=11)  # fmt: skip
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    path = Path(args[0]) if args else FIGURE
+    base = flight_computer()
+    cases = {(pn, ln): sc for pn, ps in plants(base).items() for ln, sc in laws(ps).items()}
     t0 = time.perf_counter()
-    results = dualarm.simulate_many([c[2] for c in cases])
+    results = {key: dualarm.simulate(sc) for key, sc in cases.items()}
     wall = time.perf_counter() - t0
-    print(f"{len(cases)} runs of {base.t_end:g} s (controller from {base.t_control:g} s) "
-          f"in {wall:.1f} s wall, `dualarm.simulate_many` on all cores\n")
-    print("| plant | law | settling [s] | last-1-s max error [rad] | last-1-s max rate [rad/s] "
-          "| base error [m] | peak torque [N m] | int e'Qe [rad^2 s] |")
-    print("|---|---|---|---|---|---|---|---|")
-    for (pn, vn, _), r in zip(cases, results, strict=True):
-        m = metrics(r)
+    print(f"{len(cases)} runs of {base.t_end:g} s (controller from {base.t_control:g} s at "
+          f"{1 / PERIOD:g} Hz, |tau| <= {LIMIT:g} N m but where the plant says otherwise) in "
+          f"{wall:.1f} s\n")
+    print("| plant | law | settling [s] | last-1-s max error [rad] | peak torque [N m] "
+          "| samples on a limit |")
+    print("|---|---|---|---|---|---|")
+    for (pn, ln), r in results.items():
+        m = numbers(r)
         settle = "not settled" if not np.isfinite(m["settle"]) else f"{m['settle']:.2f}"
-        print(f"| {pn} | {vn} | {settle} | {m['err']:.1e} | {m['rate']:.1e} | {m['base']:.1e} "
-              f"| {m['peak']:.0f} | {m['ieqe']:.4f} |")
+        print(f"| {pn} | {ln} | {settle} | {m['final']:.1e} | {m['peak']:.0f} "
+              f"| {100 * m['saturated']:.1f} % |")
+    figure(results, path)
+    print(f"\nfigure: {path.relative_to(REPO) if path.is_relative_to(REPO) else path}")
     return 0
 
 

@@ -1,11 +1,12 @@
 """MuJoCo peer: the same closed chain in a second, independent engine.
 
-The dual-arm robot of ``MODEL.md`` is an MJCF tree (base on three planar joints, two
-three-link arms), the target is its own body on three planar joints, and the capture
-closes the loop with two ``weld`` equality constraints, one per hand. MuJoCo solves
-the constraint forces each step (soft constraints made as stiff as it allows), so this
-is a check of our reduced-coordinate dynamics that shares no code and no formulation
-with them, and the speed peer of ``make bench``.
+The model is the package's own MJCF writer, :func:`dualarm.io.mjcf.mjcf_text` (``dualarm
+export-mjcf``): the dual-arm robot of ``MODEL.md`` as an MJCF tree (base on three planar
+joints, two three-link arms), the target as its own body on three planar joints, and the
+capture closing the loop with two ``weld`` equality constraints, one per hand. MuJoCo
+solves the constraint forces each step (soft constraints made as stiff as it allows), so
+this is a check of our reduced-coordinate dynamics that shares no code and no
+formulation with them, and the speed peer of ``make bench``.
 
 State map (``qpos`` and ``qvel`` use the same indices; every joint is planar)::
 
@@ -16,25 +17,8 @@ State map (``qpos`` and ``qvel`` use the same indices; every joint is planar)::
 
 so ``qpos[:9]`` is MODEL.md's ``q`` and ``qpos[9:]`` its ``qm``. Actuators (``ctrl``,
 7): ``tau0`` on the base hinge, then ``tau1..tau6`` on the arm joints, gear 1, no limits.
-
-MJCF choices
-------------
-- Zero gravity, ``integrator="RK4"``, ``timestep=0.001``, contacts disabled (flag and
-  ``contype = conaffinity = 0`` on the visual geoms), joints with zero damping,
-  armature, friction loss and stiffness.
-- Inertias: ``Izz = Ik`` about the mass centre. MuJoCo rejects a diagonal inertia that
-  breaks the triangle inequality ``Ixx + Iyy >= Izz``, so "tiny" ``Ixx, Iyy`` are not
-  allowed; ``Ixx = Iyy = Izz`` is used instead. With all hinge axes along z the angular
-  velocities stay along the principal z axis, so ``Ixx, Iyy`` never enter the motion.
-- Welds are site to site: hand sites at the tips of links 3 and 6 (frames aligned with
-  the link), grasp sites on the target at ``(-dL, 0)`` (aligned, ``phiL = thm``) and
-  ``(+dR, 0)`` rotated by pi about z (``phiR = thm + pi``); the weld holds the two site
-  frames together.
-- Weld stiffness: ``solimp = "0.9999 0.9999 0.001 0.5 2"`` puts the impedance at
-  MuJoCo's ceiling ``mjMAXIMP = 0.9999`` independent of the violation, and
-  ``solref = "0.002 1"`` is the shortest time constant MuJoCo accepts with its
-  ``refsafe`` safeguard on (twice the timestep), critically damped. The Newton solver
-  runs to ``tolerance = 1e-12``.
+The MJCF choices (inertias, sites, weld ``solref`` / ``solimp``, solver) are written down
+in :mod:`dualarm.io.mjcf`.
 """
 
 from __future__ import annotations
@@ -49,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from dualarm.io import mjcf
+
 try:
     import mujoco
     from mujoco import rollout as mj_rollout
@@ -56,135 +42,54 @@ except ModuleNotFoundError:  # pragma: no cover - the peer is optional
     mujoco = None
     mj_rollout = None
 
-#: Timestep [s] of the MJCF model (the project's ``dt``).
+#: Timestep [s] of the MJCF model (the paper scenario's ``dt``).
 TIMESTEP = 1e-3
 #: Weld ``solref``: (time constant [s], damping ratio); 2 * TIMESTEP is refsafe's floor.
-WELD_SOLREF = (2.0 * TIMESTEP, 1.0)
+WELD_SOLREF = mjcf.weld_solref(TIMESTEP)
 #: Weld ``solimp``: (dmin, dmax, width, midpoint, power), impedance pinned at mjMAXIMP.
-WELD_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
+WELD_SOLIMP = mjcf.WELD_SOLIMP
 #: Solver tolerance of the Newton solver.
-SOLVER_TOLERANCE = 1e-12
+SOLVER_TOLERANCE = mjcf.SOLVER_TOLERANCE
 
 #: Names of the base and arm joints, in qpos order (indices 0..8).
-ROBOT_JOINTS = ("x0", "y0", "th0", "th1", "th2", "th3", "th4", "th5", "th6")
+ROBOT_JOINTS = mjcf.JOINTS[:9]
 #: Names of the target's joints (qpos indices 9..11).
-TARGET_JOINTS = ("xm", "ym", "thm")
+TARGET_JOINTS = mjcf.JOINTS[9:]
 #: Names of the welds, left then right.
-WELDS = ("grasp_left", "grasp_right")
+WELDS = mjcf.WELDS
 #: Actuated joints, in ctrl order: tau0, tau1..tau6.
-ACTUATED = ("th0", "th1", "th2", "th3", "th4", "th5", "th6")
+ACTUATED = mjcf.ACTUATED
 
 DEG = math.pi / 180.0
 #: The paper's capture configuration q (9,) [m, rad] (MODEL.md).
 Q_CAPTURE = np.array([0.3, 0.3, *np.multiply(DEG, [0.0, 120.0, -60.0, -60.0, 60.0, 60.0, 60.0])])
 
 
-def _f(x: float) -> str:
-    """Format a number for MJCF with round-trip precision."""
-    return repr(float(x))
-
-
-def _vec(*xs: float) -> str:
-    return " ".join(_f(x) for x in xs)
-
-
-def _arm(side: str, joints: tuple[int, int, int], lengths, masses, inertias, hand: str) -> str:
-    """Nested bodies of one three-link arm; the innermost carries the hand site."""
-    body_xml = f'<site name="{hand}" pos="{_vec(lengths[2], 0, 0)}" size="0.03"/>'
-    for k in (2, 1, 0):
-        lk, mk, ik = lengths[k], masses[k], inertias[k]
-        pos = "0 0 0" if k == 0 else _vec(lengths[k - 1], 0, 0)
-        body_xml = (
-            f'<body name="{side}{k + 1}" pos="{pos}">'
-            f'<joint name="th{joints[k]}" type="hinge" axis="0 0 1"/>'
-            f'<inertial pos="{_vec(lk / 2, 0, 0)}" mass="{_f(mk)}" '
-            f'diaginertia="{_vec(ik, ik, ik)}"/>'
-            f'<geom type="capsule" fromto="{_vec(0, 0, 0, lk, 0, 0)}" size="0.04"/>'
-            f"{body_xml}</body>"
-        )
-    return body_xml
-
-
-def build_mjcf(params: Any) -> str:
+def build_mjcf(params: Any | None = None) -> str:
     """MJCF text of the dual-arm robot, the target and the two grasp welds.
+
+    The paper's scenario (``dt = TIMESTEP``) with ``params``, written by
+    :func:`dualarm.io.mjcf.mjcf_text`.
 
     Parameters
     ----------
-    params : object
-        Anything with the attributes ``a, d0, dL, dR, l1..l6, m0..m6, mm, I0..I6, Im``
-        (e.g. :meth:`dualarm.Params.paper`), SI units.
+    params : dualarm.Params, optional
+        Model parameters; default ``dualarm.Params.paper()``. The paper's capture
+        configuration must close the chain with them (it is the keyframe ``captured``).
 
     Returns
     -------
     str
         The model; compile it with ``mujoco.MjModel.from_xml_string``. At
         ``qpos = 0`` the welds are *not* satisfied: set a closed state with
-        :func:`initial_state` first.
+        :func:`initial_state` or the keyframe ``captured`` first.
     """
-    p = params
-    a, b = float(p.a), math.sqrt(float(p.d0) ** 2 - float(p.a) ** 2)
-    left = _arm(
-        "left",
-        (1, 2, 3),
-        (p.l1, p.l2, p.l3),
-        (p.m1, p.m2, p.m3),
-        (p.I1, p.I2, p.I3),
-        "hand_left",
-    )
-    right = _arm(
-        "right",
-        (4, 5, 6),
-        (p.l4, p.l5, p.l6),
-        (p.m4, p.m5, p.m6),
-        (p.I4, p.I5, p.I6),
-        "hand_right",
-    )
-    solref = _vec(*WELD_SOLREF)
-    solimp = _vec(*WELD_SOLIMP)
-    motors = "".join(
-        f'<motor name="tau{j[2:]}" joint="{j}" gear="1" ctrllimited="false"/>' for j in ACTUATED
-    )
-    return f"""<mujoco model="dualarm_capture">
-  <compiler angle="radian" autolimits="false"/>
-  <option timestep="{_f(TIMESTEP)}" integrator="RK4" gravity="0 0 0" solver="Newton"
-          iterations="100" tolerance="{_f(SOLVER_TOLERANCE)}">
-    <flag contact="disable"/>
-  </option>
-  <default>
-    <joint damping="0" armature="0" frictionloss="0" stiffness="0" limited="false"/>
-    <geom contype="0" conaffinity="0" density="0" rgba="0.6 0.6 0.7 1"/>
-    <site type="sphere" rgba="0.9 0.2 0.2 1"/>
-  </default>
-  <worldbody>
-    <body name="base">
-      <joint name="x0" type="slide" axis="1 0 0"/>
-      <joint name="y0" type="slide" axis="0 1 0"/>
-      <joint name="th0" type="hinge" axis="0 0 1"/>
-      <inertial pos="0 0 0" mass="{_f(p.m0)}" diaginertia="{_vec(p.I0, p.I0, p.I0)}"/>
-      <geom type="box" size="{_vec(a, b, 0.05)}"/>
-      <frame pos="{_vec(-a, b, 0)}">{left}</frame>
-      <frame pos="{_vec(a, b, 0)}">{right}</frame>
-    </body>
-    <body name="target">
-      <joint name="xm" type="slide" axis="1 0 0"/>
-      <joint name="ym" type="slide" axis="0 1 0"/>
-      <joint name="thm" type="hinge" axis="0 0 1"/>
-      <inertial pos="0 0 0" mass="{_f(p.mm)}" diaginertia="{_vec(p.Im, p.Im, p.Im)}"/>
-      <geom type="box" size="{_vec((p.dL + p.dR) / 2, 0.1, 0.05)}"
-            pos="{_vec((p.dR - p.dL) / 2, 0, 0)}"/>
-      <site name="grasp_left" pos="{_vec(-p.dL, 0, 0)}" size="0.02"/>
-      <site name="grasp_right" pos="{_vec(p.dR, 0, 0)}" quat="0 0 0 1" size="0.02"/>
-    </body>
-  </worldbody>
-  <equality>
-    <weld name="grasp_left" site1="hand_left" site2="grasp_left"
-          solref="{solref}" solimp="{solimp}"/>
-    <weld name="grasp_right" site1="hand_right" site2="grasp_right"
-          solref="{solref}" solimp="{solimp}"/>
-  </equality>
-  <actuator>{motors}</actuator>
-</mujoco>
-"""
+    import dualarm
+
+    scenario = dualarm.Scenario.paper().replace(dt=TIMESTEP)
+    if params is not None:
+        scenario = scenario.replace(params=params)
+    return mjcf.mjcf_text(scenario)
 
 
 def load(params: Any | None = None) -> tuple[Any, Any]:
@@ -192,15 +97,11 @@ def load(params: Any | None = None) -> tuple[Any, Any]:
 
     Parameters
     ----------
-    params : object, optional
+    params : dualarm.Params, optional
         Model parameters; default ``dualarm.Params.paper()``.
     """
     if mujoco is None:
-        raise ModuleNotFoundError("mujoco is not installed (pip install 'dualarm[test]')")
-    if params is None:
-        import dualarm
-
-        params = dualarm.Params.paper()
+        raise ModuleNotFoundError("mujoco is not installed (pip install 'dualarm[mujoco]')")
     model = mujoco.MjModel.from_xml_string(build_mjcf(params))
     return model, mujoco.MjData(model)
 
@@ -339,16 +240,11 @@ def time_rollout(model: Any, data: Any, nstep: int = 15000, repeat: int = 5) -> 
 
 
 def post_impact_state(model: Any, data: Any) -> np.ndarray:
-    """Set ``data`` to the paper's post-impact state and return it as a
-    ``mjSTATE_FULLPHYSICS`` vector (the initial state ``rollout`` expects)."""
-    import dualarm
-
-    scenario = dualarm.Scenario.paper()
-    dmodel = dualarm.load_model(scenario.params)
-    q = dmodel.solve_closure(scenario.q_capture[:6])
-    qm = np.asarray(dmodel.target_pose(q[:6]), dtype=float)
-    cap = dualarm.capture(dmodel, q, scenario.dq_robot, qm, scenario.dq_target)
-    initial_state(model, data, q, cap.dq, qm, cap.dqm)
+    """Set ``data`` to the model's keyframe ``captured`` (the post-impact state of the
+    paper's capture) and return it as a ``mjSTATE_FULLPHYSICS`` vector (the initial
+    state ``rollout`` expects)."""
+    mujoco.mj_resetDataKeyframe(model, data, model.key(mjcf.KEYFRAME).id)
+    mujoco.mj_forward(model, data)
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state = np.empty(mujoco.mj_stateSize(model, spec))
     mujoco.mj_getState(model, data, state, spec)

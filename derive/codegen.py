@@ -44,7 +44,10 @@ def check_versions() -> None:
 
 
 def operation_count(f: ca.Function) -> int:
-    """Elementary operations in the kernel (inputs, outputs and constants not counted)."""
+    """Elementary operations in the kernel (inputs, outputs and constants not counted;
+    a kernel made of calls, with branches, is counted expanded: every branch included)."""
+    if not f.is_a("SXFunction"):
+        f = f.expand()
     skip = {ca.OP_INPUT, ca.OP_OUTPUT, ca.OP_CONST}
     return sum(1 for k in range(f.n_instructions()) if f.instruction_id(k) not in skip)
 

@@ -12,10 +12,10 @@ Vocabulary (the paper's): ``D`` robot inertia, ``h = H(q, dq) dq``, ``J`` hand J
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import casadi as ca
+import numpy as np
 import sympy as sp
 
 from dualarm.model import layout as _layout_module
@@ -24,9 +24,11 @@ from dualarm.sim import law
 
 from . import symbolic as s
 from .bridge import SxBridge
+from .capture_kernels import capture_kernels
 from .layouts import (
     CLOSED_LOOP_PARAMETERS,
     CLOSED_LOOP_STATE,
+    DISTURBANCE,
     NP,
     NQ,
     NQF,
@@ -215,6 +217,7 @@ def build_kernels(dv: Derivation) -> list[Kernel]:
     _composite_kernels(ks, dv, chain)
     _momentum_energy_kernels(ks, dv)
     ks.kernels.append(build_closed_loop(ks.kernels))
+    capture_kernels(ks, dv)  # the impact map and its derivatives (derive/capture_kernels.py)
     return ks.kernels
 
 
@@ -397,7 +400,10 @@ class CasadiOps:
     def column(table, j):
         return ca.vertcat(*[row[j] for row in table])
 
-    vmax = staticmethod(ca.mmax)
+    @staticmethod
+    def vmax(v):
+        return ca.mmax(ca.vertcat(*v) if isinstance(v, (list, tuple)) else v)
+
     vsum = staticmethod(ca.sum1)
 
     @staticmethod
@@ -409,16 +415,36 @@ class CasadiOps:
         v = ca.vertcat(*parts)
         return [v[i] for i in range(v.shape[0])]
 
+    @staticmethod
+    def branch(cond, if_true, if_false):
+        """Both evaluated, one selected (SX has no branches; the closed-loop kernel makes
+        its branches with ``casadi.Function.if_else`` instead)."""
+        a, b = if_true(), if_false()
+        return [ca.if_else(cond, x, y) for x, y in zip(a, b, strict=True)]
+
+    @staticmethod
+    def bounded_lsq(A, b, lo, hi, x0):
+        """:func:`dualarm.sim.law.active_set_lsq`: the fixed-length active-set solve."""
+        return law.active_set_lsq(CasadiOps, A, b, lo, hi, x0)
+
 
 def build_closed_loop(kernels: list[Kernel]) -> Kernel:
-    """One RK4 step of plant + controller + adaptive law, torques held over the step.
+    """One closed-loop RK4 step: the sampled law (when ``u.sample``), then the plant with
+    the torques held over the step.
 
-    Inputs: the state ``x`` (:data:`derive.layouts.CLOSED_LOOP_STATE`), ``u``
-    (:data:`~derive.layouts.STEP_INPUT`: controller on/off, step [s]) and ``p``
-    (:data:`~derive.layouts.CLOSED_LOOP_PARAMETERS`: plant and nominal parameters, then
-    the controller constants of :func:`dualarm.sim.law.pack`). The plant sees only the
-    plant parameters; the controller only its nominal ones. Outputs ``x_next`` and the
-    record of the step's start (:data:`~derive.layouts.STEP_RECORD`).
+    Inputs: the state ``x`` (:data:`derive.layouts.CLOSED_LOOP_STATE`: ``qf``, ``dqf``,
+    the adaptive weights, ``t`` and the held torques), ``u``
+    (:data:`~derive.layouts.STEP_INPUT`: controller on/off, step [s], sample flag,
+    sensor noise) and ``p`` (:data:`~derive.layouts.CLOSED_LOOP_PARAMETERS`: plant and
+    nominal parameters, the controller constants of :func:`dualarm.sim.law.pack`, the
+    plant's disturbance). The plant sees only the plant parameters and the disturbance;
+    the controller only its nominal parameters, its constants and the measured state
+    (``qf``, ``dqf`` plus ``u.noise``). Outputs ``x_next`` and the record of the step's
+    start (:data:`~derive.layouts.STEP_RECORD`).
+
+    An MX function over SX pieces, so that its branches are real ``if``s in C: the law
+    runs only at a sample (``casadi.Function.if_else`` on ``u.sample``), and the bounded
+    torque distribution only when the minimum-norm one exceeds a limit.
 
     Parameters
     ----------
@@ -430,35 +456,42 @@ def build_closed_loop(kernels: list[Kernel]) -> Kernel:
     Kernel
     """
     fns = {k.name: k.function for k in kernels}
-    x = ca.SX.sym("x", CLOSED_LOOP_STATE.size)
-    u = ca.SX.sym("u", STEP_INPUT.size)
-    pc = ca.SX.sym("p", CLOSED_LOOP_PARAMETERS.size)
-    parts = CLOSED_LOOP_PARAMETERS.split(pc)
-    p_plant, p_nom, c = parts["plant"], parts["nominal"], parts["controller"]
-    c_list = _as_list(c)
-    step = STEP_INPUT.split(u)
-    active, dt = step["active"], step["dt"]
+    law_fn = _law_function(fns)
+    hold_fn = _hold_function()
+    sample_fn = ca.Function.if_else("dualarm_sample_or_hold", law_fn, hold_fn)
+    plant_fn = _plant_function(fns)
 
-    tau = active * _torques(fns, CLOSED_LOOP_STATE.split(x), p_nom, c_list)
-    deriv = _state_rate(fns, tau, active, p_plant, c_list)
-    k1 = deriv(x)
-    k2 = deriv(x + 0.5 * dt * k1)
-    k3 = deriv(x + 0.5 * dt * k2)
-    k4 = deriv(x + dt * k3)
-    x_next = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    rec = _record(fns, CLOSED_LOOP_STATE.split(x), tau, p_plant)
+    x = ca.MX.sym("x", CLOSED_LOOP_STATE.size)
+    u = ca.MX.sym("u", STEP_INPUT.size)
+    pc = ca.MX.sym("p", CLOSED_LOOP_PARAMETERS.size)
+    xs, us = CLOSED_LOOP_STATE.split(x), STEP_INPUT.split(u)
+    parts = CLOSED_LOOP_PARAMETERS.split(pc)
+    noise = us["noise"]
+    n_sub = law.N_SUBSYSTEMS
+    qf_meas = xs["qf"] + ca.vertcat(ca.MX.zeros(2), noise[:n_sub])
+    dqf_meas = xs["dqf"] + ca.vertcat(ca.MX.zeros(2), noise[n_sub:])
+    tau_s, z_s = sample_fn(us["sample"], qf_meas, dqf_meas, xs["weights"], xs["t"], xs["tau"],
+                           parts["nominal"], parts["controller"])  # fmt: skip
+    active = us["active"]
+    tau = ca.if_else(active, tau_s, ca.MX.zeros(NTAU))
+    z_next = ca.if_else(active, z_s, xs["weights"])
+    qf_next, dqf_next, rec = plant_fn(xs["qf"], xs["dqf"], tau, us["dt"], parts["plant"],
+                                      parts["disturbance"])  # fmt: skip
+    x_next = vertcat(CLOSED_LOOP_STATE, qf=qf_next, dqf=dqf_next, weights=z_next,
+                     t=xs["t"] + us["dt"], tau=tau)  # fmt: skip
 
     ports = {"x": CLOSED_LOOP_STATE, "u": STEP_INPUT, "p": CLOSED_LOOP_PARAMETERS,
              "x_next": CLOSED_LOOP_STATE, "record": STEP_RECORD}  # fmt: skip
     f = ca.Function(
         "dualarm_closed_loop_step", [x, u, pc], [x_next, rec], ["x", "u", "p"],
-        ["x_next", "record"], {"cse": True},
+        ["x_next", "record"],
     )
     return Kernel(
         name="closed_loop_step",
         function=f,
-        doc="One closed-loop RK4 step (plant + controller of dualarm/sim/law.py + adaptive "
-        f"law), torques held; record = {STEP_RECORD.describe()}",
+        doc="One closed-loop RK4 step (the sampled controller of dualarm/sim/law.py at a "
+        "sample, then the plant with friction and base torque, torques held); record = "
+        f"{STEP_RECORD.describe()}",
         inputs=[(n, (ports[n].size,)) for n in ("x", "u", "p")],
         outputs=[(n, (ports[n].size,)) for n in ("x_next", "record")],
         layouts=ports,
@@ -470,46 +503,207 @@ def _as_list(v: ca.SX) -> list[ca.SX]:
     return [v[i] for i in range(v.shape[0])]
 
 
-def _torques(fns: dict[str, ca.Function], x0: dict[str, ca.SX], p_nom: ca.SX,
-             c_list: list[ca.SX]) -> ca.SX:
-    """The law's torques at the start of the step, from the controller's own (nominal)
-    kinematics: ``G_R^-1 G_L`` at the nominal closed chain."""
-    q_nom, _ = fns["solve_closure"](x0["qf"], p_nom)
+def _law_inputs() -> list[tuple[str, ca.SX]]:
+    """The inputs of a sample of the law (and of holding the torques instead)."""
+    n_z = law.N_SUBSYSTEMS * law.N_RULES_COMPILED
+    return [("qf", ca.SX.sym("qf", NQF)), ("dqf", ca.SX.sym("dqf", NQF)),
+            ("z", ca.SX.sym("z", n_z)), ("t", ca.SX.sym("t")),
+            ("tau_held", ca.SX.sym("tau_held", NTAU)), ("p_nom", ca.SX.sym("p_nom", NP)),
+            ("c", ca.SX.sym("c", law.N_CONSTANTS))]  # fmt: skip
+
+
+def _hold_function() -> ca.Function:
+    """The other branch of a step: the torques and weights held."""
+    ins = _law_inputs()
+    named = dict(ins)
+    return ca.Function("dualarm_hold", [v for _, v in ins], [named["tau_held"], named["z"]],
+                       [n for n, _ in ins], ["tau", "z_next"])  # fmt: skip
+
+
+def _law_function(fns: dict[str, ca.Function]) -> ca.Function:
+    """One sample of the law (:func:`dualarm.sim.law.control_terms`, its stages traced
+    one by one): the torques (7) and the next weights, from the measured state and the
+    controller's own (nominal) kinematics, ``G_R^-1 G_L`` at the nominal closed chain.
+
+    :func:`~dualarm.sim.law.command_stage` and :func:`~dualarm.sim.law.finish_stage` are
+    SX functions; :func:`~dualarm.sim.law.bounded_arms` runs between them only when the
+    minimum-norm torques exceed a limit, as ``ops.branch`` does on the NumPy path.
+    """
+    ins = _law_inputs()
+    named = dict(ins)
+    qf, dqf, z, t, p_nom, c = (named[n] for n in ("qf", "dqf", "z", "t", "p_nom", "c"))
+    c_list = _as_list(c)
+    k = law.unpack(c_list)
+    q_nom, _ = fns["solve_closure"](qf, p_nom)
     G_L, G_R = fns["closure_jacobians"](q_nom, p_nom)
     S = ca.solve(G_R, G_L)
     S_list = [[S[i, j] for j in range(3)] for i in range(3)]
-    tau_list, _ = law.control(CasadiOps, x0["t"], _as_list(x0["qf"]), _as_list(x0["dqf"]),
-                              _as_list(x0["weights"]), S_list, c_list)  # fmt: skip
-    return ca.vertcat(*tau_list)
+    z_list = _as_list(z)
+    cmd = law.command_stage(CasadiOps, t, _as_list(qf), _as_list(dqf), z_list, S_list, k)
+
+    # The commanded forces, the minimum-norm arms and S travel to the two branches.
+    S_flat = ca.vertcat(*[S_list[i][j] for i in range(3) for j in range(3)])
+    taubar, arms_mn = ca.vertcat(*cmd["taubar"]), ca.vertcat(*cmd["arms"])
+    bounded = _bounded_function()
+    keep = _keep_function()
+    arms_fn = ca.Function.if_else("dualarm_bounded_or_not", bounded, keep)
+    f_cmd = ca.Function("dualarm_law_command", [qf, dqf, z, t, p_nom, c],
+                        [cmd["over"], S_flat, taubar, arms_mn, ca.vertcat(cmd["tau0"]),
+                         ca.vertcat(*cmd["s"]), ca.vertcat(*cmd["xi"])],
+                        {"cse": True})  # fmt: skip
+    f_finish = _finish_function()
+
+    mx = {n: ca.MX.sym(n, *v.shape) for n, v in ins}
+    over, S_mx, tb_mx, arms_mx, tau0_mx, s_mx, xi_mx = f_cmd(
+        mx["qf"], mx["dqf"], mx["z"], mx["t"], mx["p_nom"], mx["c"])  # fmt: skip
+    arms = arms_fn(over, S_mx, tb_mx, arms_mx, mx["c"])
+    tau, z_next = f_finish(S_mx, tb_mx, arms, tau0_mx, s_mx, xi_mx, mx["z"], mx["c"])
+    return ca.Function("dualarm_law", [mx[n] for n, _ in ins], [tau, z_next],
+                       [n for n, _ in ins], ["tau", "z_next"])  # fmt: skip
 
 
-def _state_rate(fns: dict[str, ca.Function], tau: ca.SX, active: ca.SX, p_plant: ca.SX,
-                c_list: list[ca.SX]) -> Callable[[ca.SX], ca.SX]:
-    """``x -> dx/dt`` of the closed loop, the torques ``tau`` held; NaN out of reach."""
+def _stage_symbols() -> dict[str, ca.SX]:
+    """Symbols of what the law's stages hand on (S row-major, forces, torques...)."""
+    n_z = law.N_SUBSYSTEMS * law.N_RULES_COMPILED
+    return {"S": ca.SX.sym("S", 9), "taubar": ca.SX.sym("taubar", 4),
+            "arms": ca.SX.sym("arms", 6), "tau0": ca.SX.sym("tau0"),
+            "s": ca.SX.sym("s", 4), "xi": ca.SX.sym("xi", n_z), "z": ca.SX.sym("z", n_z),
+            "c": ca.SX.sym("c", law.N_CONSTANTS)}  # fmt: skip
+
+
+def _command(sym: dict[str, ca.SX]) -> tuple[dict, list, dict]:
+    """The stage symbols as the law's own structures: ``cmd``, ``S`` and ``k``."""
+    k = law.unpack(_as_list(sym["c"]))
+    S = [[sym["S"][3 * i + j] for j in range(3)] for i in range(3)]
+    lim = k["limit"]
+    n_rules = law.N_RULES_COMPILED
+    xi = _as_list(sym["xi"])
+    cmd = {"taubar": _as_list(sym["taubar"]), "arms": _as_list(sym["arms"]),
+           "tau0": sym["tau0"], "s": _as_list(sym["s"]),
+           "xi": [xi[n_rules * i : n_rules * (i + 1)] for i in range(4)],
+           "lo": [-lim[1 + i] for i in range(6)], "hi": [lim[1 + i] for i in range(6)]}  # fmt: skip
+    return cmd, S, k
+
+
+#: The iterate of the active-set solve as one column, field by field (derive-internal).
+_ACTIVE_SET_FIELDS = (("H", (6, 6)), ("g", (6,)), ("lo", (6,)), ("hi", (6,)), ("tol", ()),
+                      ("x", (6,)), ("at_lo", (6,)), ("at_hi", (6,)))  # fmt: skip
+
+
+def _active_set_column(st: dict) -> ca.SX:
+    """The active-set data and iterate (:func:`dualarm.sim.law.active_set_start`) as one
+    column, in the order of :data:`_ACTIVE_SET_FIELDS`."""
+    parts = []
+    for name, shape in _ACTIVE_SET_FIELDS:
+        v = st[name]
+        parts += [e for row in v for e in row] if len(shape) == 2 else (
+            list(v) if shape else [v])  # fmt: skip
+    return ca.vertcat(*parts)
+
+
+def _active_set_dict(col: ca.SX) -> dict:
+    """The inverse of :func:`_active_set_column`."""
+    st, at = {}, 0
+    for name, shape in _ACTIVE_SET_FIELDS:
+        size = int(np.prod(shape)) if shape else 1
+        v = [col[at + i] for i in range(size)]
+        st[name] = [v[6 * r : 6 * (r + 1)] for r in range(6)] if len(shape) == 2 else (
+            v if shape else v[0])  # fmt: skip
+        at += size
+    return st
+
+
+def _bounded_function() -> ca.Function:
+    """:func:`dualarm.sim.law.bounded_arms` (the branch taken when the minimum-norm
+    torques exceed a limit): the bounded problem as the law sets it up, then
+    :data:`dualarm.sim.law.N_ACTIVE_SET` iterations of
+    :func:`~dualarm.sim.law.active_set_step`, one SX function folded (a C loop)."""
+    sym = _stage_symbols()
+    cmd, S, k = _command(sym)
+    problem: dict = {}
+
+    class _Setup(CasadiOps):
+        """Hands the bounded problem of the law over instead of solving it."""
+
+        @staticmethod
+        def bounded_lsq(A, b, lo, hi, x0):
+            problem.update(A=A, b=b, lo=lo, hi=hi, x0=x0)
+            return [0.0] * len(x0)
+
+    law.bounded_arms(_Setup, cmd, S, k)
+    st0 = law.active_set_start(CasadiOps, problem["A"], problem["b"], problem["lo"],
+                               problem["hi"], problem["x0"])  # fmt: skip
+    args = [sym["S"], sym["taubar"], sym["arms"], sym["c"]]
+    setup = ca.Function("dualarm_active_set_start", args, [_active_set_column(st0)],
+                        {"cse": True})  # fmt: skip
+    col = ca.SX.sym("st", setup.size1_out(0))
+    one = ca.Function("dualarm_active_set_step", [col],
+                      [_active_set_column(law.active_set_step(CasadiOps, _active_set_dict(col)))],
+                      {"cse": True})  # fmt: skip
+    loop = one.fold(law.N_ACTIVE_SET)
+    mx = [ca.MX.sym(f"a{i}", *a.shape) for i, a in enumerate(args)]
+    final = loop(setup(*mx))
+    x_at = sum(int(np.prod(sh)) if sh else 1 for name, sh in _ACTIVE_SET_FIELDS[:5])
+    return ca.Function("dualarm_bounded_arms", mx, [final[x_at : x_at + 6]])
+
+
+def _keep_function() -> ca.Function:
+    """The other branch: the minimum-norm torques as they are."""
+    sym = _stage_symbols()
+    return ca.Function("dualarm_keep_arms", [sym["S"], sym["taubar"], sym["arms"], sym["c"]],
+                       [sym["arms"]])  # fmt: skip
+
+
+def _finish_function() -> ca.Function:
+    """:func:`dualarm.sim.law.finish_stage` as an SX function: torques and next weights."""
+    sym = _stage_symbols()
+    cmd, S, k = _command(sym)
+    out = law.finish_stage(CasadiOps, cmd, _as_list(sym["arms"]), _as_list(sym["z"]), S, k)
+    names = ("S", "taubar", "arms", "tau0", "s", "xi", "z", "c")
+    return ca.Function("dualarm_law_finish", [sym[n] for n in names],
+                       [ca.vertcat(*out["tau"]), ca.vertcat(*out["z_next"])], {"cse": True})
+
+
+def _plant_function(fns: dict[str, ca.Function]) -> ca.Function:
+    """One RK4 step of the plant with the motor torques ``tau`` held, plus the joint
+    friction (from the joint rates ``U^T dqf`` at each stage) and the base torque;
+    NaN out of the right arm's reach. Outputs ``qf``, ``dqf`` after the step and the
+    record at its start."""
+    qf, dqf = ca.SX.sym("qf", NQF), ca.SX.sym("dqf", NQF)
+    tau, dt = ca.SX.sym("tau", NTAU), ca.SX.sym("dt")
+    p_plant, p_dist = ca.SX.sym("p", NP), ca.SX.sym("d", DISTURBANCE.size)
+    dist = DISTURBANCE.split(p_dist)
     l4 = p_plant[PARAMETERS.offset("l4")]
     l5 = p_plant[PARAMETERS.offset("l5")]
 
-    def deriv(xv: ca.SX) -> ca.SX:
-        xs = CLOSED_LOOP_STATE.split(xv)
-        qf, dqf, z, t = xs["qf"], xs["dqf"], xs["weights"], xs["t"]
-        ddqf, r = fns["forward_dynamics"](qf, dqf, tau, p_plant)
+    def deriv(q_: ca.SX, dq_: ca.SX) -> tuple[ca.SX, ca.SX]:
+        Ut, _ = fns["velocity_maps"](q_, p_plant)
+        rates = (Ut @ dq_)[3:]  # th1..th6
+        friction = -(dist["viscous"] * rates
+                     + dist["coulomb"] * ca.tanh(rates / dist["coulomb_velocity"]))  # fmt: skip
+        applied = tau + ca.vertcat(dist["base_torque"], friction)
+        ddqf, r = fns["forward_dynamics"](q_, dq_, applied, p_plant)
         # Out of the right arm's reach the solver is clamped, not closed: make the state
         # NaN there, so that the C loop stops at that step instead of going on unphysically.
         tol = 1e-12 * (l4 + l5)  # the runtime's tolerance (Model._check_reach)
         reachable = (l4 + l5 + tol - r) * (r + tol - ca.fabs(l4 - l5)) >= 0
-        ddqf = ca.if_else(reachable, ddqf, ca.DM.nan(NQF, 1))
-        dz = ca.vertcat(*law.weight_rates(CasadiOps, t, _as_list(qf), _as_list(dqf),
-                                          _as_list(z), c_list))  # fmt: skip
-        # The rate of each state field, by name.
-        return vertcat(CLOSED_LOOP_STATE, qf=dqf, dqf=ddqf, weights=active * dz, t=1.0)
+        return dq_, ca.if_else(reachable, ddqf, ca.DM.nan(NQF, 1))
 
-    return deriv
+    a1, b1 = deriv(qf, dqf)
+    a2, b2 = deriv(qf + 0.5 * dt * a1, dqf + 0.5 * dt * b1)
+    a3, b3 = deriv(qf + 0.5 * dt * a2, dqf + 0.5 * dt * b2)
+    a4, b4 = deriv(qf + dt * a3, dqf + dt * b3)
+    qf_next = qf + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+    dqf_next = dqf + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+    rec = _record(fns, qf, dqf, tau, p_plant)
+    return ca.Function("dualarm_plant_step", [qf, dqf, tau, dt, p_plant, p_dist],
+                       [qf_next, dqf_next, rec], {"cse": True})  # fmt: skip
 
 
-def _record(fns: dict[str, ca.Function], x0: dict[str, ca.SX], tau: ca.SX,
+def _record(fns: dict[str, ca.Function], qf: ca.SX, dqf: ca.SX, tau: ca.SX,
             p_plant: ca.SX) -> ca.SX:
     """The step record at the state the step starts from (:data:`STEP_RECORD`)."""
-    q, dq, qm, dqm, _ = fns["closed_state"](x0["qf"], x0["dqf"], p_plant)
+    q, dq, qm, dqm, _ = fns["closed_state"](qf, dqf, p_plant)
     res = fns["closure_residual"](q, p_plant)
     closure = ca.fmax(ca.fmax(ca.fabs(res[0]), ca.fabs(res[1])), ca.fabs(res[2]))
     return vertcat(

@@ -40,6 +40,8 @@ CLOSED_LOOP_STATE = Layout(
         Field("weights", (law.N_SUBSYSTEMS * law.N_RULES_COMPILED,),
               "adaptive fuzzy weights W of th0, th1, th2, th3, one per rule each [rad/s^2]"),
         Field("t", (), "time since the impact (the reference may depend on it) [s]"),
+        Field("tau", (NTAU,), "torques [tau0, tau1..tau6] held since the last sample of the "
+              "law [N m]"),
     ),
     doc="State x of the closed-loop RK4 step",
 )  # fmt: skip
@@ -49,9 +51,26 @@ STEP_INPUT = Layout(
     (
         Field("active", (), "controller switch: 1 on, 0 off (zero torques, frozen weights)"),
         Field("dt", (), "step [s]"),
+        Field("sample", (), "1: the law runs at the start of this step, from the measured "
+              "state; 0: the torques and weights are held"),
+        Field("noise", (law.N_MEASURED,),
+              "sensor noise of this sample, added to the measured th0..th3 [rad] and their "
+              "rates [rad/s]"),
     ),
-    doc="Input u of the closed-loop RK4 step, held over a rollout",
-)
+    doc="Input u of the closed-loop RK4 step: held over a rollout, or one row per step",
+)  # fmt: skip
+
+DISTURBANCE = Layout(
+    "disturbance_parameters",
+    (
+        Field("viscous", (6,), "viscous friction of th1..th6 [N m s/rad]"),
+        Field("coulomb", (6,), "Coulomb friction of th1..th6 [N m]"),
+        Field("coulomb_velocity", (), "velocity scale of the smoothed Coulomb friction, "
+              "coulomb tanh(dq / coulomb_velocity) [rad/s]"),
+        Field("base_torque", (), "constant external torque on the base [N m]"),
+    ),
+    doc="What acts on the plant besides the motors (never seen by the controller)",
+)  # fmt: skip
 
 STEP_RECORD = Layout(
     "step_record",
@@ -78,6 +97,8 @@ CLOSED_LOOP_PARAMETERS = Layout(
               layout=PARAMETERS.name),
         Field("controller", (CONTROLLER_CONSTANTS.size,),
               "controller constants (dualarm.sim.law.pack)", layout=CONTROLLER_CONSTANTS.name),
+        Field("disturbance", (DISTURBANCE.size,),
+              "friction and external base torque of the plant", layout=DISTURBANCE.name),
     ),
     doc="Parameter vector p of the closed-loop RK4 step",
 )  # fmt: skip
@@ -87,24 +108,24 @@ LAYOUTS: dict[str, Layout] = {
     lay.name: lay
     for lay in (
         PARAMETERS, CLOSED_LOOP_STATE, STEP_INPUT, STEP_RECORD, CLOSED_LOOP_PARAMETERS,
-        CONTROLLER_CONSTANTS,
+        CONTROLLER_CONSTANTS, DISTURBANCE,
     )
 }  # fmt: skip
 
 
-def vertcat(layout: Layout, **parts: ca.SX | float) -> ca.SX:
+def vertcat(layout: Layout, **parts: ca.SX | ca.MX | float) -> ca.SX | ca.MX:
     """The CasADi column of ``layout`` made of its fields' parts, by name.
 
     Parameters
     ----------
     layout : Layout
         The layout of the result.
-    **parts : casadi.SX or float
+    **parts : casadi.SX, casadi.MX or float
         One part per field, with as many entries as the field.
 
     Returns
     -------
-    casadi.SX, shape (layout.size, 1)
+    casadi.SX or casadi.MX, shape (layout.size, 1)
 
     Raises
     ------
@@ -114,7 +135,8 @@ def vertcat(layout: Layout, **parts: ca.SX | float) -> ca.SX:
     if set(parts) != set(layout.names):
         raise ValueError(f"{layout.name}: parts {sorted(parts)}, fields {list(layout.names)}")
     for f in layout.fields:
-        n = ca.SX(parts[f.name]).numel()
+        part = parts[f.name]
+        n = part.numel() if isinstance(part, (ca.SX, ca.MX)) else ca.SX(part).numel()
         if n != f.size:
             raise ValueError(f"{layout.name}.{f.name}: {n} entries, the field has {f.size}")
     return ca.vertcat(*(parts[name] for name in layout.names))

@@ -1,5 +1,7 @@
 """Command line: ``dualarm run [SCENARIO.toml] [--out DIR]``, ``dualarm summary DIR``,
-``dualarm inspect``, ``dualarm --version``.
+``dualarm animate DIR --out capture.mp4``, ``dualarm export-mjcf [SCENARIO.toml] --out
+model.xml``, ``dualarm plan [SCENARIO.toml] --objective impulse --out DIR``, ``dualarm
+inspect``, ``dualarm --version``.
 
 Every failure ends with one line ``dualarm: error: <what>`` on stderr and exit status 2,
 without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130. A run
@@ -33,6 +35,8 @@ EXIT_ERROR = 2
 EXIT_INTERRUPT = 130
 #: Longest default output directory name taken from a scenario name.
 MAX_NAME = 100
+#: File name of the video that ``dualarm run --animate`` writes beside the figures.
+ANIMATION_NAME = "capture.mp4"
 
 
 class RunFailed(Exception):
@@ -153,10 +157,11 @@ def _write(out: Path, name: str, write: Any) -> Any:
 
 def _write_outputs(
     result: Result, summary: dict, stage: Path, out: Path, figures: bool, run_id: str,
-    progress: bool = False,
+    progress: bool = False, animate: bool = False,
 ) -> list[Path]:  # fmt: skip
-    """Write result.nc, summary.json, (``figures``) the PNG figures and manifest.json
-    into ``stage``, each tagged with ``run_id``; return their final paths in ``out``."""
+    """Write result.nc, summary.json, (``figures``) the PNG figures, (``animate``) the
+    video :data:`ANIMATION_NAME` and manifest.json into ``stage``, each tagged with
+    ``run_id``; return their final paths in ``out``."""
     from .io.fsio import atomic_write_text
     from .io.results import RESULT_NAME, save_result
     from .io.rundir import MANIFEST, write_manifest
@@ -175,6 +180,13 @@ def _write_outputs(
         model = load_model(result.scenario.params)
         pngs = _write(out, "the figures", lambda: write_figures(result, model, stage, progress))
         names += [png.name for png in pngs]
+    if animate:
+        from .viz.animate import animate as write_video
+
+        meta = {"comment": f"dualarm run {run_id}"}
+        video = _write(out, ANIMATION_NAME, lambda: write_video(
+            result, stage / ANIMATION_NAME, progress=progress, metadata=meta))  # fmt: skip
+        names.append(video.path.name)
     _write(out, MANIFEST, lambda: write_manifest(stage, run_id))
     return [out / name for name in [*names, MANIFEST]]
 
@@ -205,7 +217,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         summary = _summary(result, elapsed, failure)
         figures = failure is None and not args.no_figures
         written = _write_outputs(result, summary, stage, out, figures, run_id,
-                                 progress=enabled(args.quiet))  # fmt: skip
+                                 progress=enabled(args.quiet),
+                                 animate=args.animate and failure is None)  # fmt: skip
     if failure is not None:
         raise RunFailed(f"{failure}; the run up to t = {result.t[-1]:.6g} s is in {out} "
                         "(summary.json: \"partial\": true)")
@@ -234,6 +247,162 @@ def cmd_summary(args: argparse.Namespace) -> int:
     return 0
 
 
+def _output_file(path: Path, check: Any) -> Path:
+    """``path`` checked by ``check`` (suffix, directory), and a file can be created
+    beside it (tried: permissions, a read-only file system), before any work is done."""
+    import tempfile
+
+    check(path)
+    try:
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=f".{path.name}.",
+                                         suffix=".probe"):  # fmt: skip
+            pass
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise ValueError(f"--out {path}: cannot write in {path.parent} ({reason})") from None
+    return path
+
+
+def cmd_animate(args: argparse.Namespace) -> int:
+    """``dualarm animate RUN_DIR --out capture.mp4``: a video of a saved run."""
+    from .io.results import load_result
+    from .progress import enabled
+    from .viz.animate import animate, check_output, frame_times
+
+    out = _output_file(args.out, check_output)
+    frame_times(0.0, 0.0, args.speed, args.fps)  # refuse bad numbers before reading
+    result = load_result(args.run)
+    try:
+        info = animate(result, out, speed=args.speed, fps=args.fps,
+                       progress=enabled(args.quiet))  # fmt: skip
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise ValueError(f"--out {out}: cannot write the video ({reason})") from None
+    print(f"wrote {info.path}: {info.frames} frames, {info.size[0]} x {info.size[1]} px, "
+          f"{info.duration:.2f} s at {info.fps:g} frames/s (x{info.speed:g}); rendered in "
+          f"{info.render_seconds:.1f} s ({info.frames_per_second:.0f} frames/s)")  # fmt: skip
+    return 0
+
+
+def cmd_export_mjcf(args: argparse.Namespace) -> int:
+    """``dualarm export-mjcf [SCENARIO.toml] --out model.xml``: the MuJoCo model."""
+    from .io.mjcf import check_mjcf_path, write_mjcf
+    from .sim.scenario import Scenario
+
+    out = _output_file(args.out, check_mjcf_path)
+    scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
+    try:
+        write_mjcf(scenario, out)
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        raise ValueError(f"--out {out}: cannot write the model ({reason})") from None
+    print(f"wrote {out}: MuJoCo model of scenario {scenario.name!r} (timestep {scenario.dt:g} s, "
+          "keyframe 'captured'); view it with `python -m mujoco.viewer --mjcf="
+          f"{out}`")  # fmt: skip
+    return 0
+
+
+#: Files of a plan directory (``dualarm plan``), besides manifest.json.
+PLAN_FILES = ("scenario.toml", "plan.json", "pareto.png", "geometry.png")
+
+
+def _plan_replaceable(directory: Path) -> str | None:
+    """``None`` if ``directory`` is a plan directory of ``dualarm plan``, else why not."""
+    from .io.rundir import replaceable
+
+    why = replaceable(directory)
+    if why is None and not (directory / "plan.json").is_file():
+        why = "it is a dualarm run directory, not a plan (no plan.json)"
+    return why
+
+
+def _number_arg(name: str, text: str) -> float:
+    """``text`` of a command-line option as a float, else a one-line error naming it."""
+    try:
+        return float(text)
+    except ValueError:
+        raise ValueError(f"{name}: expected a number, got {text!r}") from None
+
+
+def format_plan(plan: Any) -> str:
+    """Human-readable lines of a :class:`dualarm.CapturePlan`."""
+    from .sim.plan import OBJECTIVES
+
+    what, unit = OBJECTIVES[plan.objective]
+    best, orig = plan.plan, plan.original
+    q = np.array(plan.scenario.q_capture)
+    deg = np.degrees(q[2:])
+    samples = plan.samples.objective(plan.objective)
+    lines = [
+        f"plan: {plan.objective} ({what}) = {plan.value:.6g} {unit}; the input pose: "
+        f"{orig.value:.6g} {unit}",
+        f"  zero base rotation: {'yes' if plan.zero_base_rotation else 'no'}; elbow margin "
+        f"|sin th2|, |sin th5| >= {plan.elbow_margin:g}",
+        f"  q_capture = [{q[0]:.6g} m, {q[1]:.6g} m, "
+        + ", ".join(f"{v:.4f}" for v in deg) + "] (x0, y0, th0..th6 deg)",
+        f"  impulse |P_L| + |P_R| = {best.impulse:.6g} N s, energy lost {best.energy_loss:.6g} J, "
+        f"base rate after dth0+ = {best.base_rate:+.3g} rad/s",
+        f"  {len(plan.candidates)} distinct local optima from {plan.searches} searches; the best "
+        f"of {samples.size} feasible sampled poses: {samples.min():.6g} {unit}"
+        if samples.size else f"  {len(plan.candidates)} local optima from {plan.searches} searches",
+    ]
+    first = plan.candidates[0]
+    if plan.index > 0:
+        lines.append(f"  the best local optimum ({first.value:.6g} {unit}) does not run through "
+                     f"({first.run_error}); the plan is local optimum {plan.index + 1}, the best "
+                     "that does")  # fmt: skip
+    elif plan.runs is False:
+        lines.append(f"  warning: the plan does not run through `dualarm run` "
+                     f"({first.run_error}); nor do the next best local optima")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _write_plan(plan: Any, stage: Path, out: Path, run_id: str) -> list[Path]:
+    """Write scenario.toml, plan.json, pareto.png, geometry.png and manifest.json of
+    ``plan`` into ``stage``; return their final paths in ``out``."""
+    from .io.fsio import atomic_write_text
+    from .io.rundir import MANIFEST, write_manifest
+    from .viz.planplots import write_plan_figures
+
+    head = f"# dualarm plan {run_id}: {plan.objective} = {plan.value:.9g}\n"
+    toml = head + plan.scenario.to_toml()
+    _write(out, "scenario.toml", lambda: atomic_write_text(stage / "scenario.toml", toml))
+    doc = {"run_id": run_id, "scenario_file": "scenario.toml", **plan.as_dict()}
+    text = json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
+    _write(out, "plan.json", lambda: atomic_write_text(stage / "plan.json", text))
+    _write(out, "the figures", lambda: write_plan_figures(plan, stage))
+    _write(out, MANIFEST, lambda: write_manifest(stage, run_id))
+    return [out / name for name in (*PLAN_FILES, MANIFEST)]
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """``dualarm plan [SCENARIO.toml] --objective ... --out DIR``: the best capture pose."""
+    from .io.fsio import staged_directory
+    from .io.rundir import new_run_id
+    from .sim.plan import plan_capture
+    from .sim.scenario import Scenario
+
+    scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
+    margin = _number_arg("elbow_margin", args.elbow_margin)
+    limits = {}
+    for name, lo, hi in args.joint_limit_deg or []:
+        limits[name] = (np.radians(_number_arg(f"joint_limits: {name} lower", lo)),
+                        np.radians(_number_arg(f"joint_limits: {name} upper", hi)))  # fmt: skip
+    out = args.out if args.out is not None else Path("out") / (
+        safe_component(scenario.name) + "-plan")  # fmt: skip
+    run_id = new_run_id()
+    with staged_directory(out, what="--out", replaceable=_plan_replaceable) as stage:
+        plan = plan_capture(scenario, args.objective, args.zero_base_rotation, margin,
+                            joint_limits=limits or None)  # fmt: skip
+        written = _write_plan(plan, stage, out, run_id)
+    print(format_plan(plan))
+    print(f"planned in {plan.elapsed:.2f} s; wrote (`dualarm run {out / 'scenario.toml'}` "
+          "runs the plan):")  # fmt: skip
+    for path in written:
+        print(f"  {path}")
+    return 0
+
+
 def cmd_inspect(args: argparse.Namespace) -> int:
     from .model.kernels import generated_dir
     from .model.model import load_model
@@ -257,6 +426,29 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``dualarm sweep SPEC --out STORE.zarr``: a study on Dask, resumable; the report
+    beside the store. Failed samples are recorded and counted, not an error (status 0)."""
+    from .progress import enabled
+    from .sim.sweep import run_sweep
+
+    _, stats = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
+                         progress=enabled(args.quiet))  # fmt: skip
+    before = stats.samples - stats.computed - stats.not_done
+    print(f"{stats.store}: {stats.samples} samples; computed {stats.computed} now "
+          f"({stats.rate:.3g} samples/s), {before} were already there")
+    if stats.report is not None:
+        print(f"report: {stats.report / 'report.md'}")
+    if stats.not_done:
+        print(f"{stats.not_done} of {stats.samples} samples not computed (their task was "
+              "lost); the same command computes them")
+    if stats.failed:
+        print(f"{stats.failed} of {stats.samples} samples failed (see status, error)")
+    else:
+        print(f"0 of {stats.samples} samples failed")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="dualarm",
@@ -276,13 +468,57 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--keep-partial", action="store_true",
                      help="if the run diverges, write its result up to there (marked "
                      "partial in summary.json) instead of nothing")
+    run.add_argument("--animate", action="store_true",
+                     help=f"also write the video {ANIMATION_NAME} (as `dualarm animate`)")
     run.set_defaults(func=cmd_run)
     summ = sub.add_parser("summary", help="verify a saved run and print its summary")
     summ.add_argument("run", type=Path, help="a run directory written by `dualarm run`")
     summ.set_defaults(func=cmd_summary)
+    ani = sub.add_parser("animate", help="a video of a saved run (MP4, or GIF for .gif)")
+    ani.add_argument("run", type=Path, help="a run directory written by `dualarm run`")
+    ani.add_argument("--out", type=Path, required=True,
+                     help="the video file: .mp4 (H.264) or .gif")
+    ani.add_argument("--speed", type=float, default=1.0,
+                     help="seconds of simulated time per second of video (default 1)")
+    ani.add_argument("--fps", type=float, default=30.0,
+                     help="frames per second of video (default 30)")
+    ani.add_argument("--quiet", action="store_true", help="no progress bar")
+    ani.set_defaults(func=cmd_animate)
+    mj = sub.add_parser("export-mjcf",
+                        help="write the captured system as a MuJoCo model (MJCF)")
+    mj.add_argument("scenario", nargs="?", type=Path,
+                    help="scenario TOML file (default: the paper's)")
+    mj.add_argument("--out", type=Path, required=True, help="the MJCF file (.xml)")
+    mj.set_defaults(func=cmd_export_mjcf)
+    pl = sub.add_parser("plan", help="the best pose to capture the scenario's target "
+                        "(impulse, energy loss or base rate); a runnable scenario and figures")
+    pl.add_argument("scenario", nargs="?", type=Path,
+                    help="scenario TOML file (default: the paper's): the target's pose and "
+                    "velocity, the parameters")
+    pl.add_argument("--objective", default="impulse",
+                    help="impulse (|P_L| + |P_R|, N s; default), energy_loss (J) or "
+                    "base_rate (|dth0| after the impact, rad/s)")
+    pl.add_argument("--zero-base-rotation", action="store_true",
+                    help="require the base not to rotate after the impact (dth0+ = 0)")
+    pl.add_argument("--elbow-margin", default="0.1",
+                    help="|sin th2|, |sin th5| >= this, in [0, 1) (default 0.1)")
+    pl.add_argument("--joint-limit-deg", nargs=3, action="append", metavar=("JOINT", "LO", "HI"),
+                    help="limit a joint (th1..th6) to [LO, HI] deg; repeatable")
+    pl.add_argument("--out", type=Path,
+                    help="output directory (default: out/<scenario name>-plan)")
+    pl.set_defaults(func=cmd_plan)
     ins = sub.add_parser("inspect", help="print the kernels, parameters and equations file")
     ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's)")
     ins.set_defaults(func=cmd_inspect)
+    swp = sub.add_parser("sweep", help="a study over many samples on Dask (resumable); "
+                         "a Zarr store and its report")
+    swp.add_argument("spec", type=Path, help="study spec TOML file")
+    swp.add_argument("--out", type=Path, required=True, help="the Zarr store (STUDY.zarr)")
+    swp.add_argument("--scheduler", help="tcp://host:port of a running `dask scheduler` "
+                     "(default: a local cluster, one worker process per core)")
+    swp.add_argument("--workers", type=int, help="worker processes of the local cluster")
+    swp.add_argument("--quiet", action="store_true", help="no progress bar")
+    swp.set_defaults(func=cmd_sweep)
     return parser
 
 

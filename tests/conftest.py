@@ -16,12 +16,86 @@ DEG = np.pi / 180.0
 Q_CAPTURE = np.array([0.3, 0.3, 0.0, 120 * DEG, -60 * DEG, -60 * DEG, 60 * DEG, 60 * DEG, 60 * DEG])
 
 
-def pytest_collection_modifyitems(config, items):
-    """Every test that uses the derivation joins the xdist group ``derive``: under
-    ``--dist loadgroup`` they all run on one worker, which derives once."""
+#: pytest cache key (.pytest_cache) of the seconds each test took in the last runs.
+DURATIONS_KEY = "dualarm/durations"
+_durations: dict[str, float] = {}  # this run's
+_last_durations: dict[str, float] | None = None  # the cache's, read once by the controller
+
+
+def _xdist_group(item: pytest.Item) -> str | None:
+    """The xdist group of ``item``, so that an expensive fixture is built once, not once
+    per worker, under ``--dist loadgroup`` (make test).
+
+    - ``derive``: every test that takes ``derivation``, the slowest fixture of the suite.
+    - its module: every test that takes a module- or class-scoped fixture (a simulated
+      run, a run directory with figures, a wheel, a Dask cluster...). Two workers would
+      also build tests/test_packaging.py's wheel at the same time in one build/ directory.
+    - None (scheduled one by one): the others.
+    """
+    defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+    if "derivation" in defs:
+        return "derive"
+    if any(d.scope in ("module", "class") for ds in defs.values() for d in ds):
+        return item.nodeid.split("::", 1)[0]
+    return None
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark the xdist groups; in an xdist worker also put the longest work first.
+
+    A work unit (a group, or a test outside any) weighs what its tests took in the last
+    runs (``DURATIONS_KEY``; units never timed count by their number of tests, as xdist's
+    own ordering does), heaviest first: with ``--no-loadscope-reorder`` the workers start
+    on the long units and end on short tests, instead of one idling while the other
+    finishes a long test that was collected last. The controller reads the cache once and
+    hands the same durations to every worker (:func:`pytest_configure_node`), so all
+    collect the same order even if another run rewrites the cache meanwhile. Without
+    xdist the order and the groups change nothing.
+    """
+    units = {}
     for item in items:
-        if "derivation" in getattr(item, "fixturenames", ()):
-            item.add_marker(pytest.mark.xdist_group("derive"))
+        group = _xdist_group(item)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
+        units[item.nodeid] = group or item.nodeid
+    workerinput = getattr(config, "workerinput", None)
+    if workerinput is None:
+        return
+    last = workerinput.get(DURATIONS_KEY, {})
+    weight: dict[str, float] = {}
+    size: dict[str, int] = {}
+    for item in items:
+        unit = units[item.nodeid]
+        weight[unit] = weight.get(unit, 0.0) + float(last.get(item.nodeid, 0.0))
+        size[unit] = size.get(unit, 0) + 1
+    items.sort(key=lambda it: (-weight[units[it.nodeid]], -size[units[it.nodeid]]))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """xdist controller: every worker gets the same durations of the last runs."""
+    global _last_durations
+    if _last_durations is None:
+        cache = getattr(node.config, "cache", None)
+        _last_durations = cache.get(DURATIONS_KEY, {}) if cache is not None else {}
+    node.workerinput[DURATIONS_KEY] = _last_durations
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Keep this run's test durations for the next run's order (in the xdist controller or
+    a plain run; not with ``-p no:cacheprovider``)."""
+    config = session.config
+    if getattr(config, "workerinput", None) is not None or not _durations:
+        return
+    cache = getattr(config, "cache", None)
+    if cache is not None:
+        durations = cache.get(DURATIONS_KEY, {})
+        durations.update({k: round(v, 3) for k, v in _durations.items()})
+        cache.set(DURATIONS_KEY, durations)
 
 
 @pytest.fixture(scope="session")
@@ -52,21 +126,11 @@ def derived_kernels(derivation):
 
 
 def write_generated(out_dir: Path, derivation, kernels) -> dict:
-    """``derive.codegen.write_generated(out_dir)`` from an existing derivation.
-
-    ``write_generated`` derives by itself; until it accepts the derivation, its two
-    derive steps are swapped for the session's results (if derive/ stops calling them by
-    these names the patch is a no-op and it derives again: slower, never wrong). Once
-    ``write_generated(out_dir, derivation=None, kernels=None)`` exists, the body is:
-    ``return codegen.write_generated(out_dir, derivation=derivation, kernels=kernels)``.
-    """
+    """``derive.codegen.write_generated`` into ``out_dir`` from the session's derivation
+    and kernels (what ``make derive`` does, without deriving again)."""
     from derive import codegen
 
-    build = codegen.build_kernels
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(codegen, "derive_symbolic", lambda: derivation)
-        mp.setattr(codegen, "build_kernels", lambda dv: kernels if dv is derivation else build(dv))
-        return codegen.write_generated(out_dir)
+    return codegen.write_generated(out_dir, derivation=derivation, kernels=kernels)
 
 
 @pytest.fixture

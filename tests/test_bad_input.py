@@ -48,7 +48,7 @@ def _diverging() -> dualarm.Scenario:
     from t = 0.5 s to 1 s (see test_scenario_cli)."""
     return dualarm.Scenario.paper().replace(
         t_control=0.0, t_end=2.0, dt=0.5,
-        controller=dualarm.ControllerConfig(K=[[4000.0] * 2] * 4),
+        controller=dualarm.ControllerConfig(K=[[40.0] * 2] * 4),
     )  # fmt: skip
 
 

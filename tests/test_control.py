@@ -188,7 +188,7 @@ def test_controller_from_toml_table():
         {},
         {"controller": None},
         {"params": dualarm.Params.paper().replace(mm=75.0, Im=15.0)},
-        {"controller": ControllerConfig(torque_limit=[100.0] * 7, eta=5.0)},
+        {"controller": ControllerConfig(torque_limit=[15.0] * 7, eta=5.0)},
         {"controller": ControllerConfig(blend_time=0.8)},
     ],
     ids=["paper", "no-controller", "heavy-target", "saturated", "blended-reference"],
@@ -225,7 +225,9 @@ def test_blended_reference_starts_on_the_state_and_ends_on_the_goal():
     np.testing.assert_allclose(r.qf_desired[k, 2:6], r.qf[k, 2:6], atol=1e-15)
     np.testing.assert_allclose(r.qf_desired[-1], sc.desired, atol=1e-15)
     assert np.abs(r.tau[k]).max() < 1e-9  # no step at switch-on
-    assert np.abs(r.tau).max() < 0.1 * np.abs(step.tau).max()
+    # With the input scaled by the nominal reduced inertia the step needs ~40 N m, the
+    # blend about half of that (it was ~10x when the scale was diag(Mbar_ii)).
+    assert np.abs(r.tau).max() < 0.6 * np.abs(step.tau).max()
     last = r.t >= r.t[-1] - 1.0
     assert np.abs(sc.desired - r.qf)[last][:, 2:6].max() < 1e-3
     # The reference is smooth: its rate is the derivative of its position.

@@ -138,18 +138,20 @@ def test_manifest_declares_the_layouts(manifest):
     layouts = manifest["layouts"]
     assert set(layouts) >= {
         "closed_loop_state", "step_input", "step_record", "closed_loop_parameters",
-        "controller_constants", "parameters",
+        "controller_constants", "parameters", "disturbance_parameters",
     }  # fmt: skip
     names = {n: [f["name"] for f in e["fields"]] for n, e in layouts.items()}
     sizes = {n: [f["size"] for f in e["fields"]] for n, e in layouts.items()}
-    assert names["closed_loop_state"] == ["qf", "dqf", "weights", "t"]
-    assert sizes["closed_loop_state"] == [6, 6, 12, 1]
+    assert names["closed_loop_state"] == ["qf", "dqf", "weights", "t", "tau"]
+    assert sizes["closed_loop_state"] == [6, 6, 12, 1, 7]
+    assert names["step_input"] == ["active", "dt", "sample", "noise"]
+    assert sizes["step_input"] == [1, 1, 1, law.N_MEASURED]
     assert names["step_record"] == [
         "tau", "q", "qm", "momentum", "energy", "closure", "mass_centre",
     ]  # fmt: skip
     assert sizes["step_record"] == [7, 9, 3, 3, 1, 1, 2]
-    assert names["closed_loop_parameters"] == ["plant", "nominal", "controller"]
-    assert sizes["closed_loop_parameters"] == [26, 26, law.N_CONSTANTS]
+    assert names["closed_loop_parameters"] == ["plant", "nominal", "controller", "disturbance"]
+    assert sizes["closed_loop_parameters"] == [26, 26, law.N_CONSTANTS, 14]
     assert names["parameters"] == manifest["parameters"] == list(dualarm.PARAM_NAMES)
     # the law's own declaration, exported as is
     assert Layout.from_manifest("controller_constants", layouts["controller_constants"]) == (
@@ -168,10 +170,12 @@ def test_manifest_declares_the_layouts(manifest):
 def test_banner_says_every_port_with_its_layout(manifest):
     text = (GENERATED / "dualarm_closed_loop_step.c").read_text()
     banner = text[: text.index("*/")]
-    n_p = 2 * 26 + law.N_CONSTANTS
-    assert f"p[{n_p}] = closed_loop_parameters [plant[26], nominal[26], controller[115]]" in banner
-    assert "x[25] = closed_loop_state [qf[6], dqf[6], weights[12], t]" in banner
-    assert "controller[115] = controller_constants [gains[4x6], goal[4]" in banner
+    n_p = 2 * 26 + law.N_CONSTANTS + 14
+    n_c = law.N_CONSTANTS
+    params = f"p[{n_p}] = closed_loop_parameters [plant[26], nominal[26], controller[{n_c}],"
+    assert params in banner
+    assert "x[32] = closed_loop_state [qf[6], dqf[6], weights[12], t, tau[7]]" in banner
+    assert f"controller[{n_c}] = controller_constants [gains[4x5], input_scale[4x4]" in banner
     assert "p last = [" not in banner  # the old line that said p has 26 entries
     mass = (GENERATED / "dualarm_mass_matrix.c").read_text()
     assert "in  p[26] = parameters [a, d0, dL," in mass and "out D[9x9]" in mass
@@ -195,13 +199,16 @@ def test_record_fields_are_what_their_names_say(model, rng):
     lay = lib.port_layouts("closed_loop_step")
     sc = dualarm.Scenario.paper()
     ctrl = make_controller(sc)
+    dist = lib.layout("disturbance_parameters").pack(
+        viscous=np.zeros(6), coulomb=np.zeros(6), coulomb_velocity=1e-3, base_torque=0.0)
     pc = lay["p"].pack(plant=model.params.as_vector(), nominal=ctrl.config.nominal.as_vector(),
-                       controller=ctrl.constants())  # fmt: skip
+                       controller=ctrl.constants(), disturbance=dist)  # fmt: skip
     step = lib.bind("closed_loop_step", pc)
     qf = sc.q_capture[:6] + rng.uniform(-0.05, 0.05, 6)
     dqf = rng.uniform(-0.1, 0.1, 6)
-    x = lay["x"].pack(qf=qf, dqf=dqf, weights=rng.uniform(-1, 1, 12), t=0.0)
-    x_next, rec = step(x, lay["u"].pack(active=0.0, dt=0.01))
+    x = lay["x"].pack(qf=qf, dqf=dqf, weights=rng.uniform(-1, 1, 12), t=0.0,
+                      tau=rng.uniform(-1, 1, 7))
+    x_next, rec = step(x, lay["u"].pack(active=0.0, dt=0.01, sample=1.0, noise=np.zeros(8)))
     r = lay["record"].split(rec)
     q, dq, qm, dqm = model.closed_state(qf, dqf)
     np.testing.assert_allclose(r["q"], q, atol=1e-12)
@@ -213,6 +220,7 @@ def test_record_fields_are_what_their_names_say(model, rng):
     nxt = lay["x_next"].split(x_next)
     assert float(nxt["t"]) == pytest.approx(0.01)
     np.testing.assert_array_equal(nxt["weights"], lay["x"].split(x)["weights"])  # frozen
+    np.testing.assert_array_equal(nxt["tau"], np.zeros(7))
 
 
 def test_pack_and_unpack_by_name():
@@ -223,7 +231,8 @@ def test_pack_and_unpack_by_name():
     assert list(k) == list(law.CONSTANTS.names)
     cfg = ctrl.config
     np.testing.assert_array_equal(np.array(k["gains"])[:, :2], cfg.K)
-    np.testing.assert_array_equal(np.array(k["gains"])[:, 5], ctrl.input_scale)
+    np.testing.assert_array_equal(k["input_scale"], ctrl.input_scale)
+    assert k["period"] == ctrl.period
     np.testing.assert_array_equal(k["centres"], cfg.centres)
     np.testing.assert_array_equal(k["inv_widths"], 1.0 / cfg.widths)
     np.testing.assert_array_equal(k["Z"], cfg.Z)

@@ -190,7 +190,7 @@ def test_console_script_and_module_entry_points():
 def test_diverging_run_is_reported_with_its_time(tmp_path, capsys):
     sc = dualarm.Scenario.paper().replace(
         t_control=0.0, t_end=2.0, dt=0.5,
-        controller=dualarm.ControllerConfig(K=[[4000.0, 4000.0]] * 4),
+        controller=dualarm.ControllerConfig(K=[[40.0, 40.0]] * 4),
     )  # fmt: skip
     # Both engines stop in the step that starts at t = 0.5 s, and say so.
     with pytest.raises(FloatingPointError, match=r"^state: .*from t = 0\.5 s to 1 s"):

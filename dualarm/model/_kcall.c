@@ -349,6 +349,11 @@ done:
  * last evaluation (i == n) only produces records; its next state goes to a
  * sink, and with no records it is skipped.
  *
+ * Each further input (a vector or scalar) is either held: its declared shape,
+ * read by every evaluation; or given per step: a 2-D array of shape
+ * (n + 1, size), row i read by evaluation i (the sample flag and the sensor
+ * noise of a sampled controller, say).
+ *
  * Threads and the GIL: a rollout never touches the kernel's shared work
  * arrays.  It allocates its own arg/res/iw/w, and copies the other inputs and
  * the bound array into the same block, so while the GIL is released the loop
@@ -373,6 +378,10 @@ typedef struct {
     double *w;
     Py_ssize_t sidx;        /* input index of the state */
     Py_ssize_t nx, n, n_out;
+    Py_ssize_t n_rows;      /* inputs given per step */
+    Py_ssize_t row_idx[KC_MAXIO];   /* their input indices */
+    Py_ssize_t row_size[KC_MAXIO];  /* their sizes */
+    const double *row_base[KC_MAXIO]; /* (n + 1, size), row-major, private copies */
     double *X;              /* (n + 1, nx), row-major */
     double *R[KC_MAXIO];    /* R[j]: (n + 1, rsize[j]) for j >= 1 */
     Py_ssize_t rsize[KC_MAXIO];
@@ -393,6 +402,7 @@ kc_roll_steps(kc_roll *r, Py_ssize_t i0, Py_ssize_t i1)
     for (i = i0; i < i1; i++) {
         double *xn = i < r->n ? r->X + (i + 1) * nx : r->sink;
         r->arg[r->sidx] = r->X + i * nx;
+        for (j = 0; j < r->n_rows; j++) r->arg[r->row_idx[j]] = r->row_base[j] + i * r->row_size[j];
         r->res[0] = xn;
         for (j = 1; j < r->n_out; j++) r->res[j] = r->R[j] + i * r->rsize[j];
         r->rc = r->eval(r->arg, r->res, r->iw, r->w, 0);
@@ -472,10 +482,59 @@ kc_check_step_kernel(Kernel *k)
     return 0;
 }
 
+/* 1 if o is to be read per step: a 2-D ndarray for an input declared as a
+   scalar or a vector. */
+static int
+kc_is_per_step(Kernel *k, Py_ssize_t idx, PyObject *o)
+{
+    return k->in_shape[idx].ndim <= 1 && PyArray_Check(o) &&
+           PyArray_NDIM((PyArrayObject *)o) == 2;
+}
+
+/* Convert a per-step input: a C-contiguous float64 (n + 1, size) array with
+   finite elements.  *ref holds the converted array. */
+static int
+kc_convert_rows(Kernel *k, Py_ssize_t idx, PyObject *o, Py_ssize_t n, const double **data,
+                PyObject **ref)
+{
+    const kc_shape *s = &k->in_shape[idx];
+    PyObject *argname = PyTuple_GET_ITEM(k->in_names, idx);
+    PyArrayObject *a;
+    npy_intp i, total;
+    a = (PyArrayObject *)PyArray_FROMANY(o, NPY_DOUBLE, 2, 2, NPY_ARRAY_IN_ARRAY);
+    if (a == NULL) {
+        kc_prefix_error(argname);
+        return -1;
+    }
+    if (PyArray_DIM(a, 0) != (npy_intp)n + 1 || PyArray_DIM(a, 1) != s->size) {
+        PyErr_Format(PyExc_ValueError,
+                     "%U: an input given per step needs shape (n + 1, %zd) = (%zd, %zd), "
+                     "got (%zd, %zd)", argname, (Py_ssize_t)s->size, n + 1,
+                     (Py_ssize_t)s->size, (Py_ssize_t)PyArray_DIM(a, 0),
+                     (Py_ssize_t)PyArray_DIM(a, 1));
+        Py_DECREF(a);
+        return -1;
+    }
+    *data = (const double *)PyArray_DATA(a);
+    total = PyArray_SIZE(a);
+    for (i = 0; i < total; i++) {
+        if (!isfinite((*data)[i])) {
+            PyErr_Format(PyExc_ValueError, "%U: element (%zd, %zd) is %s", argname,
+                         (Py_ssize_t)(i / s->size), (Py_ssize_t)(i % s->size),
+                         kc_nonfinite_str((*data)[i]));
+            Py_DECREF(a);
+            return -1;
+        }
+    }
+    *ref = (PyObject *)a;
+    return 0;
+}
+
 static PyObject *
 Kernel_rollout(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
 {
     const double *in_data[KC_MAXIO]; /* by call position; [0] is x0 */
+    int per_step[KC_MAXIO];          /* by call position: given per step */
     PyObject *in_ref[KC_MAXIO];
     double in_slot[KC_MAXIO];
     PyObject *out_obj[KC_MAXIO];     /* [0]: X, [j]: R_j */
@@ -504,8 +563,14 @@ Kernel_rollout(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     nconv = 1;
     if (kc_parse_steps(args[1], &n) < 0) goto done;
     for (i = 1; i < k->n_free; i++) {
-        if (kc_convert(k, k->free_idx[i], args[i + 1], &in_data[i], &in_ref[i], &in_slot[i]) < 0)
+        per_step[i] = kc_is_per_step(k, k->free_idx[i], args[i + 1]);
+        if (per_step[i]) {
+            if (kc_convert_rows(k, k->free_idx[i], args[i + 1], n, &in_data[i], &in_ref[i]) < 0)
+                goto done;
+        } else if (kc_convert(k, k->free_idx[i], args[i + 1], &in_data[i], &in_ref[i],
+                              &in_slot[i]) < 0) {
             goto done;
+        }
         nconv++;
     }
     if (kc_check_bound(k) < 0) goto done;
@@ -535,7 +600,8 @@ Kernel_rollout(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
 
     /* 3. Private work block: doubles (w, fixed inputs, sink), then iw, then
        the pointer arrays; every section starts 8-byte aligned. */
-    for (i = 1; i < k->n_free; i++) nfixed += (size_t)k->in_shape[k->free_idx[i]].size;
+    for (i = 1; i < k->n_free; i++)
+        nfixed += (size_t)k->in_shape[k->free_idx[i]].size * (per_step[i] ? (size_t)n + 1 : 1);
     if (k->bound_index >= 0) nfixed += (size_t)k->in_shape[k->bound_index].size;
     nd = (size_t)k->sz_w + nfixed + (size_t)r.nx;
     nbytes = nd * sizeof(double) + (size_t)k->sz_iw * sizeof(long long) +
@@ -553,9 +619,16 @@ Kernel_rollout(Kernel *k, PyObject *const *args, Py_ssize_t nargs)
     r.res = (double **)(r.arg + k->sz_arg);
     for (i = 1; i < k->n_free; i++) {
         Py_ssize_t idx = k->free_idx[i], sz = k->in_shape[idx].size;
-        memcpy(fixed, in_data[i], (size_t)sz * sizeof(double));
+        Py_ssize_t total = per_step[i] ? sz * (n + 1) : sz;
+        memcpy(fixed, in_data[i], (size_t)total * sizeof(double));
         r.arg[idx] = fixed;
-        fixed += sz;
+        if (per_step[i]) {
+            r.row_idx[r.n_rows] = idx;
+            r.row_size[r.n_rows] = sz;
+            r.row_base[r.n_rows] = fixed;
+            r.n_rows++;
+        }
+        fixed += total;
     }
     if (k->bound_index >= 0) {
         Py_ssize_t sz = k->in_shape[k->bound_index].size;
@@ -609,8 +682,10 @@ PyDoc_STRVAR(
     "The first call argument is the state x and output 0 the next state (vectors of\n"
     "one size nx).  X, shape (n + 1, nx), holds x0 and the n states after it:\n"
     "X[i + 1] is output 0 at (X[i], *inputs).  R_j, shape (n + 1, size_j), holds\n"
-    "output j (a vector or scalar) at X[i] in row i, for i = 0..n.  The inputs and\n"
-    "the bound array are read once, at the start; all are checked like a call's.\n"
+    "output j (a vector or scalar) at X[i] in row i, for i = 0..n.  Each input is\n"
+    "held (its declared shape) or given per step (a 2-D array of shape\n"
+    "(n + 1, size): row i for evaluation i).  The inputs and the bound array are\n"
+    "read once, at the start; all are checked like a call's.\n"
     "Raises FloatingPointError naming the step i whose new state X[i + 1] is not\n"
     "finite.  Releases the GIL while it runs.");
 

@@ -573,6 +573,66 @@ class Model:
         """
         return self._k["joint_positions"](q)
 
+    # ------------------------------------------------------------------ impact map
+    def capture_map(
+        self, q: np.ndarray, dq: np.ndarray, dqm: np.ndarray
+    ) -> tuple[np.ndarray, float, float]:
+        r"""The impact map at ``q`` in one kernel: ``(impulse (6,), energy_loss, base_rate)``.
+
+        The same numbers as :func:`dualarm.capture` (which also checks the contact and
+        returns the velocities): :math:`\dot q_f^+ = \bar M^{-1}(U D\dot q^- +
+        T_m^T D_m\dot q_m^-)` with the target held by the left hand, ``qm(q)``, and
+        ``U`` from ``G_R^-1 G_L`` at ``q`` (the right arm as given). On a closed pose it
+        is the impact map; elsewhere a smooth extension of it (no check).
+
+        Parameters
+        ----------
+        {q}
+        dq : array_like, shape (9,)
+            Robot rates before the impact [m/s, rad/s].
+        dqm : array_like, shape (3,)
+            Target rates before the impact [m/s, m/s, rad/s].
+
+        Returns
+        -------
+        impulse : ndarray, shape (6,)
+            ``[PxL, PyL, MzL, PxR, PyR, MzR]`` of the target on the hands [N s, N m s].
+        energy_loss : float
+            Kinetic energy lost [J].
+        base_rate : float
+            Base rate after the impact ``dth0+`` [rad/s].
+        """
+        return self._k["capture_map"](q, dq, dqm)
+
+    def capture_map_jacobian(self, q: np.ndarray, dq: np.ndarray, dqm: np.ndarray) -> tuple:
+        """:meth:`capture_map` and its exact derivatives with respect to ``q`` (CasADi's
+        algorithmic differentiation at derive time, compiled).
+
+        Parameters
+        ----------
+        {q}
+        dq : array_like, shape (9,)
+            Robot rates before the impact [m/s, rad/s].
+        dqm : array_like, shape (3,)
+            Target rates before the impact [m/s, m/s, rad/s].
+
+        Returns
+        -------
+        impulse : ndarray, shape (6,)
+            As :meth:`capture_map` [N s, N m s].
+        energy_loss : float
+            [J].
+        base_rate : float
+            [rad/s].
+        d_impulse : ndarray, shape (6, 9)
+            ``d impulse / dq``.
+        d_energy_loss : ndarray, shape (9,)
+            ``d energy_loss / dq``.
+        d_base_rate : ndarray, shape (9,)
+            ``d base_rate / dq``.
+        """
+        return self._k["capture_map_jacobian"](q, dq, dqm)
+
     def summary(self) -> str:
         """Kernels, their shapes and op counts, as text."""
         lines = [f"{'kernel':24s} {'inputs':34s} {'outputs':34s} {'ops':>6s}"]

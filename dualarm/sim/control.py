@@ -12,14 +12,22 @@ command :math:`v_i`,
 where :math:`f_i` collects the interconnections and the unknown part. The paper writes
 :math:`\ddot q_i = \bar\tau_i - f_i`, i.e. it treats the generalized force as an
 acceleration; that only balances units if the input is scaled by an inertia. Here the
-applied generalized force is
+commanded generalized forces of the four subsystems are
 
-.. math:: \bar\tau_i = \hat m_i\, v_i ,
+.. math:: \bar\tau_a = M_s\, v,\qquad
+          M_s = M_{aa} - M_{au} M_{uu}^{-1} M_{ua}\ \text{ of } \bar M(q_d)
 
-with :math:`\hat m_i = \bar M_{ii}` of the controller's *own nominal* model at the
-desired configuration (a constant per subsystem, so the law stays decentralized). Then
-:math:`f_i = v_i - \ddot q_i` is small when the nominal model is good and the coupling
-weak, which is what the fuzzy term has to learn and the H-infinity term to bound.
+with :math:`M_s` the *reduced inertia* of the controlled coordinates ``a = th0..th3``
+of the controller's *own nominal* model at the desired configuration, the unactuated
+base translation ``u = x0, y0`` eliminated (it moves by momentum conservation: the
+Schur complement is the inertia that the four commands actually see). A constant 4x4
+matrix: each subsystem still computes its :math:`v_i` from its own signals only, and
+:math:`\ddot q_a \approx M_s(q)^{-1} M_s v \approx v`. Scaling by the diagonal
+:math:`\bar M_{ii}` instead (an earlier version) left loop gains
+:math:`\mathrm{eig}(M_s^{-1}\mathrm{diag}\,\bar M_{ii})` from 0.45 to 92: a stiff loop
+that a 100 Hz sampled controller cannot hold. Then :math:`f_i = v_i - \ddot q_i` is
+small when the nominal model is good, which is what the fuzzy term has to learn and the
+H-infinity term to bound.
 
 Control law, with :math:`e_i = [q_{id} - q_i,\ \dot q_{id} - \dot q_i]` (Eq. 23):
 
@@ -46,7 +54,15 @@ opposite sign on the :math:`\tilde W` term). With :math:`V_i = \frac12 e^T P e +
 Torques (Eq. 39): :math:`\tau_0 = \bar\tau_3` (base attitude), and the arms share
 :math:`\bar\tau_b = [\bar\tau_4, \bar\tau_5, \bar\tau_6] = \Omega [\tau_L; \tau_R]`,
 :math:`\Omega = [I_3\ \ (G_R^{-1}G_L)^T]`, by the weighted minimum-norm solution
-:math:`[\tau_L; \tau_R] = Z\Omega^T(\Omega Z\Omega^T)^{-1}\bar\tau_b`.
+:math:`[\tau_L; \tau_R] = Z\Omega^T(\Omega Z\Omega^T)^{-1}\bar\tau_b`; when that exceeds a
+torque limit, by the bounded least-squares distribution of
+:func:`dualarm.sim.law.bounded_distribute` (the load moves to the actuators with room
+left), ``tau0`` clipped.
+
+Sampled data: the law runs at the sample instants (period ``T_s``, default the step
+``dt``) from the measured state, the torques are held until the next sample, and the
+adaptive law is integrated at the samples, :math:`W_i^+ = W_i + T_s\eta (e_i^T P_i B)
+\xi_i`, frozen for a subsystem whose generalized force was not delivered (anti-windup).
 """
 
 from __future__ import annotations
@@ -124,6 +140,10 @@ class ControllerConfig:
         paper). ``T > 0``: a quintic reference from the state at the controller start to
         the desired configuration in ``T`` seconds (:func:`dualarm.law.reference`), so
         the law starts without a step [s].
+    period : float or None
+        Sample period of the law [s]: it runs at the sample instants from the measured
+        state and its torques are held until the next one. ``None``: the scenario's
+        ``dt``; else a whole multiple of it (checked by the scenario).
     """
 
     K: np.ndarray = field(default_factory=lambda: np.array([[4.0, 4.0]] * 4))
@@ -144,6 +164,7 @@ class ControllerConfig:
     use_robust: bool = True
     nominal: Params = field(default_factory=Params.paper)
     blend_time: float = 0.0
+    period: float | None = None
 
     def __post_init__(self) -> None:
         K = _matrix("controller.K", self.K, (4, 2))
@@ -199,6 +220,11 @@ class ControllerConfig:
             )
         blend = number("controller.blend_time", self.blend_time, 0.0, strict=False)
         object.__setattr__(self, "blend_time", blend)
+        if self.period is not None:
+            period = number("controller.period", self.period)
+            if period <= 0:
+                raise ValueError(f"controller.period: must be > 0 s, got {period!r}")
+            object.__setattr__(self, "period", period)
 
     # ------------------------------------------------------------------ TOML
     @classmethod
@@ -239,7 +265,7 @@ class ControllerConfig:
         -------
         dict
             One key per attribute (``nominal`` as a full parameter table);
-            ``torque_limit`` only when set.
+            ``torque_limit`` and ``period`` only when set.
         """
         out: dict[str, Any] = {
             "K": self.K.tolist(),
@@ -258,6 +284,8 @@ class ControllerConfig:
         }
         if self.torque_limit is not None:
             out["torque_limit"] = self.torque_limit.tolist()
+        if self.period is not None:
+            out["period"] = self.period
         return out
 
     def replace(self, **changes: Any) -> ControllerConfig:
@@ -397,13 +425,39 @@ def distribute_torques(S: np.ndarray, taubar_b: np.ndarray, Z: np.ndarray) -> np
 
 @dataclass
 class ControlOutput:
-    """One evaluation of the law: applied torques and the signals for plots and checks."""
+    """One sample of the law: applied torques, the signals behind them and the next
+    adaptive weights."""
 
-    tau: np.ndarray  # (7,) [N m]
-    taubar: np.ndarray  # (6,) commanded generalized force
+    tau: np.ndarray  # (7,) [N m], within the limits
+    taubar: np.ndarray  # (6,) commanded generalized force on qf [N m]
     v: np.ndarray  # (4,) acceleration commands [rad/s^2]
     e: np.ndarray  # (4, 2) errors [rad, rad/s]
     xi: np.ndarray  # (4, N) fuzzy basis
+    delivered: np.ndarray  # (4,) generalized forces of th0..th3 the torques deliver [N m]
+    frozen: np.ndarray  # (4,) True for a subsystem whose adaptation is frozen
+    z_next: np.ndarray  # (4 N,) adaptive weights of the next sample [rad/s^2]
+
+
+def reduced_inertia(Mbar: np.ndarray) -> np.ndarray:
+    r"""The inertia that the controlled coordinates see when the base translation moves
+    freely: the Schur complement of ``Mbar`` eliminating ``x0, y0``.
+
+    .. math:: M_s = M_{aa} - M_{au} M_{uu}^{-1} M_{ua},\quad a = (th_0..th_3),\ u = (x_0, y_0)
+
+    Parameters
+    ----------
+    Mbar : ndarray, shape (6, 6)
+        Closed-chain inertia [kg, kg m, kg m^2].
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+        Symmetric positive definite [kg m^2].
+    """
+    a, u = list(CONTROLLED), [0, 1]
+    M_aa, M_au, M_uu = Mbar[np.ix_(a, a)], Mbar[np.ix_(a, u)], Mbar[np.ix_(u, u)]
+    M_s = M_aa - M_au @ np.linalg.solve(M_uu, M_au.T)
+    return 0.5 * (M_s + M_s.T)
 
 
 @shared_docs
@@ -415,16 +469,24 @@ class FuzzyHinfController:
     config : ControllerConfig
     qf_desired : ndarray (6,)
         Constant desired configuration (the capture configuration by default).
+    period : float, optional
+        Sample period of the law [s]; default ``config.period``, else 0.001 s (the
+        scenario passes its own: ``config.period`` or its ``dt``).
     """
 
-    def __init__(self, config: ControllerConfig, qf_desired: np.ndarray) -> None:
+    def __init__(
+        self, config: ControllerConfig, qf_desired: np.ndarray, period: float | None = None
+    ) -> None:
         from ..model.model import load_model
 
         self.config = config
         self.qf_desired = np.array(qf_desired, dtype=float)
+        if period is None:
+            period = config.period if config.period is not None else 1e-3
+        self.period = number("controller.period", period, 0.0)
         self.nominal = load_model(config.nominal)  # the controller's own model
         Mbar, _ = self.nominal.closed_chain(self.qf_desired, np.zeros(6))
-        self.input_scale = np.array([Mbar[i, i] for i in CONTROLLED])
+        self.input_scale = reduced_inertia(Mbar)
         self.P = np.array(
             [riccati(config.K[i], config.lam, config.rho, config.Q) for i in range(4)]
         )
@@ -432,6 +494,7 @@ class FuzzyHinfController:
         self.n_rules = self.basis.n_rules
         self.n_states = 4 * self.n_rules
         self._goal = self.qf_desired[list(CONTROLLED)]
+        self._z_root = law.z_root(config.Z)
         self.start(0.0, self.qf_desired, np.zeros(6))
 
     def start(self, t0: float, qf: np.ndarray, dqf: np.ndarray) -> None:
@@ -516,13 +579,14 @@ class FuzzyHinfController:
         limit = cfg.torque_limit if cfg.torque_limit is not None else np.full(7, 1e300)
         return {
             "gains": [[cfg.K[i, 0], cfg.K[i, 1], self.P[i, 0, 0], self.P[i, 0, 1],
-                       self.P[i, 1, 1], self.input_scale[i]] for i in range(4)],
+                       self.P[i, 1, 1]] for i in range(4)],
+            "input_scale": self.input_scale.tolist(),
             "goal": list(self._goal), "q0": list(self._q0), "dq0": list(self._dq0),
             "lam": cfg.lam, "eta": cfg.eta,
             "fuzzy_on": float(cfg.use_fuzzy), "robust_on": float(cfg.use_robust),
-            "t0": self._t0, "T": 0.0 if at_goal else cfg.blend_time,
+            "t0": self._t0, "T": 0.0 if at_goal else cfg.blend_time, "period": self.period,
             "centres": self.basis.centres, "inv_widths": self.basis.inv_widths,
-            "Z": cfg.Z, "limit": limit,
+            "Z": cfg.Z, "Z_root": self._z_root, "limit": limit,
         }  # fmt: skip
 
     def _terms(self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None):
@@ -535,8 +599,9 @@ class FuzzyHinfController:
     def evaluate(
         self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None = None
     ) -> ControlOutput:
-        """Torques from the state and the adaptive weights ``z`` at time ``t`` [s]
-        (:mod:`dualarm.law`; ``t = None``: the reference at its goal).
+        """One sample of the law (:mod:`dualarm.law`) from the measured state and the
+        adaptive weights ``z`` at time ``t`` [s] (``t = None``: the reference at its
+        goal): the torques to hold until the next sample, and the next weights.
 
         Parameters
         ----------
@@ -548,27 +613,31 @@ class FuzzyHinfController:
         Returns
         -------
         ControlOutput
-            Torques ``tau`` (7) [N m] and the signals behind them.
+            Torques ``tau`` (7) [N m], the signals behind them and ``z_next``.
 
         Raises
         ------
         ClosureError
             When the controller's nominal model cannot close the chain at ``qf``.
         """
+        qf = np.asarray(qf, dtype=float)
+        dqf = np.asarray(dqf, dtype=float)
         terms = self._terms(qf, dqf, z, t)
         taubar = np.zeros(6)
         taubar[list(CONTROLLED)] = terms["taubar"]
         ref = np.array(terms["ref"])
         e = np.stack([ref[:, 0] - qf[list(CONTROLLED)], ref[:, 1] - dqf[list(CONTROLLED)]], axis=1)
         return ControlOutput(
-            tau=np.array(terms["tau"]), taubar=taubar, v=np.array(terms["v"]), e=e,
-            xi=np.array(terms["xi"]),
+            tau=np.array(terms["tau"], dtype=float), taubar=taubar, v=np.array(terms["v"]),
+            e=e, xi=np.array(terms["xi"]), delivered=np.array(terms["delivered"], dtype=float),
+            frozen=np.array(terms["frozen"]) > 0.5, z_next=np.array(terms["z_next"]),
         )  # fmt: skip
 
     def state_derivative(
         self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None = None
     ) -> np.ndarray:
-        r"""Adaptive law :math:`\dot W_i = \eta (e_i^T P_i B) \xi_i`, flattened (4 N,).
+        r"""Continuous adaptive law :math:`\dot W_i = \eta (e_i^T P_i B) \xi_i`,
+        flattened (4 N,); a sample's update is ``z + period * rate`` (unless frozen).
 
         Parameters
         ----------
@@ -589,5 +658,6 @@ class FuzzyHinfController:
     def constants(self) -> np.ndarray:
         """The constants vector of the compiled closed-loop kernel (:func:`law.pack`)."""
         return law.pack(
-            self.config, self.input_scale, self.P, self._goal, self._q0, self._dq0, self._t0
+            self.config, self.input_scale, self.P, self._goal, self._q0, self._dq0, self._t0,
+            self.period,
         )

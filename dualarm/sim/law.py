@@ -6,9 +6,17 @@ symbols into the compiled closed-loop RK4 kernel. So the two paths cannot drift 
 this module is hashed into ``manifest.json`` with the derive sources, and the runtime
 refuses a compiled kernel traced from another version of it.
 
-Only scalar arithmetic, ``exp``, ``fmax``/``fmin`` and one small linear solve are used,
-through an ``ops`` object (:class:`NumpyOps` here, a CasADi twin in ``derive/``). The
-equations are those of :mod:`dualarm.control` (Eqs. 24-39 with MODEL.md's signs).
+Only scalar arithmetic, ``exp``, ``fmax``/``fmin``, ``where``, one small linear solve
+and one bounded least-squares solve are used, through an ``ops`` object
+(:class:`NumpyOps` here, a CasADi twin in ``derive/``). The equations are those of
+:mod:`dualarm.control` (Eqs. 24-39 with MODEL.md's signs).
+
+The law is sampled: :func:`command_stage` and :func:`finish_stage` (joined by
+:func:`control_terms`) run at the sample instants, from the measured state, and give
+the torques that are held until the next sample and the adaptive weights of the next
+sample, ``W+ = W + T_s eta s xi`` (the adaptive law integrated by forward Euler over
+the sample period ``T_s``), frozen for a subsystem whose generalized force the
+actuators could not deliver (anti-windup).
 """
 
 from __future__ import annotations
@@ -25,6 +33,22 @@ from ..model.layout import Field, Layout
 N_RULES_COMPILED = 3
 N_SUBSYSTEMS = 4
 N_FUZZY_INPUTS = 5
+#: Measured signals that carry sensor noise: th0..th3, then their rates.
+N_MEASURED = 2 * N_SUBSYSTEMS
+#: Weight ``mu`` of the tie-breaking term ``mu tau^T Z^-1 tau`` of the bounded torque
+#: distribution (:func:`bounded_distribute`) [1]: small enough that the generalized force
+#: is delivered to ~1e-5 relative or better whenever the bounds allow it, large enough
+#: that the squeeze torques it picks are well conditioned (to ~1e-8 relative).
+MU_DISTRIBUTION = 1e-6
+#: A subsystem's generalized force counts as not delivered (its adaptation frozen) when
+#: the torques deliver it worse than this, relative to ``1 + max |taubar_b|`` [1]
+#: (0.1 %: well above what the tie-breaking term costs, see :data:`MU_DISTRIBUTION`).
+ANTI_WINDUP_TOLERANCE = 1e-3
+#: Iterations of the fixed-length active-set solve (:func:`active_set_lsq`) that the
+#: compiled law runs; the solve is exact once the active set is found (a test checks it
+#: against ``scipy.optimize.lsq_linear``; 8 suffice for Z = I in 4000 random problems,
+#: 11 for random Z), and within the bounds after any number of iterations.
+N_ACTIVE_SET = 16
 #: The controller constants vector ``c``: :func:`pack` writes it, :func:`unpack` reads
 #: it, and the compiled closed-loop kernel takes it as the ``controller`` part of its
 #: ``p``. Declared here only; ``derive/`` writes it into ``manifest.json["layouts"]``
@@ -32,9 +56,11 @@ N_FUZZY_INPUTS = 5
 CONSTANTS = Layout(
     "controller_constants",
     (
-        Field("gains", (N_SUBSYSTEMS, 6),
-              "per subsystem th0, th1, th2, th3: k1 [1/s^2], k2 [1/s], p11, p12, p22 of "
-              "P_i, input scale m_hat = Mbar_ii of the nominal model [kg m^2]"),
+        Field("gains", (N_SUBSYSTEMS, 5),
+              "per subsystem th0, th1, th2, th3: k1 [1/s^2], k2 [1/s], p11, p12, p22 of P_i"),
+        Field("input_scale", (N_SUBSYSTEMS, N_SUBSYSTEMS),
+              "M_s: the nominal model's reduced inertia of th0..th3 at the goal (x0, y0 "
+              "eliminated), taubar = M_s v, row-major [kg m^2]"),
         Field("goal", (N_SUBSYSTEMS,), "desired th0..th3, q* [rad]"),
         Field("q0", (N_SUBSYSTEMS,),
               "th0..th3 at the controller start, where a blended reference begins [rad]"),
@@ -45,12 +71,15 @@ CONSTANTS = Layout(
         Field("robust_on", (), "robust term switch: 1 on, 0 off"),
         Field("t0", (), "controller start time [s]"),
         Field("T", (), "blend time of the reference, 0 for the constant goal [s]"),
+        Field("period", (), "sample period T_s of the law and of its adaptive law [s]"),
         Field("centres", (N_RULES_COMPILED, N_FUZZY_INPUTS),
               "membership centres a_jk, rule by rule, relative to the goal "
               "[rad, rad/s, rad, rad/s, rad/s^2]"),
         Field("inv_widths", (N_RULES_COMPILED, N_FUZZY_INPUTS),
               "inverse membership widths 1 / b_jk, in the inverse units of the centres"),
         Field("Z", (6, 6), "weight of the torque distribution (Eq. 39), row-major [1]"),
+        Field("Z_root", (6, 6),
+              "upper-triangular R, R^T R = Z^-1, of the bounded distribution, row-major [1]"),
         Field("limit", (7,), "torque limits of tau0, tau1..tau6, 1e300 for none [N m]"),
     ),
     doc="Controller constants c of the compiled law (dualarm.sim.law.pack)",
@@ -154,6 +183,47 @@ class NumpyOps:
         """
         return list(np.concatenate([np.atleast_1d(v) for v in parts]))
 
+    @staticmethod
+    def branch(cond: Any, if_true, if_false) -> list[Any]:
+        """``if_true()`` if ``cond`` else ``if_false()``: only the chosen one runs.
+
+        Parameters
+        ----------
+        cond : bool
+            The condition.
+        if_true, if_false : callable
+            No arguments, each returning a list of scalars of one length.
+        """
+        return list(if_true() if cond else if_false())
+
+    @staticmethod
+    def bounded_lsq(A: Sequence[Sequence[Any]], b: Sequence[Any], lo: Sequence[Any],
+                    hi: Sequence[Any], x0: Sequence[Any]) -> list[Any]:  # fmt: skip
+        """``argmin ||A x - b||^2`` subject to ``lo <= x <= hi`` (``A`` of full column
+        rank): :func:`scipy.optimize.lsq_linear`, bounded-variable least squares.
+
+        Parameters
+        ----------
+        A : sequence of sequences of float, shape (m, n)
+            Row by row, full column rank.
+        b : sequence of float, length m
+            Right-hand side.
+        lo, hi : sequence of float, length n
+            Bounds, ``lo <= hi``.
+        x0 : sequence of float, length n
+            A feasible start (unused here: BVLS finds its own).
+
+        Returns
+        -------
+        list of float, length n
+        """
+        from scipy.optimize import lsq_linear
+
+        res = lsq_linear(np.array(A, dtype=float), np.array(b, dtype=float),
+                         bounds=(np.array(lo, dtype=float), np.array(hi, dtype=float)),
+                         method="bvls", lsq_solver="exact", tol=1e-15)  # fmt: skip
+        return list(np.clip(res.x, lo, hi))
+
 
 class VectorOps(NumpyOps):
     """Elementwise operations on arrays (for evaluating a reference over a time grid)."""
@@ -253,15 +323,14 @@ def subsystem(
     W: Sequence[Any],
     basis,
     lam: Any,
-    eta: Any,
     fuzzy_on: Any,
     robust_on: Any,
-) -> tuple[Any, list[Any], Any, Any, list[Any]]:
-    r"""One decentralized subsystem: its own signals in, its command out.
+) -> tuple[Any, Any, Any]:
+    r"""One decentralized subsystem: its own (measured) signals in, its acceleration
+    command out.
 
     .. math:: e = [q_d - q,\ \dot q_d - \dot q],\quad s = B^T P e,\quad
-              v = \ddot q_d + K e + W^T\xi(y) + s/\lambda,\quad
-              \bar\tau = \hat m\, v,\quad \dot W = \eta\, s\, \xi(y)
+              v = \ddot q_d + K e + W^T\xi(y) + s/\lambda
 
     Parameters
     ----------
@@ -269,32 +338,29 @@ def subsystem(
         The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
         ``derive/``).
     q : scalar
-        The subsystem's coordinate (one of th0, th1, th2, th3, ``qf[2..5]``) [rad].
+        The subsystem's measured coordinate (one of th0, th1, th2, th3) [rad].
     dq : scalar
-        Its rate [rad/s].
+        Its measured rate [rad/s].
     ref
         ``(q_d, dq_d, ddq_d, q*)``: the reference now and its goal (membership centre).
     gains
-        ``[k1, k2, p11, p12, p22, m_hat]``.
+        ``[k1, k2, p11, p12, p22]``.
     W : vector, length n_rules
         The subsystem's adaptive fuzzy weights :math:`W_i` [rad/s^2].
     basis
         ``y -> xi``: :func:`fuzzy_basis` with the memberships bound.
     lam : scalar
         :math:`\lambda` of the robust term :math:`s/\lambda` (> 0).
-    eta : scalar
-        Adaptation rate :math:`\eta` (``0``: no adaptation).
     fuzzy_on, robust_on : scalar
         ``1.0`` or ``0.0``: switch the fuzzy term / the robust term on or off.
 
     Returns
     -------
-    taubar, dW, v, s, xi
-        The generalized force command :math:`\hat m v` [N m], the weight rates
-        :math:`\dot W` (vector, n_rules), the acceleration command :math:`v` [rad/s^2], the
-        sliding variable :math:`s = B^T P e` and the basis :math:`\xi(y)` (n_rules).
+    v, s, xi
+        The acceleration command :math:`v` [rad/s^2], the sliding variable
+        :math:`s = B^T P e` and the basis :math:`\xi(y)` (n_rules).
     """
-    k1, k2, _p11, p12, p22, m_hat = gains
+    k1, k2, _p11, p12, p22 = gains
     qd, dqd, ddqd, goal = ref
     e1 = qd - q
     e2 = dqd - dq
@@ -304,8 +370,23 @@ def subsystem(
     xi = basis(y)
     u_f = ops.dot(W, xi)
     v = ddqd + k1 * e1 + k2 * e2 + fuzzy_on * u_f + robust_on * s / lam
-    dW = (fuzzy_on * eta * s) * xi
-    return m_hat * v, dW, v, s, xi
+    return v, s, xi
+
+
+def omega(S: Sequence[Sequence[Any]]) -> list[list[Any]]:
+    r""":math:`\Omega = [I_3\ \ S^T]` (3 x 6) of Eq. (39), row by row.
+
+    Parameters
+    ----------
+    S : sequence of sequences of scalar, shape (3, 3)
+        ``G_R^-1 G_L``, row by row [1].
+
+    Returns
+    -------
+    list of lists of scalar, shape (3, 6)
+    """
+    return [[1.0 if r == c else 0.0 for c in range(3)] + [S[c][r] for c in range(3)]
+            for r in range(3)]  # fmt: skip
 
 
 def distribute(ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z) -> list[Any]:
@@ -330,33 +411,229 @@ def distribute(ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z) -> l
     list of scalar, length 6
         ``[tauL (3), tauR (3)]``: joint torques of the left and right arm [N m].
     """
-    omega = [[1.0 if r == c else 0.0 for c in range(3)] + [S[c][r] for c in range(3)]
-             for r in range(3)]  # fmt: skip
-    zot = [[sum(Z[i][k] * omega[j][k] for k in range(6)) for j in range(3)] for i in range(6)]
-    ozo = [[sum(omega[i][k] * zot[k][j] for k in range(6)) for j in range(3)] for i in range(3)]
+    om = omega(S)
+    zot = [[sum(Z[i][k] * om[j][k] for k in range(6)) for j in range(3)] for i in range(6)]
+    ozo = [[sum(om[i][k] * zot[k][j] for k in range(6)) for j in range(3)] for i in range(3)]
     lam = ops.solve(ozo, list(taubar_b))
     return [sum(zot[i][j] * lam[j] for j in range(3)) for i in range(6)]
 
 
-def saturate(ops, tau: Sequence[Any], limit: Sequence[Any]) -> list[Any]:
-    """``clip(tau, -limit, limit)`` elementwise.
+def bounded_distribute(
+    ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z_root, lo, hi, x0
+) -> list[Any]:
+    r"""Arm torques within their bounds that deliver :math:`\bar\tau_b` as closely as
+    they can (the distribution when the weighted minimum norm would exceed a limit).
+
+    .. math:: \min_{lo \le \tau \le hi}\ \|\Omega\tau - \bar\tau_b\|^2
+              + \mu\,\tau^T Z^{-1}\tau,\qquad \mu = 10^{-6}
+
+    A bounded least-squares problem (``ops.bounded_lsq``: SciPy's BVLS on the NumPy path,
+    :func:`active_set_lsq` in the compiled kernel). When the bounds admit torques with
+    :math:`\Omega\tau = \bar\tau_b`, the solution is (to ~1e-5 relative) the one of least
+    :math:`\tau^T Z^{-1}\tau` among them: the load moves onto the actuators with room left,
+    as the squeeze torques in the null space of :math:`\Omega` allow. When they do not,
+    it is the closest deliverable generalized force.
 
     Parameters
     ----------
     ops
-        The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
-        ``derive/``).
-    tau : sequence of scalar, length 7
-        Torques ``[tau0, tau1..tau6]`` [N m].
-    limit : sequence of scalar, length 7
-        Symmetric limits (> 0) [N m].
+        The operations backend.
+    S : sequence of sequences of scalar, shape (3, 3)
+        ``G_R^-1 G_L``, row by row [1].
+    taubar_b : sequence of scalar, length 3
+        Commanded generalized forces of th1, th2, th3 [N m].
+    Z_root : sequence of sequences of scalar, shape (6, 6)
+        Upper-triangular :math:`R` with :math:`R^T R = Z^{-1}`, row by row.
+    lo, hi : sequence of scalar, length 6
+        Bounds of ``[tauL, tauR]`` [N m].
+    x0 : sequence of scalar, length 6
+        A feasible start (the clipped minimum-norm torques) [N m].
 
     Returns
     -------
-    list of scalar, length 7
-        The saturated torques [N m].
+    list of scalar, length 6
+        ``[tauL (3), tauR (3)]`` [N m], within the bounds.
     """
-    return [ops.fmin(ops.fmax(t, -lim), lim) for t, lim in zip(tau, limit, strict=True)]
+    om = omega(S)
+    root_mu = MU_DISTRIBUTION**0.5
+    A = [list(row) for row in om] + [[root_mu * Z_root[i][j] for j in range(6)]
+                                    for i in range(6)]  # fmt: skip
+    b = list(taubar_b) + [0.0] * 6
+    return ops.bounded_lsq(A, b, lo, hi, x0)
+
+
+def ldl_solve(ops, A: Sequence[Sequence[Any]], b: Sequence[Any]) -> list[Any]:
+    """``A^-1 b`` for a symmetric positive definite ``A`` by an unpivoted ``L D L^T``
+    factorization, in plain arithmetic (no branch, no square root).
+
+    Parameters
+    ----------
+    ops
+        The operations backend (unused: only arithmetic).
+    A : sequence of sequences of scalar, shape (n, n)
+        Symmetric positive definite, row by row (the lower triangle is read).
+    b : sequence of scalar, length n
+        Right-hand side.
+
+    Returns
+    -------
+    list of scalar, length n
+    """
+    n = len(b)
+    L = [[0.0] * n for _ in range(n)]
+    D = [0.0] * n
+    for j in range(n):
+        D[j] = A[j][j] - sum(L[j][k] * L[j][k] * D[k] for k in range(j))
+        for i in range(j + 1, n):
+            L[i][j] = (A[i][j] - sum(L[i][k] * L[j][k] * D[k] for k in range(j))) / D[j]
+    y = [0.0] * n
+    for i in range(n):
+        y[i] = b[i] - sum(L[i][k] * y[k] for k in range(i))
+    x = [0.0] * n
+    for i in reversed(range(n)):
+        x[i] = y[i] / D[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))
+    return x
+
+
+def active_set_start(ops, A, b, lo, hi, x0) -> dict[str, Any]:
+    """The data and the first iterate of :func:`active_set_lsq`.
+
+    Parameters
+    ----------
+    ops
+        The operations backend.
+    A : sequence of sequences of scalar, shape (m, n)
+        Full column rank, row by row.
+    b : sequence of scalar, length m
+        Right-hand side.
+    lo, hi : sequence of scalar, length n
+        Bounds, ``lo < hi``.
+    x0 : sequence of scalar, length n
+        Feasible start.
+
+    Returns
+    -------
+    dict
+        ``H`` (n x n, ``A^T A``), ``g`` (n, ``A^T b``), ``lo``, ``hi``, ``tol`` (of the
+        multipliers), and the iterate: ``x`` (``x0`` clipped), ``at_lo``, ``at_hi``
+        (1.0 for an entry held on that bound, else 0.0).
+    """
+    m, n = len(A), len(x0)
+    H = [[sum(A[r][i] * A[r][j] for r in range(m)) for j in range(n)] for i in range(n)]
+    g = [sum(A[r][i] * b[r] for r in range(m)) for i in range(n)]
+    tol = 1e-12 * (1.0 + sum(ops.fmax(gi, -gi) for gi in g))
+    x = [ops.fmin(ops.fmax(x0[i], lo[i]), hi[i]) for i in range(n)]
+    at_lo = [ops.where(x[i] <= lo[i], 1.0, 0.0) for i in range(n)]
+    at_hi = [ops.where(x[i] >= hi[i], 1.0, 0.0) * (1.0 - at_lo[i]) for i in range(n)]
+    return {"H": H, "g": g, "lo": list(lo), "hi": list(hi), "tol": tol, "x": x,
+            "at_lo": at_lo, "at_hi": at_hi}  # fmt: skip
+
+
+def _first_min(ops, values: Sequence[Any], start: Any) -> tuple[Any, list[Any]]:
+    """The smallest of ``values`` below ``start`` and its index as a one-hot list
+    (all zeros when none is below ``start``); the first one on ties."""
+    best, onehot = start, [0.0] * len(values)
+    for i, v in enumerate(values):
+        lower = v < best
+        best = ops.where(lower, v, best)
+        onehot = [ops.where(lower, 1.0 if j == i else 0.0, onehot[j]) for j in range(len(values))]
+    return best, onehot
+
+
+def active_set_step(ops, st: dict[str, Any]) -> dict[str, Any]:
+    """One iteration of :func:`active_set_lsq` (branch-free): ``st`` as
+    :func:`active_set_start` returns it, the iterate replaced.
+
+    Parameters
+    ----------
+    ops
+        The operations backend.
+    st : dict
+        The data and the iterate.
+
+    Returns
+    -------
+    dict
+        ``st`` with the next ``x``, ``at_lo``, ``at_hi``.
+    """
+    H, g, lo, hi, x = st["H"], st["g"], st["lo"], st["hi"], st["x"]
+    at_lo, at_hi = st["at_lo"], st["at_hi"]
+    n = len(x)
+    free = [1.0 - at_lo[i] - at_hi[i] for i in range(n)]
+    M = [[free[i] * free[j] * H[i][j] + (0.0 if i != j else 1.0 - free[i])
+          for j in range(n)] for i in range(n)]  # fmt: skip
+    rhs = [free[i] * (g[i] - sum((1.0 - free[j]) * H[i][j] * x[j] for j in range(n)))
+           + (1.0 - free[i]) * x[i] for i in range(n)]  # fmt: skip
+    xs = ldl_solve(ops, M, rhs)  # minimizer over the free entries, the others held
+    # Where it leaves the box, the fraction of the step that reaches the bound; the
+    # first such entry blocks.
+    ratio = []
+    for i in range(n):
+        over_hi, under_lo = xs[i] > hi[i], xs[i] < lo[i]
+        den = ops.where(over_hi, xs[i] - x[i], ops.where(under_lo, xs[i] - x[i], 1.0))
+        bound = ops.where(over_hi, hi[i], lo[i])
+        r = ops.where(over_hi, (bound - x[i]) / den,
+                      ops.where(under_lo, (bound - x[i]) / den, 2.0))  # fmt: skip
+        ratio.append(ops.fmax(r, 0.0))
+    alpha, block = _first_min(ops, ratio, 2.0)
+    blocked = alpha < 1.0
+    # Multipliers of the held entries at the free minimizer; the most negative is freed.
+    grad = [sum(H[i][j] * xs[j] for j in range(n)) - g[i] for i in range(n)]
+    mult = [ops.where(at_hi[i] > 0.5, -grad[i], ops.where(at_lo[i] > 0.5, grad[i], 1e300))
+            for i in range(n)]  # fmt: skip
+    _, drop = _first_min(ops, mult, -st["tol"])
+    step = ops.fmin(alpha, 1.0)
+    x_new, lo_new, hi_new = [], [], []
+    for i in range(n):
+        hit_hi = block[i] * ops.where(xs[i] > hi[i], 1.0, 0.0)
+        hit_lo = block[i] * ops.where(xs[i] < lo[i], 1.0, 0.0)
+        moved = ops.where(blocked, x[i] + step * (xs[i] - x[i]), xs[i])
+        moved = ops.where(blocked * hit_hi > 0.5, hi[i],
+                          ops.where(blocked * hit_lo > 0.5, lo[i], moved))  # fmt: skip
+        x_new.append(ops.fmin(ops.fmax(moved, lo[i]), hi[i]))
+        keep = 1.0 - ops.where(blocked, 0.0, drop[i])
+        lo_new.append(ops.where(blocked, ops.fmax(at_lo[i], hit_lo), at_lo[i] * keep))
+        hi_new.append(ops.where(blocked, ops.fmax(at_hi[i], hit_hi), at_hi[i] * keep))
+    return {**st, "x": x_new, "at_lo": lo_new, "at_hi": hi_new}
+
+
+def active_set_lsq(ops, A, b, lo, hi, x0, iterations: int = N_ACTIVE_SET) -> list[Any]:
+    r"""``argmin ||A x - b||^2`` subject to ``lo <= x <= hi`` by a primal active-set
+    method of a fixed number of iterations, branch-free (what the compiled law runs).
+
+    With :math:`H = A^T A` (positive definite), :math:`g = A^T b`, from the feasible
+    ``x0`` and the working set of the entries of ``x0`` on a bound
+    (:func:`active_set_start`), each iteration (:func:`active_set_step`) minimizes over
+    the free entries, the others held on their bounds; if that point is feasible it is
+    taken, and the held entry whose multiplier has the wrong sign (the most negative) is
+    freed; otherwise the step stops at the first bound it meets, and that entry joins
+    the working set. Once the working set is the optimal one, every further iteration
+    leaves ``x`` as it is, so the result is exact (the unique optimum) as soon as
+    ``iterations`` suffice, and within the bounds in any case.
+
+    Parameters
+    ----------
+    ops
+        The operations backend (``where``, ``fmin``, ``fmax``).
+    A : sequence of sequences of scalar, shape (m, n)
+        Full column rank, row by row.
+    b : sequence of scalar, length m
+        Right-hand side.
+    lo, hi : sequence of scalar, length n
+        Bounds, ``lo < hi``.
+    x0 : sequence of scalar, length n
+        Feasible start.
+    iterations : int
+        Number of active-set iterations.
+
+    Returns
+    -------
+    list of scalar, length n
+    """
+    st = active_set_start(ops, A, b, lo, hi, x0)
+    for _ in range(iterations):
+        st = active_set_step(ops, st)
+    return st["x"]
 
 
 def unpack(c: Sequence[Any]) -> dict[str, Any]:
@@ -371,10 +648,11 @@ def unpack(c: Sequence[Any]) -> dict[str, Any]:
     Returns
     -------
     dict
-        One entry per field of :data:`CONSTANTS`, in its order: ``gains`` (4 x 6),
-        ``goal``, ``q0``, ``dq0`` (4 each), ``lam``, ``eta``, ``fuzzy_on``,
-        ``robust_on``, ``t0``, ``T``, ``centres`` and ``inv_widths`` (3 x 5), ``Z``
-        (6 x 6) and ``limit`` (7), as entries, lists and lists of rows of entries of ``c``.
+        One entry per field of :data:`CONSTANTS`, in its order: ``gains`` (4 x 5),
+        ``input_scale`` (4 x 4), ``goal``, ``q0``, ``dq0`` (4 each), ``lam``, ``eta``,
+        ``fuzzy_on``, ``robust_on``, ``t0``, ``T``, ``period``, ``centres`` and
+        ``inv_widths`` (3 x 5), ``Z`` and ``Z_root`` (6 x 6) and ``limit`` (7), as
+        entries, lists and lists of rows of entries of ``c``.
 
     Raises
     ------
@@ -398,19 +676,20 @@ def _subsystems(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[
         rows.append(
             subsystem(
                 ops, qf[2 + i], dqf[2 + i], (*ref, k["goal"][i]), k["gains"][i], W, basis,
-                k["lam"], k["eta"], k["fuzzy_on"], k["robust_on"],
+                k["lam"], k["fuzzy_on"], k["robust_on"],
             )
         )  # fmt: skip
         refs.append(ref)
     return rows, refs
 
 
-def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, k):
-    r"""The whole law at time ``t``, with every signal behind the torques.
+def command_stage(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, k):
+    r"""First half of one sample of the law: the commands and the unbounded torques.
 
-    Per subsystem (th0, th1, th2, th3) :func:`subsystem`; the arm torques from the
-    left-arm generalized forces by :func:`distribute`; ``tau0 = taubar_0``; then
-    :func:`saturate`.
+    Per subsystem (th0, th1, th2, th3) :func:`subsystem`; the generalized forces
+    :math:`\bar\tau = M_s v` with the nominal reduced inertia :math:`M_s` (the input
+    scale); ``tau0 = clip(taubar_0)``; the arm torques by the weighted minimum norm
+    (:func:`distribute`), and whether they exceed a limit.
 
     Parameters
     ----------
@@ -419,9 +698,10 @@ def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
     t : scalar
         Time since the impact [s].
     qf : sequence of scalar, length 6
-        Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+        Measured closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad]
+        (``x0``, ``y0`` are not read).
     dqf : sequence of scalar, length 6
-        Closed-chain rates [m/s, rad/s].
+        Measured closed-chain rates [m/s, rad/s].
     z : sequence of scalar, length 4 n_rules
         Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
     S : sequence of sequences of scalar, shape (3, 3)
@@ -432,27 +712,107 @@ def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
     Returns
     -------
     dict
-        ``tau`` (7, saturated) [N m], ``dz`` (4 n_rules) [rad/s^3], ``taubar`` (4) [N m],
-        ``v`` (4) [rad/s^2], ``s`` (4), ``xi`` (4 vectors of n_rules) and ``ref`` (4
-        triples ``(q_d, dq_d, ddq_d)``).
+        ``v``, ``s`` (4 each), ``xi`` (4 vectors of n_rules), ``ref`` (4 triples
+        ``(q_d, dq_d, ddq_d)``), ``taubar`` (4, commanded) [N m], ``tau0`` (clipped)
+        [N m], ``arms`` (6, minimum norm, unbounded) [N m], ``over`` (whether an arm
+        torque exceeds its limit) and the arm bounds ``lo``, ``hi`` (6 each) [N m].
     """
     rows, refs = _subsystems(ops, t, qf, dqf, z, k)
-    taubar = [r[0] for r in rows]
+    v = [r[0] for r in rows]
+    M_s = k["input_scale"]
+    taubar = [sum(M_s[i][j] * v[j] for j in range(4)) for i in range(4)]
+    lim = k["limit"]
     arms = distribute(ops, S, taubar[1:4], k["Z"])
+    excess = [ops.fmax(a, -a) - lim[1 + i] for i, a in enumerate(arms)]
     return {
-        "tau": saturate(ops, [taubar[0], *arms], k["limit"]),
-        "dz": ops.concat([r[1] for r in rows]),
-        "taubar": taubar,
-        "v": [r[2] for r in rows],
-        "s": [r[3] for r in rows],
-        "xi": [r[4] for r in rows],
-        "ref": refs,
-    }
+        "v": v, "s": [r[1] for r in rows], "xi": [r[2] for r in rows], "ref": refs,
+        "taubar": taubar, "tau0": ops.fmin(ops.fmax(taubar[0], -lim[0]), lim[0]),
+        "arms": arms, "over": ops.vmax(ops.concat(excess)) > 0,
+        "lo": [-lim[1 + i] for i in range(6)], "hi": [lim[1 + i] for i in range(6)],
+    }  # fmt: skip
 
 
-def control(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, c):
-    """The whole law as the compiled kernel sees it (paper's three rules, constants
-    packed in ``c``): torques ``tau`` (7) and weight rates ``dz`` (12) at time ``t``.
+def bounded_arms(ops, cmd: dict[str, Any], S, k) -> list[Any]:
+    """The arm torques of :func:`bounded_distribute` for a :func:`command_stage` result
+    (what runs when ``cmd["over"]``).
+
+    Parameters
+    ----------
+    ops
+        The operations backend.
+    cmd : dict
+        :func:`command_stage`'s result.
+    S : sequence of sequences of scalar, shape (3, 3)
+        ``G_R^-1 G_L`` of the nominal model, row by row [1].
+    k : dict
+        The constants (:func:`unpack`).
+
+    Returns
+    -------
+    list of scalar, length 6
+        ``[tauL, tauR]`` within the limits [N m].
+    """
+    x0 = [ops.fmin(ops.fmax(a, lo), hi)
+          for a, lo, hi in zip(cmd["arms"], cmd["lo"], cmd["hi"], strict=True)]  # fmt: skip
+    return bounded_distribute(ops, S, cmd["taubar"][1:4], k["Z_root"], cmd["lo"], cmd["hi"], x0)
+
+
+def finish_stage(ops, cmd: dict[str, Any], arms: Sequence[Any], z: Sequence[Any], S, k):
+    r"""Second half of one sample: the torques, what they deliver, and the next weights.
+
+    .. math:: W_i^+ = W_i + T_s\,\eta\,s_i\,\xi_i\,(1 - \sigma_i)
+
+    with :math:`\sigma_i = 1` (frozen, anti-windup) when the generalized force
+    :math:`\bar\tau_i` was not delivered: ``tau0`` clipped (th0), or the delivered
+    :math:`\Omega\tau` off the command by more than :data:`ANTI_WINDUP_TOLERANCE`
+    (th1..th3).
+
+    Parameters
+    ----------
+    ops
+        The operations backend.
+    cmd : dict
+        :func:`command_stage`'s result.
+    arms : sequence of scalar, length 6
+        The arm torques used: ``cmd["arms"]``, or :func:`bounded_arms` when over a limit
+        [N m].
+    z : sequence of scalar, length 4 n_rules
+        Adaptive weights at this sample [rad/s^2].
+    S : sequence of sequences of scalar, shape (3, 3)
+        ``G_R^-1 G_L`` of the nominal model, row by row [1].
+    k : dict
+        The constants (:func:`unpack`).
+
+    Returns
+    -------
+    dict
+        ``tau`` (7) [N m], ``delivered`` (4: the generalized forces the torques give
+        in the nominal model) [N m], ``frozen`` (4: 1.0 for a frozen subsystem) and
+        ``z_next`` (4 n_rules) [rad/s^2].
+    """
+    om = omega(S)
+    taubar = cmd["taubar"]
+    delivered = [cmd["tau0"]] + [sum(om[i][j] * arms[j] for j in range(6)) for i in range(3)]
+    lim0 = k["limit"][0]
+    scale = 1.0 + ops.vmax(ops.concat([ops.fmax(tb, -tb) for tb in taubar[1:4]]))
+    frozen = [ops.where(ops.fmax(taubar[0], -taubar[0]) > lim0, 1.0, 0.0)]
+    for i in range(1, 4):
+        gap = delivered[i] - taubar[i]
+        frozen.append(ops.where(ops.fmax(gap, -gap) > ANTI_WINDUP_TOLERANCE * scale, 1.0, 0.0))
+    n_rules = len(cmd["xi"][0])
+    z_next = []
+    for i in range(4):
+        gain = k["period"] * k["eta"] * k["fuzzy_on"] * cmd["s"][i] * (1.0 - frozen[i])
+        z_next += [z[n_rules * i + r] + gain * cmd["xi"][i][r] for r in range(n_rules)]
+    return {"tau": [cmd["tau0"], *arms], "delivered": delivered, "frozen": frozen,
+            "z_next": z_next}  # fmt: skip
+
+
+def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, k):
+    r"""One sample of the whole law, with every signal behind the torques.
+
+    :func:`command_stage`; when an arm torque exceeds its limit, :func:`bounded_arms`
+    (through ``ops.branch``: only then does it run); :func:`finish_stage`.
 
     Parameters
     ----------
@@ -461,30 +821,30 @@ def control(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any]
     t : scalar
         Time since the impact [s].
     qf : sequence of scalar, length 6
-        Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
+        Measured closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
     dqf : sequence of scalar, length 6
-        Closed-chain rates [m/s, rad/s].
-    z : sequence of scalar, length 12
-        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3, three each [rad/s^2].
+        Measured closed-chain rates [m/s, rad/s].
+    z : sequence of scalar, length 4 n_rules
+        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
     S : sequence of sequences of scalar, shape (3, 3)
         ``G_R^-1 G_L`` of the controller's nominal model at ``qf``, row by row [1].
-    c : sequence of scalar, length :data:`N_CONSTANTS`
-        Controller constants, as written by :func:`pack`.
+    k : dict
+        The constants, as :func:`unpack` returns them (any number of rules).
 
     Returns
     -------
-    tau : list of scalar, length 7
-        Torques ``[tau0, tau1..tau6]``, saturated [N m].
-    dz : list of scalar, length 12
-        Rates of ``z`` [rad/s^3].
+    dict
+        :func:`command_stage`'s entries, then :func:`finish_stage`'s: ``tau`` (7, within
+        the limits) [N m], ``delivered``, ``frozen``, ``z_next``.
     """
-    terms = control_terms(ops, t, qf, dqf, z, S, unpack(c))
-    return terms["tau"], terms["dz"]
+    cmd = command_stage(ops, t, qf, dqf, z, S, k)
+    arms = ops.branch(cmd["over"], lambda: bounded_arms(ops, cmd, S, k), lambda: cmd["arms"])
+    return {**cmd, **finish_stage(ops, cmd, arms, z, S, k)}
 
 
 def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], k):
-    """Adaptive-law rates ``dz`` alone (what the RK4 stages need between torque
-    updates).
+    r"""The continuous-time adaptive law :math:`\dot W_i = \eta\,s_i\,\xi_i` (Eq. 32 with
+    MODEL.md's sign), of which a sample's update is the forward-Euler step.
 
     Parameters
     ----------
@@ -507,13 +867,14 @@ def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence
     list of scalar, length 4 n_rules
         Rates of ``z`` [rad/s^3].
     """
-    rows, _ = _subsystems(ops, t, qf, dqf, z, k if isinstance(k, dict) else unpack(k))
-    return ops.concat([r[1] for r in rows])
+    k = k if isinstance(k, dict) else unpack(k)
+    rows, _ = _subsystems(ops, t, qf, dqf, z, k)
+    return ops.concat([(k["fuzzy_on"] * k["eta"] * r[1]) * r[2] for r in rows])
 
 
 def pack(
     config, input_scale: np.ndarray, P: np.ndarray, goal: np.ndarray,
-    q0: np.ndarray, dq0: np.ndarray, t0: float,
+    q0: np.ndarray, dq0: np.ndarray, t0: float, period: float,
 ) -> np.ndarray:  # fmt: skip
     """The constants vector ``c`` for a :class:`~dualarm.control.ControllerConfig`
     (paper's three rules); no torque limit is encoded as 1e300. ``q0``, ``dq0``, ``t0``:
@@ -523,8 +884,8 @@ def pack(
     ----------
     config : ControllerConfig
         The controller settings (``rules = "paper"``).
-    input_scale : ndarray, shape (4,)
-        Input scales ``m_i = Mbar_ii`` of the nominal model at the goal [kg m^2].
+    input_scale : ndarray, shape (4, 4)
+        The nominal reduced inertia :math:`M_s` of th0..th3 at the goal [kg m^2].
     P : ndarray, shape (4, 2, 2)
         Riccati solutions :math:`P_i` of Eq. (31), one per subsystem.
     goal : ndarray, shape (4,)
@@ -533,6 +894,8 @@ def pack(
         th0..th3 and their rates at the controller start [rad, rad/s].
     t0 : float
         Controller start time [s].
+    period : float
+        Sample period of the law [s].
 
     Returns
     -------
@@ -548,13 +911,29 @@ def pack(
         raise ValueError("rules: the compiled path has the paper's three rules only")
     K = np.asarray(config.K, float)
     P = np.asarray(P, float)
-    gains = np.column_stack([K[:, 0], K[:, 1], P[:, 0, 0], P[:, 0, 1], P[:, 1, 1],
-                             np.asarray(input_scale, float)])  # fmt: skip
+    gains = np.column_stack([K[:, 0], K[:, 1], P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]])
     limit = config.torque_limit if config.torque_limit is not None else np.full(7, 1e300)
     return CONSTANTS.pack(
-        gains=gains, goal=goal, q0=q0, dq0=dq0, lam=config.lam, eta=config.eta,
-        fuzzy_on=float(config.use_fuzzy), robust_on=float(config.use_robust), t0=t0,
-        T=config.blend_time, centres=np.asarray(config.centres, float),
+        gains=gains, input_scale=np.asarray(input_scale, float), goal=goal, q0=q0, dq0=dq0,
+        lam=config.lam, eta=config.eta, fuzzy_on=float(config.use_fuzzy),
+        robust_on=float(config.use_robust), t0=t0, T=config.blend_time, period=period,
+        centres=np.asarray(config.centres, float),
         inv_widths=1.0 / np.asarray(config.widths, float), Z=np.asarray(config.Z, float),
-        limit=limit,
+        Z_root=z_root(config.Z), limit=limit,
     )  # fmt: skip
+
+
+def z_root(Z: Any) -> np.ndarray:
+    """Upper-triangular ``R`` with ``R^T R = Z^-1`` (the bounded distribution's weight).
+
+    Parameters
+    ----------
+    Z : array_like, shape (6, 6)
+        Symmetric positive definite weight of the torque distribution.
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+    """
+    Z_inv = np.linalg.inv(np.asarray(Z, dtype=float))
+    return np.linalg.cholesky(0.5 * (Z_inv + Z_inv.T)).T

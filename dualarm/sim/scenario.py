@@ -15,6 +15,13 @@ Example (the paper's scenario, ``dualarm run`` without a file)::
     dq_target = [0, 0, 0.35]                                   # m/s, m/s, rad/s
     [params]            # overrides of the paper's parameters (optional)
     [controller]        # the controller's settings; omit the table for zero torques
+    period = 0.01       # s: the law's sample period, torques held in between (default dt)
+    [disturbance]       # what acts on the plant, unseen by the controller (optional)
+    joint_viscous = 2.0             # N m s/rad, one value or six (th1..th6)
+    joint_coulomb = 0.5             # N m, one value or six, smoothed: tanh(dq / 1e-3 rad/s)
+    base_torque = 0.0               # N m, constant external torque on the base
+    sensor_noise = [1e-5, 1e-4]     # std of the measured angles [rad] and rates [rad/s]
+    seed = 0                        # numpy PCG64 seed of the sensor noise
 """
 
 from __future__ import annotations
@@ -29,7 +36,7 @@ import numpy as np
 import tomli_w
 
 from ..model.params import Params, read_toml
-from ..validate import array, number, show
+from ..validate import array, number, show, table
 from .control import ControllerConfig, FuzzyBasis
 
 DEG = math.pi / 180.0
@@ -90,6 +97,179 @@ def _vector(name: str, value: Any, n: int) -> np.ndarray:
     return array(name, value, (n,), readonly=True)
 
 
+#: Default velocity scale of the smoothed Coulomb friction,
+#: ``coulomb tanh(dq / coulomb_velocity)`` [rad/s].
+COULOMB_VELOCITY = 1e-3
+#: Largest seed (TOML integers are 64-bit).
+MAX_SEED = 2**63 - 1
+
+
+def _per_joint(name: str, value: Any, unit: str) -> np.ndarray:
+    """One value or six (th1..th6), each >= 0, as a read-only (6,) array."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        arr = array(name, value, (6,))
+    else:
+        arr = np.full(6, number(name, value))
+    if np.any(arr < 0):
+        j = int(np.argmax(arr < 0))
+        single = bool(np.all(arr == arr[0]))
+        raise ValueError(
+            f"{name}: must be >= 0 {unit} (a friction that adds energy is not one), got "
+            f"{show(float(arr[0]) if single else arr.tolist())}"
+            + ("" if single else f" (th{j + 1})")
+        )
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class Disturbance:
+    r"""What acts on the plant besides the actuators, and the noise on what the controller
+    measures. The controller never sees these parameters (its model has no friction, no
+    external torque), only the noisy measurements.
+
+    Joint friction on each of the six joints th1..th6, from the joint rates
+    ``dq = U^T dqf``, enters the closed chain like the motor torques:
+
+    .. math:: \tau_{f,j} = -(c_{v,j}\,\dot q_j + c_{c,j}\tanh(\dot q_j / v_s))
+
+    Attributes
+    ----------
+    joint_viscous : ndarray (6,)
+        Viscous friction coefficients ``c_v`` of th1..th6 [N m s/rad], >= 0.
+    joint_coulomb : ndarray (6,)
+        Coulomb friction levels ``c_c`` of th1..th6 [N m], >= 0.
+    coulomb_velocity : float
+        ``v_s`` of the smoothed Coulomb friction [rad/s], > 0 (default
+        :data:`COULOMB_VELOCITY` = 1e-3 rad/s: 76 % of ``c_c`` at 1e-3 rad/s).
+    base_torque : float
+        Constant external torque on the base (added to ``tau0`` on the plant) [N m].
+    sensor_noise : ndarray (2,)
+        Standard deviations ``[angle, rate]`` of the white Gaussian noise added, at each
+        sample, to the measured th0..th3 [rad] and their rates [rad/s], >= 0.
+    seed : int
+        Seed of the noise: ``numpy.random.Generator(numpy.random.PCG64(seed))``; the
+        same seed gives the same run bit for bit.
+    """
+
+    joint_viscous: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    joint_coulomb: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    coulomb_velocity: float = COULOMB_VELOCITY
+    base_torque: float = 0.0
+    sensor_noise: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "joint_viscous",
+             _per_joint("disturbance.joint_viscous", self.joint_viscous, "N m s/rad"))
+        set_(self, "joint_coulomb",
+             _per_joint("disturbance.joint_coulomb", self.joint_coulomb, "N m"))
+        v_s = number("disturbance.coulomb_velocity", self.coulomb_velocity)
+        if v_s <= 0:
+            raise ValueError(f"disturbance.coulomb_velocity: must be > 0 rad/s, got {v_s!r}")
+        set_(self, "coulomb_velocity", v_s)
+        set_(self, "base_torque", number("disturbance.base_torque", self.base_torque))
+        noise = array("disturbance.sensor_noise", self.sensor_noise, (2,))
+        if np.any(noise < 0):
+            raise ValueError(
+                "disturbance.sensor_noise: the standard deviations [angle rad, rate rad/s] "
+                f"must be >= 0, got {noise.tolist()}"
+            )
+        noise.setflags(write=False)
+        set_(self, "sensor_noise", noise)
+        seed = self.seed
+        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+            raise ValueError(
+                f"disturbance.seed: expected a whole number >= 0 (numpy PCG64 seed), got "
+                f"{show(seed)} ({type(seed).__name__})"
+            )
+        if not 0 <= seed <= MAX_SEED:
+            raise ValueError(
+                f"disturbance.seed: expected a whole number from 0 to 2^63 - 1, got {show(seed)}"
+            )
+        set_(self, "seed", int(seed))
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the measurements carry noise."""
+        return bool(np.any(self.sensor_noise > 0))
+
+    def friction(self, dq_joints: np.ndarray) -> np.ndarray:
+        """Friction torques of th1..th6 at the joint rates ``dq_joints`` (6,) [N m].
+
+        Parameters
+        ----------
+        dq_joints : ndarray, shape (6,)
+            Joint rates ``dth1..dth6`` [rad/s].
+
+        Returns
+        -------
+        ndarray, shape (6,)
+        """
+        dq = np.asarray(dq_joints, dtype=float)
+        return -(self.joint_viscous * dq
+                 + self.joint_coulomb * np.tanh(dq / self.coulomb_velocity))  # fmt: skip
+
+    def measurement_noise(self, n_samples: int) -> np.ndarray:
+        """The noise of ``n_samples`` samples, (n_samples, 8): row ``j`` is added at the
+        ``j``-th sample of the law to ``[th0..th3 (rad), their rates (rad/s)]``.
+
+        Drawn as ``Generator(PCG64(seed)).standard_normal((n_samples, 8))``, scaled per
+        column by ``sensor_noise``; zeros (no draw) without noise.
+
+        Parameters
+        ----------
+        n_samples : int
+            Number of samples of the law.
+
+        Returns
+        -------
+        ndarray, shape (n_samples, 8)
+        """
+        if not self.noisy:
+            return np.zeros((n_samples, 8))
+        rng = np.random.Generator(np.random.PCG64(self.seed))
+        scale = np.repeat(self.sensor_noise, 4)
+        return rng.standard_normal((n_samples, 8)) * scale
+
+    @classmethod
+    def from_mapping(cls, data: dict[str, Any]) -> Disturbance:
+        """Build from a ``[disturbance]`` TOML table; unknown keys are refused.
+
+        Parameters
+        ----------
+        data : dict
+            The table: keys are the attributes above, in their units.
+
+        Returns
+        -------
+        Disturbance
+
+        Raises
+        ------
+        ValueError
+            Naming the unknown key or the field whose value does not validate.
+        """
+        table("disturbance", data, [f.name for f in dataclasses.fields(cls)])
+        return cls(**data)
+
+    def as_mapping(self) -> dict[str, Any]:
+        """The settings as plain data (SI units), the inverse of :meth:`from_mapping`."""
+        return {
+            "joint_viscous": self.joint_viscous.tolist(),
+            "joint_coulomb": self.joint_coulomb.tolist(),
+            "coulomb_velocity": self.coulomb_velocity,
+            "base_torque": self.base_torque,
+            "sensor_noise": self.sensor_noise.tolist(),
+            "seed": self.seed,
+        }
+
+    def replace(self, **changes: Any) -> Disturbance:
+        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
+        return dataclasses.replace(self, **changes)
+
+
 def _paper_q() -> np.ndarray:
     return np.array([0.3, 0.3, 0.0, 120, -60, -60, 60, 60, 60]) * np.r_[1, 1, [DEG] * 7]
 
@@ -120,6 +300,8 @@ class Scenario:
     qf_desired : ndarray (6,) or None
         Desired configuration of the controller; ``None``: the capture configuration.
     name : str
+    disturbance : Disturbance or None
+        Friction, external base torque and sensor noise; ``None``: none.
     """
 
     params: Params = field(default_factory=Params.paper)
@@ -132,6 +314,7 @@ class Scenario:
     controller: ControllerConfig | None = None
     qf_desired: np.ndarray | None = None
     name: str = "custom"
+    disturbance: Disturbance | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.params, Params):
@@ -147,7 +330,13 @@ class Scenario:
             )
         if not isinstance(self.name, str):
             raise ValueError(f"name: expected a string, got {show(self.name)}")
+        if self.disturbance is not None and not isinstance(self.disturbance, Disturbance):
+            raise ValueError(
+                "disturbance: expected dualarm.Disturbance or None, got "
+                f"{type(self.disturbance).__name__}"
+            )
         self._check_times()
+        self._check_period()
         self._check_capture_pose()
 
     def _check_times(self) -> None:
@@ -176,6 +365,18 @@ class Scenario:
         object.__setattr__(self, "t_end", t_end)
         object.__setattr__(self, "t_control", t_control)
 
+    def _check_period(self) -> None:
+        """The controller's sample period must be a whole number (>= 1) of steps."""
+        period = None if self.controller is None else self.controller.period
+        if period is None:
+            return
+        steps = round(period / self.dt)
+        if steps < 1 or abs(steps * self.dt - period) > 1e-9 * period:
+            raise ValueError(
+                f"controller.period: must be a whole multiple of dt = {self.dt!r} s (the law "
+                f"runs every so many RK4 steps), got {period!r} s"
+            )
+
     def _check_capture_pose(self) -> None:
         """The right arm must close the chain on MODEL.md's elbow branch (closed form,
         no kernel: building or reading a scenario computes nothing heavy)."""
@@ -201,6 +402,20 @@ class Scenario:
         return round(self.t_end / self.dt)
 
     @property
+    def control_period(self) -> float:
+        """The controller's sample period [s]: ``controller.period``, else ``dt``."""
+        if self.controller is None or self.controller.period is None:
+            return self.dt
+        return self.period_steps * self.dt
+
+    @property
+    def period_steps(self) -> int:
+        """RK4 steps per sample of the controller (``1`` without a period)."""
+        if self.controller is None or self.controller.period is None:
+            return 1
+        return round(self.controller.period / self.dt)
+
+    @property
     def desired(self) -> np.ndarray:
         """The controller's desired ``qf`` (6,): ``qf_desired`` or the capture configuration."""
         return np.array(self.q_capture[:6] if self.qf_desired is None else self.qf_desired)
@@ -224,7 +439,8 @@ class Scenario:
         ----------
         data : dict
             The document (see the module docstring): SI values, or ``*_deg`` keys with
-            their angular entries in degrees; ``params`` and ``controller`` tables.
+            their angular entries in degrees; ``params``, ``controller`` and
+            ``disturbance`` tables.
 
         Returns
         -------
@@ -259,6 +475,8 @@ class Scenario:
             kw["params"] = Params.from_mapping(data.pop("params"), where="params")
         if "controller" in data:
             kw["controller"] = ControllerConfig.from_mapping(data.pop("controller"))
+        if "disturbance" in data:
+            kw["disturbance"] = Disturbance.from_mapping(data.pop("disturbance"))
         if data:
             key = sorted(data)[0]
             raise ValueError(f"{key}: unknown key in the scenario")
@@ -306,6 +524,8 @@ class Scenario:
         out["params"] = self.params.as_dict()
         if self.controller is not None:
             out["controller"] = self.controller.as_mapping()
+        if self.disturbance is not None:
+            out["disturbance"] = self.disturbance.as_mapping()
         return out
 
     def to_toml(self) -> str:

@@ -1,13 +1,17 @@
 r"""The capture scenario in time: impact at ``t = 0``, then the closed chain.
 
 After the impact the state is ``(qf, dqf)`` (6 + 6) plus the controller's adaptive
-weights. Every evaluation closes the chain exactly: ``thR`` from the angle solver and the
-target pose from the left hand, so there is no constraint drift to stabilize. The
-integrator is fixed-step RK4 at ``dt`` with the torques held over each step (zero-order
-hold, as a digital controller applies them):
+weights and its held torques. Every evaluation closes the chain exactly: ``thR`` from
+the angle solver and the target pose from the left hand, so there is no constraint
+drift to stabilize. The integrator is fixed-step RK4 at ``dt``. The controller is
+sampled: at its sample instants ``t_s = t_control + j T_s`` (``T_s`` = ``controller.period``,
+a whole number of steps; default ``dt``) it reads the measured state (the true one plus
+sensor noise) and its torques are held until the next sample (zero-order hold, as a
+digital controller applies them); joint friction and an external base torque act on the
+plant at every RK4 stage:
 
-.. math:: \bar M(q_f)\ddot q_f + \bar h(q_f, \dot q_f) = \bar\tau(q_f, \tau_n),
-          \qquad t \in [t_n, t_n + dt)
+.. math:: \bar M(q_f)\ddot q_f + \bar h(q_f, \dot q_f) = \bar\tau(q_f, \tau_s + \tau_d(q_f,
+          \dot q_f)),\qquad t \in [t_s, t_s + T_s)
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ from ..model.model import ClosureError, Model, load_model
 from . import law
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
-from .scenario import Scenario
+from .scenario import Disturbance, Scenario
 
 
 @dataclass(frozen=True, eq=False)
@@ -73,10 +77,11 @@ class Result:
     def momentum_balance(self) -> np.ndarray:
         r"""How well the run keeps the momentum balance of robot + target (3,).
 
-        The base torque ``tau0`` is the only external torque (held over each step), so
+        The base torque ``tau0`` (held over each step) and the disturbance's constant
+        ``base_torque`` are the only external torques (joint friction is internal), so
 
         .. math:: [\max|p_x - p_{x0}|,\ \max|p_y - p_{y0}|,\
-                  \max|L_z - L_{z0} - \textstyle\int_0^t \tau_0\,dt|]
+                  \max|L_z - L_{z0} - \textstyle\int_0^t (\tau_0 + \tau_{ext})\,dt|]
 
         is round-off for a correct run [N s, N s, N m s].
 
@@ -86,7 +91,9 @@ class Result:
         """
         p = self.momentum
         dt = np.diff(self.t)
-        impulse = np.concatenate([[0.0], np.cumsum(self.tau[:-1, 0] * dt)])
+        dist = self.scenario.disturbance
+        external = self.tau[:-1, 0] + (0.0 if dist is None else dist.base_torque)
+        impulse = np.concatenate([[0.0], np.cumsum(external * dt)])
         return np.array([
             np.abs(p[:, 0] - p[0, 0]).max(),
             np.abs(p[:, 1] - p[0, 1]).max(),
@@ -186,21 +193,34 @@ def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
     Returns
     -------
     FuzzyHinfController or None
-        ``None`` when ``scenario.controller`` is ``None`` (zero torques).
+        ``None`` when ``scenario.controller`` is ``None`` (zero torques); its sample
+        period is the scenario's (``controller.period``, else ``dt``).
     """
     if scenario.controller is None:
         return None
-    return FuzzyHinfController(scenario.controller, scenario.desired)
+    return FuzzyHinfController(scenario.controller, scenario.desired, scenario.control_period)
 
 
 ENGINES = ("auto", "compiled", "numpy")
 #: Largest closure residual of a good sample of the compiled engine [m or rad] (a larger
 #: one is a clamped, unclosed state).
 CLOSURE_TOL = 1e-8
+#: Steps between two calls of a ``progress`` callback (and the compiled engine's chunk).
+PROGRESS_STEPS = 1000
 
 
-def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto") -> Result:
+def simulate(
+    scenario: Scenario,
+    model: Model | None = None,
+    engine: str = "auto",
+    progress: Callable[[int, int], None] | None = None,
+) -> Result:
     """Run a scenario: the impact map at ``t = 0``, then RK4 on the closed chain.
+
+    The controller runs at its sample instants (every ``controller.period``, default
+    every step) from the measured state (the true one plus the scenario's sensor noise)
+    and its torques are held until the next sample; friction and the base torque of
+    ``scenario.disturbance`` act on the plant throughout.
 
     Parameters
     ----------
@@ -212,18 +232,24 @@ def simulate(scenario: Scenario, model: Model | None = None, engine: str = "auto
         closed-loop RK4 kernel traced from :mod:`dualarm.law`; ``"numpy"``: the readable
         reference loop in Python; ``"auto"``: compiled unless the scenario asks for the
         full fuzzy grid (the compiled kernel has the paper's three rules).
+    progress : callable, optional
+        ``progress(steps_done, n_steps)``, called at least every
+        :data:`PROGRESS_STEPS` steps and once at the end (the compiled engine then runs
+        its C loop in chunks of that many steps).
 
     Returns
     -------
     Result
     """
     compilable = _compilable(scenario, engine)
+    if progress is not None and not callable(progress):
+        raise ValueError(f"progress: expected a callable or None, got {progress!r}")
     plant = load_model(scenario.params) if model is None else model
     cap = _capture_state(scenario, plant)
     controller = make_controller(scenario)
     if engine != "numpy" and compilable:
-        return _simulate_compiled(scenario, plant, cap, controller)
-    return _simulate_numpy(scenario, plant, cap, controller)
+        return _simulate_compiled(scenario, plant, cap, controller, progress)
+    return _simulate_numpy(scenario, plant, cap, controller, progress)
 
 
 def _compilable(scenario: Scenario, engine: str) -> bool:
@@ -250,9 +276,9 @@ def _capture_state(scenario: Scenario, plant: Model) -> CaptureResult:
 class _StepLayouts:
     """The vectors of the compiled closed-loop step, by name (``manifest["layouts"]``)."""
 
-    state: Layout  # x and x_next: qf, dqf, weights, t
-    input: Layout  # u: active, dt
-    params: Layout  # p: plant, nominal, controller
+    state: Layout  # x and x_next: qf, dqf, weights, t, tau
+    input: Layout  # u: active, dt, sample, noise
+    params: Layout  # p: plant, nominal, controller, disturbance
     record: Layout  # record: tau, q, qm, momentum, energy, closure, mass_centre
 
 
@@ -293,12 +319,45 @@ def _diverged(exc: Exception, partial: Result | None) -> Exception:
     return exc
 
 
+def _samples(scenario: Scenario) -> tuple[int, int, np.ndarray]:
+    """``(n_free, m, noise)``: the first controlled step, the steps per sample of the law
+    (its samples are the steps ``n_free + j m``, ``j = 0, 1, ...`` up to the last
+    recorded state) and each sample's sensor noise (rows ``j``; columns th0..th3 [rad],
+    their rates [rad/s]), the same for both engines."""
+    n, n_free, m = scenario.n_steps, _free_steps(scenario), scenario.period_steps
+    n_samples = 0 if scenario.controller is None else (n - n_free) // m + 1
+    dist = scenario.disturbance
+    noise = np.zeros((n_samples, law.N_MEASURED)) if dist is None else dist.measurement_noise(
+        n_samples)  # fmt: skip
+    return n_free, m, noise
+
+
+def _measured(qf: np.ndarray, dqf: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, ...]:
+    """What the controller measures: ``qf``, ``dqf`` with ``noise`` (8) on th0..th3."""
+    n_sub = law.N_SUBSYSTEMS
+    return qf + np.r_[0.0, 0.0, noise[:n_sub]], dqf + np.r_[0.0, 0.0, noise[n_sub:]]
+
+
+def _progress_every(progress: Callable[[int, int], None] | None, n: int):
+    """``k -> None``: calls ``progress(k, n)`` every :data:`PROGRESS_STEPS` steps and at
+    ``k == n`` (nothing without a callback)."""
+    if progress is None:
+        return lambda k: None
+
+    def tick(k: int) -> None:
+        if k % PROGRESS_STEPS == 0 or k == n:
+            progress(k, n)
+
+    return tick
+
+
 # --------------------------------------------------------------------------- NumPy engine
 
 
 def _simulate_numpy(
-    scenario: Scenario, plant: Model, cap: CaptureResult, controller: FuzzyHinfController | None
-) -> Result:
+    scenario: Scenario, plant: Model, cap: CaptureResult,
+    controller: FuzzyHinfController | None, progress: Callable[[int, int], None] | None = None,
+) -> Result:  # fmt: skip
     """The readable reference loop: RK4 in Python, one sample recorded per step."""
     n_w = controller.n_states if controller is not None else 0
     n = scenario.n_steps
@@ -307,7 +366,7 @@ def _simulate_numpy(
     out = _allocate(_step_layouts(plant), n + 1, n_w)
     done = [0]  # samples fully recorded
     try:
-        _numpy_loop(scenario, plant, cap, controller, t, out, done)
+        _numpy_loop(scenario, plant, cap, controller, t, out, done, progress)
     except (ClosureError, FloatingPointError) as exc:
         m = done[0]
         partial = None if m == 0 else Result(
@@ -336,24 +395,32 @@ def _numpy_loop(
     t: np.ndarray,
     out: dict[str, np.ndarray],
     done: list[int],
+    progress: Callable[[int, int], None] | None = None,
 ) -> None:
     """Fill ``out`` sample by sample; ``done[0]``: how many samples are complete."""
     dt, n = scenario.dt, scenario.n_steps
-    n_free = _free_steps(scenario)
+    n_free, m, noise = _samples(scenario)
+    tick = _progress_every(progress, n)
     qf = np.array(scenario.q_capture[:6])
     dqf = cap.dqf.copy()
     z = controller.initial_state() if controller is not None else np.zeros(0)
+    tau = np.zeros(7)
     for k in range(n + 1):
         _record_sample(plant, out, k, t[k], qf, dqf, z)
-        active = controller is not None and k >= n_free
-        if active and k == n_free:
-            controller.start(t[k], qf, dqf)
-        tau = controller.evaluate(qf, dqf, z, t[k]).tau if active else np.zeros(7)
+        z_next = z
+        if controller is not None and k >= n_free and (k - n_free) % m == 0:
+            qf_meas, dqf_meas = _measured(qf, dqf, noise[(k - n_free) // m])
+            if k == n_free:
+                controller.start(t[k], qf_meas, dqf_meas)
+            law_out = controller.evaluate(qf_meas, dqf_meas, z, t[k])
+            tau, z_next = law_out.tau, law_out.z_next
         out["tau"][k] = tau
         done[0] = k + 1
+        tick(k)
         if k == n:
             break
-        qf, dqf, z = _rk4_step(plant, controller, (qf, dqf, z), tau, active, k * dt, dt)
+        qf, dqf = _rk4_step(plant, scenario.disturbance, (qf, dqf), tau, k * dt, dt)
+        z = z_next
         if not (np.all(np.isfinite(qf)) and np.all(np.isfinite(dqf))):
             raise FloatingPointError(
                 f"state: not finite at t = {t[k + 1]:.6g} s, in the step from t = {k * dt:.6g} "
@@ -378,28 +445,35 @@ def _record_sample(
     out["weights"][k] = z
 
 
-def _rk4_step(
-    plant: Model, controller: FuzzyHinfController | None,
-    state: tuple[np.ndarray, np.ndarray, np.ndarray], tau: np.ndarray, active: bool,
-    tk: float, dt: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One RK4 step of ``(qf, dqf, z)`` from ``tk``, the torques held; time runs as a
-    state, ``t_k + c_i dt``. A kernel refusing a non-finite stage is a divergence."""
-    fd = plant.forward_dynamics
-    qf, dqf, z = state
+def _plant_torques(
+    plant: Model, dist: Disturbance | None, qf: np.ndarray, dqf: np.ndarray, tau: np.ndarray
+) -> np.ndarray:
+    """What acts on the plant: the motor torques ``tau`` plus the base torque and the
+    joint friction at the joint rates ``U^T dqf`` of ``dist``."""
+    if dist is None:
+        return tau
+    Ut, _ = plant.velocity_maps(qf)
+    return tau + np.r_[dist.base_torque, dist.friction((Ut @ dqf)[3:])]
 
-    def deriv(qf_, dqf_, z_, time):
-        ddqf = fd(qf_, dqf_, tau)
-        dz = controller.state_derivative(qf_, dqf_, z_, time) if active else np.zeros_like(z_)
-        return dqf_, ddqf, dz
+
+def _rk4_step(
+    plant: Model, dist: Disturbance | None, state: tuple[np.ndarray, np.ndarray],
+    tau: np.ndarray, tk: float, dt: float,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """One RK4 step of ``(qf, dqf)`` from ``tk``, the motor torques held, friction and
+    base torque evaluated at every stage. A kernel refusing a non-finite stage is a
+    divergence."""
+    fd = plant.forward_dynamics
+    qf, dqf = state
+
+    def deriv(qf_, dqf_):
+        return dqf_, fd(qf_, dqf_, _plant_torques(plant, dist, qf_, dqf_, tau))
 
     try:
-        a1, b1, c1 = deriv(qf, dqf, z, tk)
-        a2, b2, c2 = deriv(qf + 0.5 * dt * a1, dqf + 0.5 * dt * b1, z + 0.5 * dt * c1,
-                           tk + 0.5 * dt)
-        a3, b3, c3 = deriv(qf + 0.5 * dt * a2, dqf + 0.5 * dt * b2, z + 0.5 * dt * c2,
-                           tk + 0.5 * dt)
-        a4, b4, c4 = deriv(qf + dt * a3, dqf + dt * b3, z + dt * c3, tk + dt)
+        a1, b1 = deriv(qf, dqf)
+        a2, b2 = deriv(qf + 0.5 * dt * a1, dqf + 0.5 * dt * b1)
+        a3, b3 = deriv(qf + 0.5 * dt * a2, dqf + 0.5 * dt * b2)
+        a4, b4 = deriv(qf + dt * a3, dqf + dt * b3)
     except ClosureError as exc:
         raise _left_reach(exc, tk) from None
     except ValueError as exc:  # a kernel refusing a non-finite intermediate stage
@@ -409,7 +483,6 @@ def _rk4_step(
     return (
         qf + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4),
         dqf + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4),
-        z + dt / 6 * (c1 + 2 * c2 + 2 * c3 + c4),
     )
 
 
@@ -432,9 +505,11 @@ def _left_reach(exc: ClosureError, t: float) -> ClosureError:
 
 
 def _simulate_compiled(
-    scenario: Scenario, plant: Model, cap: CaptureResult, controller: FuzzyHinfController | None
-) -> Result:
-    """The same run as the NumPy loop, each phase one call into C (``Kernel.rollout``)."""
+    scenario: Scenario, plant: Model, cap: CaptureResult,
+    controller: FuzzyHinfController | None, progress: Callable[[int, int], None] | None = None,
+) -> Result:  # fmt: skip
+    """The same run as the NumPy loop, each phase one call into C (``Kernel.rollout``),
+    or one per :data:`PROGRESS_STEPS` steps with a ``progress`` callback."""
     lay = _step_layouts(plant)
     # Without a controller the constants are still needed to keep the (switched-off)
     # law finite; the default settings serve.
@@ -442,6 +517,7 @@ def _simulate_compiled(
     pc = lay.params.pack(
         plant=plant.params.as_vector(), nominal=law_ctrl.config.nominal.as_vector(),
         controller=law_ctrl.constants(),
+        disturbance=_disturbance_parts(plant, lay, scenario.disturbance),
     )  # fmt: skip
     step = plant.kernels.bind("closed_loop_step", pc)
     n, dt = scenario.n_steps, scenario.dt
@@ -449,10 +525,11 @@ def _simulate_compiled(
     x0 = lay.state.pack(
         qf=scenario.q_capture[:6], dqf=cap.dqf,
         weights=np.zeros(lay.state.field("weights").shape), t=0.0,
+        tau=np.zeros(lay.state.field("tau").shape),
     )  # fmt: skip
     t = np.arange(n + 1) * dt
     try:
-        rows = _compiled_phases(step, lay, x0, law_ctrl, pc, t, n_free, dt)
+        rows = _compiled_phases(step, lay, x0, law_ctrl, pc, scenario, n_free, progress)
         _check_reach_along(plant, lay, *rows, t)
     except (ClosureError, FloatingPointError) as exc:
         rows = _closed_rows(lay, getattr(exc, "rows", None))
@@ -462,23 +539,52 @@ def _simulate_compiled(
     return _compiled_result(scenario, lay, cap, controller, rows, t, n_free)
 
 
+def _disturbance_parts(plant: Model, lay: _StepLayouts, dist: Disturbance | None) -> np.ndarray:
+    """The ``disturbance`` part of the closed-loop parameters, packed by field name (zeros,
+    and the default velocity scale, without a disturbance)."""
+    d = dist if dist is not None else Disturbance()
+    layout = plant.kernels.layout(lay.params.field("disturbance").layout or "")
+    return layout.pack(viscous=d.joint_viscous, coulomb=d.joint_coulomb,
+                       coulomb_velocity=d.coulomb_velocity, base_torque=d.base_torque)
+
+
+def _control_inputs(lay: _StepLayouts, scenario: Scenario, n_free: int) -> np.ndarray:
+    """The step inputs of the control phase (steps ``n_free .. n``): one held vector when
+    the law runs at every step without noise (as fast as a plain rollout), else one row
+    per step, with the sample flag every ``m`` steps and each sample's noise."""
+    n, dt = scenario.n_steps, scenario.dt
+    _, m, noise = _samples(scenario)
+    if m == 1 and not np.any(noise):
+        return lay.input.pack(active=1.0, dt=dt, sample=1.0, noise=np.zeros(law.N_MEASURED))
+    U = np.zeros((n - n_free + 1, lay.input.size))
+    U[:, lay.input["active"]] = 1.0
+    U[:, lay.input["dt"]] = dt
+    U[::m, lay.input["sample"]] = 1.0
+    U[::m, lay.input["noise"]] = noise
+    return U
+
+
 def _compiled_phases(
     step, lay: _StepLayouts, x0: np.ndarray, law_ctrl: FuzzyHinfController, pc: np.ndarray,
-    t: np.ndarray, n_free: int, dt: float,
+    scenario: Scenario, n_free: int, progress: Callable[[int, int], None] | None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(X, R)`` of both phases (free motion, control) on the grid ``t``; on divergence
+    """``(X, R)`` of both phases (free motion, control) on the run's grid; on divergence
     the raised error carries ``rows``: both phases up to the last good state."""
-    n = len(t) - 1
-    X, R = _rollout(step, lay, x0, n_free, 0.0, dt, 0)
+    n, dt = scenario.n_steps, scenario.dt
+    free = lay.input.pack(active=0.0, dt=dt, sample=0.0, noise=np.zeros(law.N_MEASURED))
+    X, R = _rollout(step, lay, x0, n_free, free, dt, 0, progress, n)
     if n_free >= n:
         return X, R
-    # Switch on: the reference starts from this state; the bound constants are read by
-    # the next rollout, so they are updated in place.
+    # Switch on: the reference starts from the state measured at the first sample; the
+    # bound constants are read by the next rollout, so they are updated in place.
+    inputs = _control_inputs(lay, scenario, n_free)
     now = lay.state.split(X[-1])
-    law_ctrl.start(t[n_free], now["qf"], now["dqf"])
+    first = lay.input.split(inputs if inputs.ndim == 1 else inputs[0])["noise"]
+    qf_meas, dqf_meas = _measured(now["qf"], now["dqf"], first)
+    law_ctrl.start(n_free * dt, qf_meas, dqf_meas)
     pc[lay.params["controller"]] = law_ctrl.constants()
     try:
-        X2, R2 = _rollout(step, lay, X[-1], n - n_free, 1.0, dt, n_free)
+        X2, R2 = _rollout(step, lay, X[-1], n - n_free, inputs, dt, n_free, progress, n)
     except FloatingPointError as exc:
         if exc.rows is not None:  # type: ignore[attr-defined]
             X2, R2 = exc.rows  # type: ignore[attr-defined]
@@ -487,9 +593,13 @@ def _compiled_phases(
     return np.vstack([X[:-1], X2]), np.vstack([R[:-1], R2])
 
 
-def _rollout(step, lay: _StepLayouts, x0: np.ndarray, n: int, active: float, dt: float,
-             first: int):
-    """One phase in C; a diverging state is reported with its time.
+def _rollout(
+    step, lay: _StepLayouts, x0: np.ndarray, n: int, inputs: np.ndarray, dt: float,
+    first: int, progress: Callable[[int, int], None] | None = None, n_total: int = 0,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """One phase of ``n`` steps from step ``first`` in C (``inputs``: one held vector, or
+    one row per step and one for the last record), in chunks of :data:`PROGRESS_STEPS`
+    steps with a ``progress`` callback; a diverging state is reported with its time.
 
     Raises
     ------
@@ -497,18 +607,46 @@ def _rollout(step, lay: _StepLayouts, x0: np.ndarray, n: int, active: float, dt:
         With ``rows = (X, R)``: the phase up to the last good state (recomputed: the C
         loop keeps nothing of a failed rollout), or ``None`` when the step is unknown.
     """
-    inputs = lay.input.pack(active=active, dt=dt)
+    if progress is None:
+        return _rollout_chunk(step, x0, 0, n, inputs, dt, first)
+    Xs, Rs, x, done = [], [], x0, 0
+    while True:
+        size = min(PROGRESS_STEPS, n - done)
+        try:
+            X, R = _rollout_chunk(step, x, done, size, inputs, dt, first)
+        except FloatingPointError as exc:
+            if exc.rows is not None:  # type: ignore[attr-defined]
+                Xe, Re = exc.rows  # type: ignore[attr-defined]
+                exc.rows = (np.vstack([*Xs, Xe]), np.vstack([*Rs, Re]))  # type: ignore
+            raise
+        done += size
+        progress(first + done, n_total)
+        if done >= n:
+            return np.vstack([*Xs, X]), np.vstack([*Rs, R])
+        Xs.append(X[:-1])
+        Rs.append(R[:-1])
+        x = X[-1]
+
+
+def _rollout_chunk(step, x0: np.ndarray, start: int, n: int, inputs: np.ndarray, dt: float,
+                   first: int) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """Steps ``start .. start + n`` of a phase that begins at step ``first``, in C."""
+    rows = inputs if inputs.ndim == 1 else inputs[start : start + n + 1]
     try:
-        return step.rollout(x0, n, inputs)
+        return step.rollout(x0, n, rows)
     except FloatingPointError as exc:
         k = re.search(r"step (\d+)", str(exc))
-        start = (first + int(k.group(1))) * dt if k else None
-        when = f" in the step from t = {start:.6g} s to {start + dt:.6g} s" if k else ""
+        begin = (first + start + int(k.group(1))) * dt if k else None
+        when = f" in the step from t = {begin:.6g} s to {begin + dt:.6g} s" if k else ""
         err = FloatingPointError(
             f"state: not finite or out of the right arm's reach{when} (the run diverged; "
             f"dt = {dt:g} s; {exc})"
         )
-    err.rows = step.rollout(x0, int(k.group(1)), inputs) if k else None  # type: ignore
+    if k:
+        good = int(k.group(1))
+        err.rows = step.rollout(x0, good, rows if rows.ndim == 1 else rows[: good + 1])  # type: ignore
+    else:
+        err.rows = None  # type: ignore[attr-defined]
     raise err from None
 
 
@@ -573,34 +711,92 @@ def _compiled_result(
 class _Job:
     """Picklable worker task: simulate, then reduce in the worker or hand the arrays
     over through shared memory (pickling ~7 MB per result through a pipe would cost
-    more than the simulation)."""
+    more than the simulation). A failure comes back as a value (:class:`_Failure`), so
+    one bad scenario loses nothing else; blocks are named ``<prefix><index>``, so the
+    caller can free every block of its call, whatever happened."""
 
-    def __init__(self, reduce: Callable[[Result], Any] | None, shared: bool) -> None:
+    def __init__(self, reduce: Callable[[Result], Any] | None, shared: bool, prefix: str) -> None:
         self.reduce = reduce
         self.shared = shared
+        self.prefix = prefix
 
-    def __call__(self, scenario: Scenario) -> Any:
-        result = simulate(scenario)
-        if self.reduce is not None:
-            return self.reduce(result)
-        return _to_shared(result) if self.shared else result
+    def __call__(self, item: tuple[int, Scenario]) -> tuple[bool, Any]:
+        k, scenario = item
+        try:
+            result = simulate(scenario)
+            if self.reduce is not None:
+                return True, self.reduce(result)
+            return True, _to_shared(result, f"{self.prefix}{k}") if self.shared else result
+        except Exception as exc:
+            return False, _Failure.of(exc)
 
 
-def _to_shared(result: Result) -> tuple:
-    """Copy the arrays of ``result`` into a new shared-memory block; return its handle."""
+@dataclass
+class _Failure:
+    """An exception as it travels back from a worker: its class by name, its args and
+    attributes (exceptions whose ``__init__`` takes more than the message, such as
+    :class:`ClosureError`, do not survive plain pickling)."""
+
+    module: str
+    qualname: str
+    args: tuple
+    attrs: dict
+
+    @classmethod
+    def of(cls, exc: BaseException) -> _Failure:
+        import pickle
+
+        attrs = {}
+        for name, value in vars(exc).items():
+            try:
+                pickle.dumps(value)
+            except Exception:  # an attribute that cannot travel is left behind
+                continue
+            attrs[name] = value
+        try:
+            pickle.dumps(exc.args)
+            args = exc.args
+        except Exception:
+            args = (str(exc),)
+        return cls(type(exc).__module__, type(exc).__qualname__, args, attrs)
+
+    def rebuild(self) -> BaseException:
+        import importlib
+
+        try:
+            kind = importlib.import_module(self.module)
+            for part in self.qualname.split("."):
+                kind = getattr(kind, part)
+            if not (isinstance(kind, type) and issubclass(kind, BaseException)):
+                raise TypeError(self.qualname)
+            exc = kind.__new__(kind, *self.args)
+        except Exception:
+            exc = RuntimeError(f"{self.qualname}: {self.args[0] if self.args else ''}")
+        exc.args = self.args
+        exc.__dict__.update(self.attrs)
+        return exc
+
+
+def _to_shared(result: Result, name: str) -> tuple:
+    """Copy the arrays of ``result`` into a new shared-memory block ``name``; return its
+    handle."""
     from multiprocessing import shared_memory
 
-    arrays = [(name, np.ascontiguousarray(getattr(result, name))) for name in Result.ARRAYS]
+    arrays = [(key, np.ascontiguousarray(getattr(result, key))) for key in Result.ARRAYS]
     size = sum(a.nbytes for _, a in arrays)
-    shm = shared_memory.SharedMemory(create=True, size=max(size, 8))
-    layout, offset = [], 0
-    for name, a in arrays:
-        np.ndarray(a.shape, a.dtype, buffer=shm.buf, offset=offset)[...] = a
-        layout.append((name, offset, a.shape))
-        offset += a.nbytes
-    handle = shm.name
+    shm = shared_memory.SharedMemory(name=name, create=True, size=max(size, 8))
+    try:
+        layout, offset = [], 0
+        for key, a in arrays:
+            np.ndarray(a.shape, a.dtype, buffer=shm.buf, offset=offset)[...] = a
+            layout.append((key, offset, a.shape))
+            offset += a.nbytes
+    except BaseException:
+        shm.close()
+        shm.unlink()
+        raise
     shm.close()
-    return handle, layout, result.capture, result.scenario
+    return name, layout, result.capture, result.scenario
 
 
 def _from_shared(packed: tuple) -> Result:
@@ -620,6 +816,33 @@ def _from_shared(packed: tuple) -> Result:
     return Result(capture=cap, scenario=scenario, **arrays)
 
 
+#: Where POSIX shared memory blocks show up as files (Linux).
+_SHM_DIR = "/dev/shm"
+
+
+def _release_blocks(prefix: str) -> None:
+    """Free every shared-memory block named ``<prefix>...`` still there (results not
+    collected: an error, an interrupt, a worker killed between creating and handing
+    over a block)."""
+    import os
+    from multiprocessing import shared_memory
+
+    try:
+        names = [n for n in os.listdir(_SHM_DIR) if n.startswith(prefix)]
+    except OSError:  # no /dev/shm here: nothing to list (blocks were freed as read)
+        return
+    for name in names:
+        try:
+            shm = shared_memory.SharedMemory(name=name)
+        except (FileNotFoundError, OSError):
+            continue
+        shm.close()
+        try:
+            shm.unlink()
+        except FileNotFoundError:
+            pass
+
+
 def _init_worker() -> None:
     # One BLAS thread per worker: the workers already fill every core, and idle OpenBLAS
     # threads spinning beside them cost throughput.
@@ -634,12 +857,41 @@ def _init_worker() -> None:
     threadpool_limits(1)
 
 
+def _named(exc: BaseException, k: int, scenario: Scenario) -> BaseException:
+    """``exc`` with the scenario's index and name in front of its message (and as the
+    attributes ``index``, ``scenario_name``)."""
+    msg = f"scenarios[{k}] ({scenario.name!r}): {exc.args[0] if exc.args else exc}"
+    exc.args = (msg, *exc.args[1:])
+    exc.index = k  # type: ignore[attr-defined]
+    exc.scenario_name = scenario.name  # type: ignore[attr-defined]
+    return exc
+
+
+def _collect(outcomes: list[tuple[bool, Any]], scenarios: list[Scenario], shared: bool,
+             errors: str) -> list[Any]:  # fmt: skip
+    """The results in order; the first failure raised (``errors="raise"``) or put in
+    its place. Blocks not copied out are freed by the caller."""
+    failures = {k: _named(v.rebuild(), k, scenarios[k])
+                for k, (ok, v) in enumerate(outcomes) if not ok}  # fmt: skip
+    if failures and errors == "raise":
+        raise failures[min(failures)]
+    return [
+        failures[k] if not ok else _from_shared(v) if shared else v
+        for k, (ok, v) in enumerate(outcomes)
+    ]
+
+
 def simulate_many(
     scenarios: Iterable[Scenario],
     processes: int | None = None,
     reduce: Callable[[Result], Any] | None = None,
+    errors: str = "raise",
 ) -> list[Any]:
     """Run many scenarios in parallel, one worker process per core.
+
+    Every scenario runs, whatever happens to the others; the shared memory that carries
+    full results back is released on every path (an error, Ctrl-C included). For studies
+    of thousands of runs that must survive a kill and resume, use :func:`dualarm.sweep`.
 
     Parameters
     ----------
@@ -651,14 +903,27 @@ def simulate_many(
         metric: only its (small) return value travels back. A full result of the paper
         scenario is ~7 MB, so for Monte Carlo studies of thousands of runs, reduce.
         Must be picklable (a module-level function or a method of Result).
+    errors : {"raise", "return"}
+        A scenario that fails (or whose ``reduce`` fails): ``"raise"`` raises its
+        exception once all have run (the first failing one, by index), ``"return"`` puts
+        the exception in its place in the list. Either way its message starts with
+        ``scenarios[k] ('name'):`` and it carries ``index`` and ``scenario_name``.
 
     Returns
     -------
     list
-        One entry per scenario, in order: the Result, or ``reduce(result)``.
+        One entry per scenario, in order: the Result, or ``reduce(result)`` (with
+        ``errors="return"``, the exception of a failed one).
+
+    Raises
+    ------
+    Exception
+        With ``errors="raise"``: the first failure, its class kept (``ClosureError``,
+        ``FloatingPointError``, ...), its message naming the scenario's index and name.
     """
     import multiprocessing as mp
     import os
+    import secrets
 
     scenarios = list(scenarios)
     for k, sc in enumerate(scenarios):
@@ -666,13 +931,18 @@ def simulate_many(
             raise ValueError(f"scenarios[{k}]: expected dualarm.Scenario, got {type(sc).__name__}")
     if reduce is not None and not callable(reduce):
         raise ValueError(f"reduce: expected a callable, got {reduce!r}")
+    if errors not in ("raise", "return"):
+        raise ValueError(f"errors: expected 'raise' or 'return', got {errors!r}")
     n = processes if processes is not None else (os.cpu_count() or 1)
     if isinstance(n, bool) or not isinstance(n, int) or n < 1:
         raise ValueError(f"processes: expected a whole number >= 1, got {processes!r}")
     n = min(n, len(scenarios)) or 1
     if n == 1:
-        return [_Job(reduce, shared=False)(sc) for sc in scenarios]
-    job = _Job(reduce, shared=reduce is None)
+        outcomes = [_Job(reduce, False, "")(item) for item in enumerate(scenarios)]
+        return _collect(outcomes, scenarios, False, errors)
+    # Blocks named after this call: whatever happens, the finally frees what is left.
+    prefix = f"dualarm_{os.getpid()}_{secrets.token_hex(4)}_"
+    job = _Job(reduce, shared=reduce is None, prefix=prefix)
     # fork: workers inherit the loaded kernels, nothing is recompiled or re-imported.
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
     from multiprocessing import resource_tracker
@@ -682,8 +952,12 @@ def simulate_many(
     # One resource tracker for parent and workers: the blocks a worker creates are the
     # parent's to free, not the worker's tracker's when the worker exits.
     resource_tracker.ensure_running()
-
-    # Limit BLAS threads before the fork too, so the workers start with one.
-    with threadpool_limits(1), mp.get_context(method).Pool(n, initializer=_init_worker) as pool:
-        out = pool.map(job, scenarios, chunksize=1)
-    return out if reduce is not None else [_from_shared(packed) for packed in out]
+    try:
+        # Limit BLAS threads before the fork too, so the workers start with one. Leaving
+        # the pool terminates (and joins) the workers, so no block is made after it.
+        with threadpool_limits(1), mp.get_context(method).Pool(n, initializer=_init_worker
+                                                               ) as pool:  # fmt: skip
+            outcomes = pool.map(job, list(enumerate(scenarios)), chunksize=1)
+        return _collect(outcomes, scenarios, job.shared, errors)
+    finally:
+        _release_blocks(prefix)

@@ -556,22 +556,32 @@ def _snapshot_indices(result: Result, instants: int) -> np.ndarray:
 
 def _geometry_at(result: Result, model: Model, k: int) -> dict[str, np.ndarray]:
     """Points (2, m) of the base polygon, both arms and the target bar at sample ``k``."""
-    p = result.scenario.params
-    q = np.asarray(result.q[k], dtype=float)
+    return _geometry(model, result.q[k], result.qm[k], result.mass_centre[k])
+
+
+def _geometry(
+    model: Model, q: np.ndarray, qm: np.ndarray, rc: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Points (2, m) of the base polygon, both arms and the target bar of the robot at
+    ``q`` (9,) holding the target at ``qm`` (3,); ``rc`` (2,) the system mass centre
+    (also of a state between samples: :mod:`dualarm.viz.animate` draws one per frame)."""
+    p = model.params
+    q = np.asarray(q, dtype=float)
     pts = np.asarray(model.joint_positions(q), dtype=float).reshape(2, 9)
     x0, y0, th0 = q[0], q[1], q[2]
     c, s = np.cos(th0), np.sin(th0)
     corners = np.array([[-p.a, p.b], [p.a, p.b], [p.a, -p.b], [-p.a, -p.b]]).T
     base = np.array([[c, -s], [s, c]]) @ corners + np.array([[x0], [y0]])
-    g = np.asarray(model.target_grasp_poses(np.asarray(result.qm[k], dtype=float)))
+    qm = np.asarray(qm, dtype=float)
+    g = np.asarray(model.target_grasp_poses(qm))
     return {
         "base": base,
         "O0": pts[:, 0],
         "left": pts[:, 1:5],
         "right": pts[:, 5:9],
         "bar": np.array([[g[0], g[3]], [g[1], g[4]]]),
-        "Om": np.asarray(result.qm[k, :2], dtype=float),
-        "rc": np.asarray(result.mass_centre[k], dtype=float),
+        "Om": qm[:2].copy(),
+        "rc": np.asarray(rc, dtype=float),
     }
 
 
@@ -584,60 +594,76 @@ def _draw_ghost(ax: Axes, geo: dict[str, np.ndarray]) -> None:
         ax.plot(geo[key][0], geo[key][1], **style)
 
 
-def _draw_robot(ax: Axes, geo: dict[str, np.ndarray], *, labels: bool = False) -> None:
-    """Base, arms, target bar and the two mass centres (legend labels if ``labels``)."""
+def _draw_robot(ax: Axes, geo: dict[str, np.ndarray], *, labels: bool = False) -> list[Any]:
+    """Base, arms, target bar and the two mass centres (legend labels if ``labels``);
+    returns the artists drawn."""
 
     def lab(text: str) -> str | None:
         return text if labels else None
 
-    ax.fill(
+    artists: list[Any] = ax.fill(
         geo["base"][0], geo["base"][1], facecolor="lightsteelblue", edgecolor="navy",
         linewidth=1.5, zorder=2, label=lab("base"),
     )  # fmt: skip
-    ax.plot(*geo["O0"], marker="s", color="navy", markersize=4, zorder=5)
+    artists += ax.plot(*geo["O0"], marker="s", color="navy", markersize=4, zorder=5)
     for side, colour in (("left", "C0"), ("right", "C1")):
-        ax.plot(
+        artists += ax.plot(
             geo[side][0], geo[side][1], "-o", color=colour, linewidth=3.5, markersize=4,
             zorder=3, label=lab(f"{side} arm"),
         )  # fmt: skip
-    ax.plot(
+    artists += ax.plot(
         geo["bar"][0], geo["bar"][1], "-", color="C3", linewidth=6, solid_capstyle="butt",
         zorder=4, label=lab("target"),
     )  # fmt: skip
-    ax.plot(
+    artists += ax.plot(
         *geo["Om"], marker="o", markersize=7, markerfacecolor="white", markeredgecolor="k",
         zorder=6, label=lab("target mass centre"),
     )  # fmt: skip
-    ax.plot(
+    artists += ax.plot(
         *geo["rc"], marker="+", markersize=10, color="k", zorder=6, label=lab("system mass centre")
     )
+    return artists
 
 
-def _draw_impulses(ax: Axes, result: Result, model: Model, scale: float) -> None:
+def _move_robot(artists: Sequence[Any], geo: dict[str, np.ndarray]) -> None:
+    """Put the artists of :func:`_draw_robot` (in its order) at the configuration ``geo``
+    (an animation moves one drawing instead of drawing anew)."""
+    base, o0, left, right, bar, om, rc = artists
+    base.set_xy(geo["base"].T)
+    for line, key in ((left, "left"), (right, "right"), (bar, "bar")):
+        line.set_data(geo[key][0], geo[key][1])
+    for marker, key in ((o0, "O0"), (om, "Om"), (rc, "rc")):
+        marker.set_data([geo[key][0]], [geo[key][1]])
+
+
+def _draw_impulses(ax: Axes, result: Result, model: Model, scale: float) -> list[Any]:
     """Arrows of the linear impulse the target exerts on each hand at the capture, the
-    longer one ``scale`` metres long, and the target's pre-impact spin."""
+    longer one ``scale`` metres long, and the target's pre-impact spin; returns the
+    artists drawn."""
     pts = model.joint_positions(result.q[0])
     imp = result.capture.impulse
     vecs = [imp[0:2], imp[3:5]]
     longest = max(float(np.hypot(*v)) for v in vecs)
+    artists: list[Any] = []
     if longest > 0:
         for j, (col, v) in enumerate(((4, vecs[0]), (8, vecs[1]))):
             d = v / longest * scale
-            ax.annotate(
+            artists.append(ax.annotate(
                 "", xy=(pts[0, col] + d[0], pts[1, col] + d[1]), xytext=(pts[0, col], pts[1, col]),
                 arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.6}, zorder=6,
-            )  # fmt: skip
-            ax.text(
+            ))  # fmt: skip
+            artists.append(ax.text(
                 pts[0, col] + d[0], pts[1, col] + d[1],
                 f" {np.hypot(*v):.3g} N s ", fontsize="small", va="center",
                 ha="left" if j else "right", zorder=6, clip_on=True,
-            )  # fmt: skip
+            ))  # fmt: skip
     spin = result.capture.dqm_before[2]
-    ax.text(
+    artists.append(ax.text(
         result.qm[0, 0], result.qm[0, 1] - 1.5 * scale,
         f"target spin {spin:+.3g} rad/s before capture", fontsize="small", ha="center",
         va="top", zorder=6,
-    )  # fmt: skip
+    ))  # fmt: skip
+    return artists
 
 
 def _bounds(geos: Sequence[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:

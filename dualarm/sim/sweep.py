@@ -1,0 +1,590 @@
+"""Sweeps and Monte Carlo studies on Dask: how robust is the capture over what we do not
+know (the target's mass, inertia, spin, drift; the controller's settings).
+
+:func:`sweep` runs a study spec (:mod:`dualarm.sim.study`) on a ``dask.distributed``
+cluster, a ``LocalCluster`` of one single-threaded worker process per core by default,
+or a running one (``scheduler="tcp://host:port"``). Each task simulates a chunk of
+samples with the installed kernels and returns their metrics only (never a trajectory);
+the client records each finished chunk in the store (:mod:`dualarm.io.store`) at once,
+so a killed sweep keeps what it finished and the same call computes only what is
+missing. A sample whose scenario does not validate or whose run fails is recorded with
+its error, and the sweep goes on. :func:`sensitivity` gives the Sobol' indices of a
+``method = "sobol"`` sweep (SALib).
+
+The metrics of a sample (:data:`METRICS`): the capture's (:class:`CaptureResult`) and
+the tracking numbers of :mod:`dualarm.sim.metrics`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..model.kernels import KernelError
+from . import metrics as _metrics
+from .study import StudySpec, Target, scenario_for
+
+#: Metric name -> (units, long name), in the order of the store.
+METRICS: dict[str, tuple[str, str]] = {
+    "energy_loss": ("J", "kinetic energy dissipated by the impact"),
+    "impulse_norm_left": ("N s", "magnitude of the linear impulse of the target on the left hand"),
+    "impulse_norm_right": ("N s",
+                           "magnitude of the linear impulse of the target on the right hand"),
+    "base_rate_jump": ("rad/s", "jump of the base angular rate at the impact"),
+    "peak_torque": ("N m", "largest |tau| over time and actuators"),
+    "final_error": ("rad", "largest |qf_desired - qf| over th0..th3 in the last 1 s"),
+    "settle_time": ("s", "time since the impact from which every |qf_desired - qf| over "
+                    "th0..th3 stays below 1e-3 rad (NaN: never)"),
+}  # fmt: skip
+#: Longest error message kept per sample [characters].
+MAX_ERROR = 2000
+#: Samples per chunk (the unit of work and of writing) at most.
+MAX_CHUNK = 64
+
+
+def sample_metrics(result) -> dict[str, float]:
+    """The metrics of one run (:data:`METRICS`).
+
+    Parameters
+    ----------
+    result : Result
+        A simulated run.
+
+    Returns
+    -------
+    dict of str to float
+    """
+    cap = result.capture
+    left, right = cap.hand_impulse_norms()
+    return {
+        "energy_loss": float(cap.energy_loss),
+        "impulse_norm_left": left,
+        "impulse_norm_right": right,
+        "base_rate_jump": cap.base_rate_jump,
+        "peak_torque": _metrics.peak_torque(result),
+        "final_error": _metrics.final_error(result, window=1.0),
+        "settle_time": _metrics.settle_time(result, tolerance=_metrics.SETTLE_TOLERANCE),
+    }
+
+
+def chunk_size(n: int) -> int:
+    """Samples per chunk for a study of ``n`` samples: 16 chunks or more, at most
+    :data:`MAX_CHUNK` samples each (it depends on ``n`` only, not on the workers). A
+    chunk is one task and one write: larger chunks cost the client less per sample,
+    smaller ones lose less to a kill.
+
+    Parameters
+    ----------
+    n : int
+        Samples of the study.
+
+    Returns
+    -------
+    int
+    """
+    return min(MAX_CHUNK, max(1, n // 16))
+
+
+def _one_line(text: str) -> str:
+    text = "; ".join(p.strip() for p in str(text).splitlines() if p.strip())
+    return text if len(text) <= MAX_ERROR else text[: MAX_ERROR - 3] + "..."
+
+
+def _now_us() -> int:
+    return time.time_ns() // 1000
+
+
+def run_chunk(
+    document: dict, targets: tuple[Target, ...], start: int, values: np.ndarray
+) -> dict[str, Any]:
+    """Simulate a chunk of samples (on a worker) and return their metrics.
+
+    Parameters
+    ----------
+    document : dict
+        The study's scenario document (:attr:`StudySpec.document`).
+    targets : tuple of Target
+        Where each input lands in it.
+    start : int
+        Index of the chunk's first sample.
+    values : ndarray (m, d)
+        The inputs of the chunk's samples.
+
+    Returns
+    -------
+    dict
+        ``start``; each metric, ``status``, ``error``, ``computed_at`` (microseconds
+        since 1970 UTC) as arrays over the chunk.
+    """
+    from threadpoolctl import threadpool_limits
+
+    from .simulate import simulate
+
+    m = len(values)
+    out: dict[str, Any] = {name: np.full(m, np.nan) for name in METRICS}
+    status, error = ["ok"] * m, [""] * m
+    at = np.zeros(m, np.int64)
+    with threadpool_limits(1), np.errstate(all="ignore"):
+        for j, row in enumerate(values):
+            try:
+                numbers = sample_metrics(simulate(scenario_for(document, targets, row)))
+            except KernelError:  # this worker's installation, not the sample: stop
+                raise
+            except Exception as exc:  # recorded: the sweep goes on
+                status[j] = type(exc).__name__
+                error[j] = _one_line(str(exc) or type(exc).__name__)
+            else:
+                for name, value in numbers.items():
+                    out[name][j] = value
+            at[j] = _now_us()
+    out.update(start=start, status=np.array(status, dtype=object),
+               error=np.array(error, dtype=object), computed_at=at)  # fmt: skip
+    return out
+
+
+def _lost_chunk(a: int, b: int, exc: BaseException) -> dict[str, Any]:
+    """The record of a chunk whose task failed as a whole (a worker died): not done."""
+    m = b - a
+    name = type(exc).__name__
+    return {
+        **{k: np.full(m, np.nan) for k in METRICS},
+        "status": np.full(m, name, dtype=object),
+        "error": np.full(m, _one_line(f"the task failed ({exc}); computed again by the next "
+                                      "run"), dtype=object),
+        "computed_at": np.full(m, _now_us(), np.int64),
+    }  # fmt: skip
+
+
+def worker_identity() -> tuple[str, str]:
+    """``(package version, SHA-256 of the kernel manifest)`` of this process, after
+    loading (and so verifying) the kernels and running two steps with them.
+
+    Returns
+    -------
+    tuple of str
+    """
+    from .._version import __version__
+    from ..io.results import kernel_manifest_sha256
+    from .scenario import Scenario
+    from .simulate import simulate
+
+    simulate(Scenario(t_end=0.002, t_control=0.0))  # two steps: kernels load and agree
+    return __version__, kernel_manifest_sha256()
+
+
+# --------------------------------------------------------------------------- the cluster
+
+
+def _check_workers(workers: int | None, scheduler: str | None) -> int | None:
+    if workers is None:
+        return None
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers: expected a whole number >= 1, got {workers!r}")
+    if scheduler is not None:
+        raise ValueError(
+            f"workers: {workers} asked for with a scheduler ({scheduler}); the workers of a "
+            "running cluster are its own (`dask worker` per machine)"
+        )
+    return workers
+
+
+@contextmanager
+def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
+    """A ``distributed.Client``: of a new ``LocalCluster`` (one single-threaded worker
+    process per core, or ``workers``) or of the running scheduler at ``scheduler``."""
+    from distributed import Client, LocalCluster
+
+    if scheduler is not None:
+        if not isinstance(scheduler, str) or "://" not in scheduler:
+            raise ValueError(f"scheduler: expected an address tcp://host:port, got {scheduler!r}")
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise ValueError(f"scheduler {scheduler}: cannot connect ({exc})") from None
+        with client:
+            yield client
+        return
+    n = workers or os.cpu_count() or 1
+    with LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+        silence_logs=logging.ERROR,
+    ) as cluster, Client(cluster) as client:  # fmt: skip
+        yield client
+
+
+def _verify_workers(client: Any, where: str) -> int:
+    """Wait for a worker; every worker must run this dualarm with these kernels.
+    Returns the number of worker threads."""
+    try:
+        client.wait_for_workers(1, timeout=60)
+        theirs = client.run(worker_identity)
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"{where}: no worker ({exc})") from None
+    except Exception as exc:  # e.g. a worker whose kernels do not load
+        raise ValueError(f"{where}: a worker cannot run dualarm ({type(exc).__name__}: {exc})"
+                         ) from None  # fmt: skip
+    mine = worker_identity()
+    for addr, ident in theirs.items():
+        if tuple(ident) != mine:
+            raise ValueError(
+                f"{where}: worker {addr} runs dualarm {ident[0]} with kernel manifest "
+                f"{ident[1][:12]}..., this process dualarm {mine[0]} with {mine[1][:12]}...: "
+                "install the same dualarm on every machine"
+            )
+    return max(1, sum(client.nthreads().values()))
+
+
+# --------------------------------------------------------------------------- the sweep
+
+
+@dataclass
+class SweepStats:
+    """What one call of :func:`run_sweep` did.
+
+    Attributes
+    ----------
+    store : Path
+    report : Path or None
+        The report folder (``None``: not written).
+    samples : int
+        Samples of the study.
+    computed : int
+        Samples computed by this call (the rest were in the store already).
+    failed : int
+        Samples whose status is not ``"ok"``, over the whole store.
+    not_done : int
+        Samples still missing (their task was lost: the next run computes them).
+    elapsed : float
+        Wall time of the computing part [s].
+    """
+
+    store: Path
+    report: Path | None
+    samples: int
+    computed: int
+    failed: int
+    not_done: int
+    elapsed: float
+
+    @property
+    def rate(self) -> float:
+        """Samples computed per second by this call."""
+        return self.computed / self.elapsed if self.elapsed > 0 else math.nan
+
+
+def report_path(store: str | Path) -> Path:
+    """Where the report of ``store`` goes: ``STORE.report`` beside it (``x.zarr`` ->
+    ``x.report``).
+
+    Parameters
+    ----------
+    store : str or Path
+
+    Returns
+    -------
+    Path
+    """
+    store = Path(store)
+    if store.suffix == ".zarr":
+        return store.with_suffix(".report")
+    return store.with_name(store.name + ".report")
+
+
+def _check_report_path(path: Path) -> None:
+    """Refuse, before any work, a report folder that could not be written at the end."""
+    from ..viz.report import replaceable
+
+    why = replaceable(path) if path.exists() or path.is_symlink() else None
+    if why is not None:
+        raise ValueError(f"report {path}: will not replace it ({why})")
+
+
+def _store_attrs(spec: StudySpec, n: int) -> dict[str, Any]:
+    from .._version import __version__
+    from ..io.results import git_revision, kernel_manifest_sha256
+
+    return {
+        "dualarm_sweep": 1,
+        "title": f"dualarm sweep: {spec.method}, {n} samples of {spec.scenario.name!r}",
+        "spec": spec.text,
+        "spec_sha256": spec.fingerprint(),
+        "method": spec.method,
+        "samples": spec.samples,
+        "seed": spec.seed,
+        "n_samples": n,
+        "inputs": json.dumps(spec.inputs),
+        "metrics": json.dumps(list(METRICS)),
+        "scenario_toml": spec.scenario.to_toml(),
+        "dualarm_version": __version__,
+        "git_revision": git_revision(),
+        "kernel_manifest_sha256": kernel_manifest_sha256(),
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+
+
+def _input_attrs(spec: StudySpec) -> dict[str, dict[str, str]]:
+    out = {}
+    for t in spec.targets:
+        dist = spec.vary[t.key].describe()
+        out[t.key] = {"units": t.units, "long_name": f"{t.key} ({dist})", "distribution": dist}
+    return out
+
+
+def _compute(client: Any, st: Any, spec: StudySpec, values: np.ndarray, nthreads: int,
+             progress: bool) -> tuple[int, float]:  # fmt: skip
+    """Run the pending chunks of ``st``, at most ``2 nthreads`` in flight, each recorded
+    as it finishes. Returns (samples computed, wall time)."""
+    from distributed import as_completed
+
+    from ..progress import bar
+
+    pending = st.pending()
+    total = sum(b - a for a, b in pending)
+    queue = iter(pending)
+    spans: dict[str, tuple[int, int]] = {}
+    token = uuid.uuid4().hex[:8]
+    done_now = failed_now = 0
+    running = as_completed()
+
+    def submit() -> None:
+        item = next(queue, None)
+        if item is None:
+            return
+        a, b = item
+        fut = client.submit(run_chunk, spec.document, spec.targets, a, values[a:b],
+                            key=f"dualarm-sweep-{token}-{a}", pure=False)  # fmt: skip
+        spans[fut.key] = item
+        running.add(fut)
+
+    t0 = time.perf_counter()
+    with bar(total, "sweep", progress, unit="sample") as pbar:
+        for _ in range(max(2, 2 * nthreads)):
+            submit()
+        for fut in running:
+            a, b = spans.pop(fut.key)
+            try:
+                record = fut.result()
+                ok = True
+            except KernelError as exc:
+                raise KernelError(f"a worker cannot run the kernels: {exc}") from None
+            except Exception as exc:  # the task itself: a worker lost, a cancelled task
+                record, ok = _lost_chunk(a, b, exc), False
+            st.write(a, record, done=ok)
+            fut.release()
+            done_now += (b - a) if ok else 0
+            failed_now += int(np.sum(np.asarray(record["status"]) != "ok"))
+            pbar.update(b - a)
+            pbar.set_postfix(failed=failed_now, refresh=False)
+            submit()
+    return done_now, time.perf_counter() - t0
+
+
+def run_sweep(
+    spec: StudySpec | str | Path,
+    store: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    progress: bool = False,
+    report: bool = True,
+):
+    """:func:`sweep`, and what it did.
+
+    Parameters
+    ----------
+    spec : StudySpec, str or Path
+        The study, or its TOML file.
+    store : str or Path
+        The Zarr store (created, or resumed when it holds this spec's samples).
+    scheduler : str, optional
+        ``tcp://host:port`` of a running ``dask scheduler``; default: a ``LocalCluster``.
+    workers : int, optional
+        Worker processes of the ``LocalCluster`` (default: one per core).
+    progress : bool
+        A progress bar on stderr (done, failed, rate).
+    report : bool
+        Write the report beside the store (:func:`report_path`).
+
+    Returns
+    -------
+    (xarray.Dataset, SweepStats)
+    """
+    from ..io import store as stores
+
+    if not isinstance(spec, StudySpec):
+        spec = StudySpec.from_toml(spec)
+    store = Path(store)
+    workers = _check_workers(workers, scheduler)
+    values = spec.sample_values()
+    exists = stores.matches(store, spec.fingerprint(), values)  # refuses a foreign store
+    if report:
+        _check_report_path(report_path(store))
+    worker_identity()  # stale or damaged kernels are refused here, before any work
+    n = len(values)
+    with _client(scheduler, workers) as client:
+        nthreads = _verify_workers(client, f"scheduler {scheduler}" if scheduler else "cluster")
+        if not exists:
+            ds = stores.new_dataset(values, _input_attrs(spec), METRICS, _store_attrs(spec, n))
+            stores.create(store, ds, chunk_size(n))
+        st = stores.SweepStore(store)
+        computed, elapsed = _compute(client, st, spec, values, nthreads, progress)
+    ds = stores.open_sweep(store)
+    where = None
+    if report:
+        from ..viz.report import write_report
+
+        where = write_report(ds, report_path(store))
+    stats = SweepStats(
+        store=store, report=where, samples=n, computed=computed,
+        failed=int((~ds["status"].isin(["ok", "pending"])).sum()),
+        not_done=int((~ds["done"]).sum()), elapsed=elapsed,
+    )  # fmt: skip
+    return ds, stats
+
+
+def sweep(
+    spec: StudySpec | str | Path,
+    store: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    *,
+    progress: bool = False,
+    report: bool = True,
+):
+    """Run a study: every sample of ``spec`` simulated on a Dask cluster, its metrics
+    recorded in the Zarr store ``store`` as each chunk finishes.
+
+    The same call on an existing store of the same spec computes only what is missing
+    (a killed sweep resumes); a store of another spec is refused. A sample that fails
+    is recorded with its error (``status``, ``error``) and the sweep goes on.
+
+    Parameters
+    ----------
+    spec : StudySpec, str or Path
+        The study (:class:`dualarm.sim.study.StudySpec`), or its TOML file.
+    store : str or Path
+        The Zarr store (``STUDY.zarr``).
+    scheduler : str, optional
+        ``tcp://host:port`` of a running ``dask scheduler`` with its ``dask worker``
+        processes (each with this dualarm installed); default: a ``LocalCluster`` of one
+        single-threaded worker process per core.
+    workers : int, optional
+        Worker processes of the ``LocalCluster`` (not with ``scheduler``).
+    progress : bool
+        A progress bar on stderr.
+    report : bool
+        Write ``report.md`` and its figures beside the store (``STUDY.report/``).
+
+    Returns
+    -------
+    xarray.Dataset
+        The whole store (:func:`open_sweep`).
+
+    Raises
+    ------
+    ValueError
+        A bad spec or store, a scheduler that cannot be reached, workers that do not
+        run this dualarm: before any work.
+    """
+    ds, _ = run_sweep(spec, store, scheduler, workers, progress=progress, report=report)
+    return ds
+
+
+def open_sweep(store: str | Path):
+    """Read a sweep store, checked (layout, variables, chunk checksums), into memory.
+
+    Parameters
+    ----------
+    store : str or Path
+        A store written by :func:`sweep`.
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``sample``: one variable per input (named by its key), the metrics of
+        :data:`METRICS`, ``status``, ``error``, ``computed_at``, ``done``; the spec text,
+        its fingerprint, the seed and the package version as attributes.
+    """
+    from ..io.store import open_sweep as _open
+
+    return _open(store)
+
+
+def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0.95,
+                seed: int | None = None):  # fmt: skip
+    """Sobol' indices of ``metric`` over the inputs of a ``method = "sobol"`` sweep.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        A sweep (:func:`open_sweep`) whose every sample has a finite ``metric``.
+    metric : str
+        One of :data:`METRICS`.
+    num_resamples : int
+        Bootstrap resamples of the confidence intervals.
+    conf_level : float
+        Their confidence level.
+    seed : int, optional
+        Of the bootstrap (default: the sweep's seed).
+
+    Returns
+    -------
+    xarray.Dataset
+        Dimension ``input`` (the varied keys): ``S1``, ``S1_conf``, ``ST``, ``ST_conf``
+        (first and total order indices and the half-widths of their confidence
+        intervals), from ``SALib.analyze.sobol``.
+
+    Raises
+    ------
+    ValueError
+        Not a sobol sweep, an unknown metric, or samples without a value.
+    """
+    import warnings
+
+    import xarray as xr
+    from SALib.analyze import sobol
+
+    method = ds.attrs.get("method")
+    if method != "sobol":
+        raise ValueError(f"sensitivity: needs a sweep of method \"sobol\", this one is {method!r}")
+    names = json.loads(ds.attrs["metrics"])
+    if metric not in names:
+        raise ValueError(f"metric: expected one of {', '.join(names)}, got {metric!r}")
+    inputs = json.loads(ds.attrs["inputs"])
+    n, d = int(ds.attrs["samples"]), len(inputs)
+    y = np.asarray(ds[metric].values, dtype=float)
+    if y.size != n * (d + 2):
+        raise ValueError(f"{metric}: {y.size} samples, a sobol sweep of N = {n} over {d} inputs "
+                         f"has {n * (d + 2)}")  # fmt: skip
+    bad = ~np.isfinite(y)
+    if bad.any():
+        raise ValueError(
+            f"{metric}: {int(bad.sum())} of {y.size} samples have no value (pending, failed, or "
+            "NaN such as a settle_time that never settles); Sobol' indices need every sample"
+        )
+    problem = {"num_vars": d, "names": inputs, "bounds": [[0.0, 1.0]] * d}
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore")
+        si = sobol.analyze(problem, y, calc_second_order=False, num_resamples=num_resamples,
+                           conf_level=conf_level, print_to_console=False,
+                           seed=int(ds.attrs["seed"]) if seed is None else seed)  # fmt: skip
+    half = f"half-width of the {100 * conf_level:g} % bootstrap confidence interval"
+    data = {
+        "S1": ("input", np.asarray(si["S1"], float), {"long_name": "first-order Sobol' index"}),
+        "S1_conf": ("input", np.asarray(si["S1_conf"], float), {"long_name": f"S1: {half}"}),
+        "ST": ("input", np.asarray(si["ST"], float), {"long_name": "total-order Sobol' index"}),
+        "ST_conf": ("input", np.asarray(si["ST_conf"], float), {"long_name": f"ST: {half}"}),
+    }
+    return xr.Dataset(data, coords={"input": inputs},
+                      attrs={"metric": metric, "units": ds[metric].attrs.get("units", ""),
+                             "base_samples": n, "conf_level": conf_level})  # fmt: skip

@@ -1,0 +1,207 @@
+"""The capture planner's figures: the impulse / base-rate trade-off and the planned pose.
+
+Like :mod:`dualarm.viz.plots`: each ``plot_`` function draws into the Axes it is given,
+or into a new :class:`matplotlib.figure.Figure` of its own, and returns the Axes; no
+backend is chosen and :mod:`matplotlib.pyplot` is never imported
+(:func:`write_plan_figures` renders with the Agg canvas).
+
+>>> from dualarm.viz.planplots import plot_pareto, write_plan_figures
+>>> ax = plot_pareto(plan)                                  # doctest: +SKIP
+>>> write_plan_figures(plan, Path("out/plan"))              # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from .plots import _bounds, _draw_robot, _legend_below, _save
+
+if TYPE_CHECKING:
+    from ..model.model import Model
+    from ..sim.plan import CapturePlan
+
+_DEG = 180.0 / np.pi
+
+
+def _pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Indices of the points not dominated in (x, y), both minimized, by increasing x."""
+    order = np.lexsort((y, x))
+    front, best = [], np.inf
+    for i in order:
+        if y[i] < best:
+            front.append(i)
+            best = y[i]
+    return np.array(front, dtype=int)
+
+
+def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
+    """Linear impulse ``|P_L| + |P_R|`` [N s] against ``|dth0|`` after the impact [rad/s]
+    (log scale) over the feasible sampled poses, coloured by the energy lost [J], with
+    their non-dominated front, the input scenario's pose, the local optima found and the
+    plan marked. A rate below the axis floor is drawn on the floor (and said so).
+
+    Parameters
+    ----------
+    plan : dualarm.CapturePlan
+        What :func:`dualarm.plan_capture` returned.
+    ax : matplotlib.axes.Axes, optional
+        Default: a new figure.
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    if ax is None:
+        fig = Figure(figsize=(8.0, 6.0), layout="constrained")
+        ax = fig.subplots()
+    s = plan.samples
+    rate = np.abs(s.base_rate)
+    floor = max(float(rate.min()) / 10 if rate.size and rate.min() > 0 else 1e-12, 1e-17)
+    if s.impulse.size:
+        sc = ax.scatter(s.impulse, np.maximum(rate, floor), c=s.energy_loss, s=6,
+                        cmap="viridis", alpha=0.6, linewidths=0, zorder=2,
+                        label=f"feasible sampled poses ({s.impulse.size})")  # fmt: skip
+        ax.figure.colorbar(sc, ax=ax, label="energy lost [J]")
+        front = _pareto_front(s.impulse, rate)
+        ax.plot(s.impulse[front], np.maximum(rate[front], floor), "-", color="k", lw=1.2,
+                zorder=3, label="non-dominated samples")  # fmt: skip
+    cands = [c for i, c in enumerate(plan.candidates) if i != plan.index]
+    if cands:
+        ax.plot([c.impulse for c in cands], [max(abs(c.base_rate), floor) for c in cands], "o",
+                mfc="none", mec="0.3", ms=6, zorder=4, label="other local optima")  # fmt: skip
+    o, b = plan.original, plan.plan
+    ax.plot(o.impulse, max(abs(o.base_rate), floor), "*", ms=16, color="C3", mec="k",
+            zorder=5, label=f"input pose ({o.impulse:.3g} N s, {abs(o.base_rate):.2g} rad/s)")
+    on_floor = abs(b.base_rate) < floor
+    rate_txt = f"< {floor:.0e}" if on_floor else f"{abs(b.base_rate):.2g}"
+    ax.plot(b.impulse, max(abs(b.base_rate), floor), "D", ms=10, color="C1", mec="k",
+            zorder=6, label=f"plan ({b.impulse:.4g} N s, {rate_txt} rad/s)")  # fmt: skip
+    ax.set_yscale("log")
+    ax.set_xlabel(r"linear impulse on the hands $|P_L| + |P_R|$ [N s]")
+    ax.set_ylabel(r"base rate after the impact $|\dot\theta_0^+|$ [rad/s]")
+    extra = " with dth0+ = 0" if plan.zero_base_rotation else ""
+    ax.set_title(f"Capture poses: objective {plan.objective}{extra}, elbow margin "
+                 f"{plan.elbow_margin:g}", fontsize="medium")  # fmt: skip
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize="small", loc="lower right")
+    return ax
+
+
+def _pose_geometry(model: Model, q: np.ndarray, qm: np.ndarray) -> dict[str, np.ndarray]:
+    """The drawing points of :func:`dualarm.viz.plots._draw_robot` for pose ``q``."""
+    p = model.params
+    pts = np.asarray(model.joint_positions(q), dtype=float).reshape(2, 9)
+    c, s = np.cos(q[2]), np.sin(q[2])
+    corners = np.array([[-p.a, p.b], [p.a, p.b], [p.a, -p.b], [-p.a, -p.b]]).T
+    g = model.target_grasp_poses(qm)
+    return {
+        "base": np.array([[c, -s], [s, c]]) @ corners + q[:2, None],
+        "O0": pts[:, 0], "left": pts[:, 1:5], "right": pts[:, 5:9],
+        "bar": np.array([[g[0], g[3]], [g[1], g[4]]]), "Om": np.asarray(qm[:2], dtype=float),
+        "rc": np.asarray(model.mass_centre(q, qm), dtype=float),
+    }  # fmt: skip
+
+
+def _draw_hand_impulses(ax: Axes, pts: np.ndarray, impulse: np.ndarray, scale: float) -> None:
+    """Arrows of the linear impulse on each hand, ``scale`` metres per N s."""
+    for col, v in ((4, impulse[0:2]), (8, impulse[3:5])):
+        d = v * scale
+        ax.annotate("", xy=(pts[0, col] + d[0], pts[1, col] + d[1]),
+                    xytext=(pts[0, col], pts[1, col]),
+                    arrowprops={"arrowstyle": "-|>", "color": "k", "lw": 1.6},
+                    zorder=6)  # fmt: skip
+        ax.text(pts[0, col] + d[0], pts[1, col] + d[1], f" {np.hypot(*v):.3g} N s ",
+                fontsize="small", va="center", zorder=6, clip_on=True)  # fmt: skip
+
+
+def plot_plan_geometry(
+    plan: CapturePlan, ax: Axes | np.ndarray | None = None, *, model: Model | None = None
+) -> np.ndarray:
+    """The robot at the input scenario's pose and at the planned pose, side by side, on
+    the same target (same limits, x and y in metres): base, arms, the target's grasp bar,
+    the linear impulse on each hand (arrows, N s, one scale for both panels) and, in
+    each title, the three outputs of the impact.
+
+    Parameters
+    ----------
+    plan : dualarm.CapturePlan
+        What :func:`dualarm.plan_capture` returned.
+    ax : sequence of two matplotlib.axes.Axes, optional
+        Default: a new figure.
+    model : dualarm.Model, optional
+        Default ``dualarm.load_model(plan.scenario.params)``.
+
+    Returns
+    -------
+    numpy.ndarray of matplotlib.axes.Axes, shape (2,)
+    """
+    from ..sim.impact import capture
+
+    if model is None:
+        from ..model.model import load_model
+
+        model = load_model(plan.scenario.params)
+    if ax is None:
+        fig = Figure(figsize=(12.0, 6.4), layout="constrained")
+        axes = np.asarray(fig.subplots(1, 2), dtype=object)
+    else:
+        axes = np.ravel(np.asarray(ax, dtype=object))
+        if axes.size != 2 or not all(isinstance(a, Axes) for a in axes):
+            raise ValueError("plot_plan_geometry: ax must hold two matplotlib Axes")
+    qm = model.target_pose(plan.scenario.q_capture[:6])
+    dqm = plan.scenario.dq_target
+    poses = [("input pose", plan.original, np.asarray(plan.original.q_capture)),
+             ("planned pose", plan.plan, np.asarray(plan.scenario.q_capture))]  # fmt: skip
+    caps = [capture(model, q, np.zeros(9), qm, dqm) for _, _, q in poses]
+    geos = [_pose_geometry(model, q, qm) for _, _, q in poses]
+    lo, hi = _bounds(geos)
+    longest = max(max(c.hand_impulse_norms()) for c in caps)
+    scale = 0.12 * float(np.max(hi - lo)) / max(longest, 1e-300)
+    for a, (label, cand, q), cap, geo in zip(axes, poses, caps, geos, strict=True):
+        _draw_robot(a, geo, labels=a is axes[0])
+        _draw_hand_impulses(a, model.joint_positions(q), cap.impulse, scale)
+        a.set_title(
+            f"{label}: |P_L| + |P_R| = {cand.impulse:.4g} N s\n"
+            f"energy lost {cand.energy_loss:.4g} J, dth0+ = {cand.base_rate:+.3g} rad/s\n"
+            rf"$\theta_0$ = {q[2] * _DEG:.1f} deg, $\theta_2$ = {q[4] * _DEG:.1f} deg, "
+            rf"$\theta_5$ = {q[7] * _DEG:.1f} deg", fontsize="medium",
+        )  # fmt: skip
+        a.set_xlim(lo[0], hi[0])
+        a.set_ylim(lo[1], hi[1])
+        a.set_aspect("equal", adjustable="box")
+        a.set_xlabel("x [m]")
+        a.set_ylabel("y [m]")
+        a.grid(True, alpha=0.3)
+    if ax is None:
+        fig = axes[0].figure
+        fig.suptitle(f"Capture planner ({plan.objective}): scenario '{plan.scenario.name}', "
+                     f"target spin {dqm[2]:+.3g} rad/s", fontsize="large")  # fmt: skip
+        _legend_below(fig, [axes[0]])
+    return axes
+
+
+def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = None) -> list[Path]:
+    """Write ``pareto.png`` (:func:`plot_pareto`) and ``geometry.png``
+    (:func:`plot_plan_geometry`) into ``out_dir``, each atomically, Agg canvas.
+
+    Parameters
+    ----------
+    plan : dualarm.CapturePlan
+    out_dir : pathlib.Path
+        An existing directory.
+    model : dualarm.Model, optional
+        Default ``dualarm.load_model(plan.scenario.params)``.
+
+    Returns
+    -------
+    list of pathlib.Path
+    """
+    out_dir = Path(out_dir)
+    pareto = _save(plot_pareto(plan).figure, out_dir / "pareto.png")
+    geometry = _save(plot_plan_geometry(plan, model=model)[0].figure, out_dir / "geometry.png")
+    return [pareto, geometry]
