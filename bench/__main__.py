@@ -12,7 +12,9 @@ ratios). Peers, each built from MODEL.md:
 Targets (issues): ``mass_matrix`` + ``bias`` <= 0.5x Pinocchio; ``forward_dynamics`` <=
 0.5x ``mj_forward``; the paper run end to end <= 0.3x MuJoCo's rollout of as many RK4
 steps (the 100 Hz run with limits, friction and noise <= 0.2x); ``simulate_many`` on 2
-cores >= 1.8x the throughput of one; paper run < 200 MB.
+cores >= 1.8x the throughput of one; paper run < 200 MB; ``dualarm sweep`` on 2 workers
+>= 1.5x (goal 1.9x) the samples/s of ``simulate`` in one process, worker memory flat over
+10 000 samples.
 """
 
 from __future__ import annotations
@@ -465,7 +467,7 @@ def _sweep_spec(folder: Path, n: int, seed: int = 7, t_end: float = 15.0) -> Pat
     return path
 
 
-def sweep_throughput(bench: Bench, n: int = 128, repeats: int = 3) -> None:
+def sweep_throughput(bench: Bench, n: int = 256, repeats: int = 3) -> None:
     """``dualarm.sweep`` samples/s on 1 and 2 workers (the computing part: cluster start
     and report excluded, so the marginal rate) against ``simulate`` in a loop in one
     process (one BLAS thread, as on a worker), over the same samples; the three in turn,
@@ -527,7 +529,11 @@ def sweep_memory(bench: Bench, first: int = 200, total: int = 10_000) -> None:
 
         return psutil.Process().memory_info().rss / 2**20
 
-    with tempfile.TemporaryDirectory() as tmp, LocalCluster(
+    import dask
+
+    from dualarm.sim.sweep import WORKER_CONFIG
+
+    with tempfile.TemporaryDirectory() as tmp, dask.config.set(WORKER_CONFIG), LocalCluster(
         n_workers=2, threads_per_worker=1, dashboard_address=":0", silence_logs=logging.ERROR
     ) as cluster, Client(cluster) as client:  # fmt: skip
         run = []

@@ -354,7 +354,13 @@ def _composite_kernels(ks: _KernelSet, dv: Derivation, chain: _ClosedChain) -> N
            [("qf", qf), ("tau", tau), ("p", p)], [("taubar", taubar)])
     ks.add("velocity_maps", "U^T (9x6: dq = U^T dqf) and T_m (3x6: dqm = T_m dqf)",
            [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m)])
-    ddqf = ca.solve(Mbar, taubar - hbar)
+    # Mbar is symmetric positive definite (condition number ~4e2 at the paper's pose): an
+    # unpivoted L D L^T solve takes a third of the operations of CasADi's general solve,
+    # and the closed-loop step calls this four times per RK4 step.
+    rhs = taubar - hbar
+    ddqf = ca.vertcat(*law.ldl_solve(
+        CasadiOps, [[Mbar[i, j] for j in range(NQF)] for i in range(NQF)],
+        [rhs[i] for i in range(NQF)]))  # fmt: skip
     ks.add("forward_dynamics", "ddqf = Mbar^-1 (taubar - hbar), and r = |O4 O6| [m]",
            [("qf", qf), ("dqf", dqf), ("tau", tau), ("p", p)], [("ddqf", ddqf), ("r", reach)])
     ks.add("closed_state", "Full state of the closed chain: q, dq (9), qm, dqm (3), r",

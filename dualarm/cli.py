@@ -435,8 +435,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     _, stats = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                          progress=enabled(args.quiet))  # fmt: skip
     before = stats.samples - stats.computed - stats.not_done
-    print(f"{stats.store}: {stats.samples} samples; computed {stats.computed} now "
-          f"({stats.rate:.3g} samples/s), {before} were already there")
+    rate = f" ({stats.rate:.3g} samples/s)" if stats.computed else ""
+    print(f"{stats.store}: {stats.samples} samples; computed {stats.computed} now{rate}, "
+          f"{before} were already there")
     if stats.report is not None:
         print(f"report: {stats.report / 'report.md'}")
     if stats.not_done:

@@ -491,3 +491,25 @@ def test_shipped_flight_computer_scenario():
     assert sc.disturbance.seed == 0 and list(sc.disturbance.sensor_noise) == NOISE
     ref = flight(disturbance=Disturbance(**FRICTION, sensor_noise=NOISE, seed=0))
     assert sc.replace(name=ref.name).as_mapping() == ref.as_mapping()
+
+
+def test_riccati_closed_form_equals_scipy():
+    """The closed-form stabilizing solution of Eq. (31) (no LAPACK call in a run) is
+    SciPy's ``solve_continuous_are``."""
+    import scipy.linalg
+
+    from dualarm.sim.control import B_DI, riccati, riccati_residual
+
+    rng = np.random.default_rng(31)
+    for _ in range(500):
+        K = rng.uniform(0.1, 50, 2)
+        lam = rng.uniform(0.05, 2)
+        rho = np.sqrt(lam / 2) * rng.uniform(1.01, 5)
+        A = rng.normal(size=(2, 2))
+        Q = A @ A.T + rng.uniform(0.01, 20) * np.eye(2)
+        P = riccati(K, lam, rho, Q)
+        r = 2 / lam - 1 / rho**2
+        ref = scipy.linalg.solve_continuous_are(np.array([[0, 1], [-K[0], -K[1]]]), B_DI, Q,
+                                                np.array([[1 / r]]))  # fmt: skip
+        np.testing.assert_allclose(P, ref, rtol=1e-10, atol=1e-12 * np.abs(ref).max())
+        assert riccati_residual(P, K, lam, rho, Q) < 1e-12 * (1 + np.abs(Q).max())

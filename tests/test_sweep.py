@@ -66,10 +66,15 @@ def metric_arrays(ds) -> dict[str, np.ndarray]:
 def cluster():
     """One LocalCluster (2 single-threaded worker processes) shared by the module's
     API sweeps, passed to them as a running scheduler."""
+    import dask
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=":0", silence_logs=40) as c:  # fmt: skip
+    from dualarm.sim.sweep import WORKER_CONFIG
+
+    with dask.config.set(WORKER_CONFIG), LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
+        silence_logs=40,
+    ) as c:  # fmt: skip
         yield c.scheduler_address
 
 
@@ -329,9 +334,10 @@ def test_sweep_on_a_running_scheduler_and_workers(tmp_path):
     logs = open(tmp_path / "dask.log", "w")  # noqa: SIM115
     sched = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], stdout=logs, stderr=logs)  # fmt: skip
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
     worker = subprocess.Popen([str(dask), "worker", address, "--nthreads", "1", "--nworkers", "1",
                                "--host", "127.0.0.1", "--no-dashboard"], stdout=logs,
-                              stderr=logs)  # fmt: skip
+                              stderr=logs, env=env)  # fmt: skip
     try:
         spec = write_spec(tmp_path, f"""\
             samples = 3

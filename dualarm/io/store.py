@@ -217,6 +217,8 @@ class SweepStore:
                    if v not in self.group]  # fmt: skip
         if missing:
             raise ValueError(f"store {self.path}: damaged (no variable {missing[0]!r})")
+        # opened once: each look-up would read the array's metadata from disk again
+        self._arrays = {name: self.group[name] for name in (*self.layout.metrics, *BOOKKEEPING)}
 
     def inputs(self) -> np.ndarray:
         """The stored input values, (n, d).
@@ -273,18 +275,27 @@ class SweepStore:
             Mark the chunk done (``False`` for a chunk whose work was lost, e.g. a worker
             that died: it is computed again by the next run).
         """
+        from zarr.core.sync import sync
+
         a, b = start, min(start + self.layout.chunk, self.layout.n)
         if a % self.layout.chunk:
             raise ValueError(f"store {self.path}: {a} is not the start of a chunk")
+        data = {}
         for name in (*self.layout.metrics, "status", "error", "computed_at"):
             arr = np.asarray(values[name])
             if arr.shape != (b - a,):
                 raise ValueError(f"{name}: expected {b - a} values, got shape {arr.shape}")
-            if name in ("status", "error"):
-                arr = arr.astype(object)
-            self.group[name][a:b] = arr
-        if done:
-            self.group["done"][a:b] = np.ones(b - a, bool)
+            data[name] = arr.astype(object) if name in ("status", "error") else arr
+        # the chunk files of every variable at once (each written atomically) ...
+        sync(self._write_all({name: (slice(a, b), arr) for name, arr in data.items()}))
+        if done:  # ... then, once they all are on disk, the mask
+            self._arrays["done"][a:b] = np.ones(b - a, bool)
+
+    async def _write_all(self, items: dict[str, tuple[slice, np.ndarray]]) -> None:
+        import asyncio
+
+        await asyncio.gather(*(self._arrays[name].async_array.setitem(where, arr)
+                               for name, (where, arr) in items.items()))  # fmt: skip
 
 
 def matches(path: str | Path, fingerprint: str, values: np.ndarray) -> bool:

@@ -129,7 +129,10 @@ class ControllerConfig:
     Z : ndarray (6, 6)
         Symmetric positive definite weight of the torque distribution (39).
     torque_limit : ndarray (7,) or None
-        Symmetric saturation ``|tau_k| <= limit_k`` [N m]; ``None`` for none.
+        Symmetric saturation ``|tau_k| <= limit_k`` [N m]; ``None`` for none. The law
+        knows it: ``tau0`` is clipped, the arm torques are redistributed within their
+        limits (:func:`dualarm.sim.law.bounded_distribute`), and a subsystem whose
+        generalized force is not delivered does not adapt (anti-windup).
     use_fuzzy, use_robust : bool
         Switches for the ablation (PD only = both off).
     nominal : Params
@@ -307,8 +310,20 @@ def _check_spd(name: str, M: np.ndarray) -> None:
 def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
     r"""Solve Eq. (31): :math:`P A_k + A_k^T P - (2/\lambda - 1/\rho^2) P B B^T P = -Q`.
 
-    A continuous algebraic Riccati equation with :math:`R^{-1} = 2/\lambda - 1/\rho^2`
-    (> 0 iff :math:`2\rho^2 > \lambda`), solved with SciPy.
+    A continuous algebraic Riccati equation with :math:`r = R^{-1} = 2/\lambda - 1/\rho^2`
+    (> 0 iff :math:`2\rho^2 > \lambda`). For the double integrator's
+    :math:`A_k = [[0, 1], [-k_1, -k_2]]`, :math:`B = [0, 1]^T` it has a closed form, its
+    stabilizing solution :math:`P = [[p_{11}, p_{12}], [p_{12}, p_{22}]]`:
+
+    .. math:: p_{12} = \frac{q_{11}}{k_1 + \sqrt{k_1^2 + r q_{11}}},\quad
+              p_{22} = \frac{2 p_{12} + q_{22}}{k_2 + \sqrt{k_2^2 + r(2 p_{12} + q_{22})}},\quad
+              p_{11} = k_2 p_{12} + k_1 p_{22} + r p_{12} p_{22} - q_{12}
+
+    (the closed loop :math:`A_k - r B B^T P` has the gains
+    :math:`\sqrt{k_1^2 + r q_{11}}`, :math:`\sqrt{k_2^2 + r(2p_{12} + q_{22})}`, both
+    > 0). No LAPACK call, so a simulation does not wake BLAS threads that would compete
+    with its C loop; SciPy's ``solve_continuous_are`` gives the same (a test) and decides
+    when the closed form is not positive definite or its entries leave [1e-100, 1e100].
 
     Parameters
     ----------
@@ -328,10 +343,23 @@ def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
         When :math:`2\rho^2 \le \lambda`, or the equation has no stabilizing solution
         (gains, ``lam``, ``rho``, ``Q`` out of any useful range).
     """
-    Ak = np.array([[0.0, 1.0], [-K[0], -K[1]]])
+    k1, k2 = float(K[0]), float(K[1])
     r_inv = 2.0 / lam - 1.0 / (rho * rho)
     if r_inv <= 0:
         raise ValueError(f"rho: need 2 rho^2 > lambda, got rho = {rho}, lambda = {lam}")
+    q11, q12, q22 = float(Q[0][0]), 0.5 * float(Q[0][1] + Q[1][0]), float(Q[1][1])
+    with np.errstate(all="ignore"):
+        p12 = q11 / (k1 + np.sqrt(k1 * k1 + r_inv * q11))
+        w = 2.0 * p12 + q22
+        p22 = w / (k2 + np.sqrt(k2 * k2 + r_inv * w))
+        p11 = k2 * p12 + k1 * p22 + r_inv * p12 * p22 - q12
+    P = np.array([[p11, p12], [p12, p22]])
+    scale = np.abs(P).max()
+    if (np.all(np.isfinite(P)) and p11 > 0 and p11 * p22 - p12 * p12 > 0
+            and 1e-100 < min(p11, p22) and scale < 1e100):  # fmt: skip
+        return P
+    # Degenerate or absurdly scaled settings: SciPy's solver and its checks decide.
+    Ak = np.array([[0.0, 1.0], [-k1, -k2]])
     try:
         P = scipy.linalg.solve_continuous_are(Ak, B_DI, Q, np.array([[1.0 / r_inv]]))
     except (np.linalg.LinAlgError, ValueError) as exc:
@@ -487,9 +515,11 @@ class FuzzyHinfController:
         self.nominal = load_model(config.nominal)  # the controller's own model
         Mbar, _ = self.nominal.closed_chain(self.qf_desired, np.zeros(6))
         self.input_scale = reduced_inertia(Mbar)
-        self.P = np.array(
-            [riccati(config.K[i], config.lam, config.rho, config.Q) for i in range(4)]
-        )
+        solved: dict[tuple[float, float], np.ndarray] = {}  # one solve per distinct gain pair
+        for k1, k2 in config.K:
+            if (k1, k2) not in solved:
+                solved[k1, k2] = riccati(np.array([k1, k2]), config.lam, config.rho, config.Q)
+        self.P = np.array([solved[k1, k2] for k1, k2 in config.K])
         self.basis = FuzzyBasis(config.centres, config.widths, config.rules)
         self.n_rules = self.basis.n_rules
         self.n_states = 4 * self.n_rules
@@ -659,5 +689,5 @@ class FuzzyHinfController:
         """The constants vector of the compiled closed-loop kernel (:func:`law.pack`)."""
         return law.pack(
             self.config, self.input_scale, self.P, self._goal, self._q0, self._dq0, self._t0,
-            self.period,
+            self.period, self._z_root,
         )

@@ -572,6 +572,13 @@ def _compiled_phases(
     the raised error carries ``rows``: both phases up to the last good state."""
     n, dt = scenario.n_steps, scenario.dt
     free = lay.input.pack(active=0.0, dt=dt, sample=0.0, noise=np.zeros(law.N_MEASURED))
+    if n_free < n and law_ctrl.config.blend_time == 0:
+        # The reference is the constant goal, whatever the state at switch-on: both
+        # phases in one C loop, one input row per step (cheaper than joining two runs).
+        U = np.empty((n + 1, lay.input.size))
+        U[:n_free] = free
+        U[n_free:] = _control_inputs(lay, scenario, n_free)
+        return _rollout(step, lay, x0, n, U, dt, 0, progress, n)
     X, R = _rollout(step, lay, x0, n_free, free, dt, 0, progress, n)
     if n_free >= n:
         return X, R
@@ -846,6 +853,7 @@ def _release_blocks(prefix: str) -> None:
 def _init_worker() -> None:
     # One BLAS thread per worker: the workers already fill every core, and idle OpenBLAS
     # threads spinning beside them cost throughput.
+    import signal
     from multiprocessing import resource_tracker
 
     from threadpoolctl import threadpool_limits
@@ -853,7 +861,10 @@ def _init_worker() -> None:
     # One resource tracker for parent and workers: the blocks a worker creates are the
     # parent's to free, not the worker's tracker's when the worker exits.
     resource_tracker.ensure_running()
-
+    # Ctrl-C is the parent's to handle (it terminates the pool): a worker killed by it
+    # mid-read of the task queue would leave the queue's lock held and the pool's
+    # terminate() waiting on it for ever.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     threadpool_limits(1)
 
 

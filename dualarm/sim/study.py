@@ -689,9 +689,13 @@ def scenario_for(document: dict, targets: tuple[Target, ...], values: np.ndarray
     -------
     Scenario
     """
-    doc = copy.deepcopy(document)
+    doc = dict(document)  # copied only along the paths set (a deep copy costs ~2 ms)
     for target, value in zip(targets, values, strict=True):
-        _set(doc, target.path, float(value) * target.factor)
+        node: Any = doc
+        for step in target.path[:-1]:
+            node[step] = copy.copy(node[step])
+            node = node[step]
+        node[target.path[-1]] = float(value) * target.factor
     return Scenario.from_mapping(doc)
 
 

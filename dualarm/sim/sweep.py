@@ -51,6 +51,9 @@ METRICS: dict[str, tuple[str, str]] = {
 MAX_ERROR = 2000
 #: Samples per chunk (the unit of work and of writing) at most.
 MAX_CHUNK = 64
+#: Dask settings of the local cluster's workers (for ``dask worker`` processes of your
+#: own: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` in their environment).
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
 
 
 def sample_metrics(result) -> dict[str, float]:
@@ -105,6 +108,19 @@ def _now_us() -> int:
     return time.time_ns() // 1000
 
 
+_LIMITED: list[bool] = []
+
+
+def _one_blas_thread() -> None:
+    """One BLAS thread in this (worker) process, set once: the workers already fill the
+    cores, and looking the libraries up again costs ~30 ms per chunk."""
+    if not _LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1)
+        _LIMITED.append(True)
+
+
 def run_chunk(
     document: dict, targets: tuple[Target, ...], start: int, values: np.ndarray
 ) -> dict[str, Any]:
@@ -127,15 +143,14 @@ def run_chunk(
         ``start``; each metric, ``status``, ``error``, ``computed_at`` (microseconds
         since 1970 UTC) as arrays over the chunk.
     """
-    from threadpoolctl import threadpool_limits
-
     from .simulate import simulate
 
+    _one_blas_thread()
     m = len(values)
     out: dict[str, Any] = {name: np.full(m, np.nan) for name in METRICS}
     status, error = ["ok"] * m, [""] * m
     at = np.zeros(m, np.int64)
-    with threadpool_limits(1), np.errstate(all="ignore"):
+    with np.errstate(all="ignore"):
         for j, row in enumerate(values):
             try:
                 numbers = sample_metrics(simulate(scenario_for(document, targets, row)))
@@ -215,8 +230,12 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         with client:
             yield client
         return
+    import dask
+
     n = workers or os.cpu_count() or 1
-    with LocalCluster(
+    # The workers' statistical profiler samples every task's stack every 10 ms and keeps
+    # the history: CPU taken from the simulations, and memory that grows with the sweep.
+    with dask.config.set(WORKER_CONFIG), LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
         silence_logs=logging.ERROR,
     ) as cluster, Client(cluster) as client:  # fmt: skip
