@@ -119,21 +119,35 @@ def format_summary(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _simulate(scenario: Scenario, keep_partial: bool) -> tuple[Result, float, str | None]:
+#: A run's progress bar appears only after this long [s]: short runs stay silent.
+PROGRESS_DELAY_S = 2.0
+
+
+def _simulate(scenario: Scenario, keep_partial: bool,
+              show_progress: bool = False) -> tuple[Result, float, str | None]:  # fmt: skip
     """``(result, wall time, None)``, or with ``keep_partial`` for a run that diverged
-    ``(the run up to its last good sample, wall time, the error)``.
+    ``(the run up to its last good sample, wall time, the error)``. With
+    ``show_progress``, a bar of RK4 steps appears once the run has taken
+    :data:`PROGRESS_DELAY_S`.
 
     Raises
     ------
     RunFailed
         The run diverged (with nothing to keep): the error, the last good state.
     """
+    from .progress import bar
     from .sim.simulate import simulate
 
     t0 = time.perf_counter()
+    steps = bar(scenario.n_steps, "simulating", show_progress, unit="step",
+                delay=PROGRESS_DELAY_S)
+
+    def advance(done: int, total: int) -> None:
+        steps.update(done - steps.n)
+
     try:
-        with np.errstate(all="ignore"):  # a diverging run is reported, not warned about
-            result = simulate(scenario)
+        with steps, np.errstate(all="ignore"):  # a diverging run is reported, not warned
+            result = simulate(scenario, progress=advance if show_progress else None)
     except (FloatingPointError, ValueError) as exc:
         partial = getattr(exc, "partial", None)
         if partial is None:
@@ -213,7 +227,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     run_id = new_run_id()
     # Staged beside --out and published whole at the end; refused before the run.
     with staged_directory(out, what="--out", replaceable=replaceable) as stage:
-        result, elapsed, failure = _simulate(scenario, args.keep_partial)
+        result, elapsed, failure = _simulate(scenario, args.keep_partial,
+                                             show_progress=enabled(args.quiet))
         summary = _summary(result, elapsed, failure)
         figures = failure is None and not args.no_figures
         written = _write_outputs(result, summary, stage, out, figures, run_id,
