@@ -122,15 +122,22 @@ def machine_ceiling(model: dualarm.Model, runs: int = 8) -> float:
     core count; this is the ceiling for any batch runner on this machine, now."""
     import multiprocessing as mp
 
-    from dualarm.sim.simulate import make_controller
+    from dualarm.sim import law
+    from dualarm.sim.simulate import _disturbance_parts, _step_layouts, make_controller
 
     global _CEILING_STEP
     sc = dualarm.Scenario.paper()
     ctrl = make_controller(sc)
-    pc = np.r_[sc.params.as_vector(), ctrl.config.nominal.as_vector(), ctrl.constants()]
+    lay = _step_layouts(model)
+    pc = lay.params.pack(plant=sc.params.as_vector(), nominal=ctrl.config.nominal.as_vector(),
+                         controller=ctrl.constants(),
+                         disturbance=_disturbance_parts(model, lay, None))  # fmt: skip
     step = model.kernels.bind("closed_loop_step", pc)
-    x0 = np.r_[sc.q_capture[:6], np.full(6, 0.01), np.zeros(12), 0.0]  # qf, dqf, W, t
-    _CEILING_STEP = (step, x0, sc.n_steps, np.array([1.0, sc.dt]))
+    x0 = lay.state.pack(qf=sc.q_capture[:6], dqf=np.full(6, 0.01),
+                        weights=np.zeros(lay.state.field("weights").shape), t=0.0,
+                        tau=np.zeros(lay.state.field("tau").shape))  # fmt: skip
+    u = lay.input.pack(active=1.0, dt=sc.dt, sample=1.0, noise=np.zeros(law.N_MEASURED))
+    _CEILING_STEP = (step, x0, sc.n_steps, u)
     cores = os.cpu_count() or 1
     with mp.get_context("fork").Pool(cores) as pool:
         pool.map(_ceiling_work, [1] * cores)  # warm

@@ -7,6 +7,7 @@ is :math:`e = q_{f,d} - q_f` on them [rad].
 
 from __future__ import annotations
 
+import functools
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -35,6 +36,23 @@ def tracking_error(result: Result) -> np.ndarray:
     return result.qf_desired[:, CONTROLLED] - result.qf[:, CONTROLLED]
 
 
+def error_envelope(result: Result) -> np.ndarray:
+    r"""Largest ``|tracking error|`` over th0..th3 at each sample, (n,) [rad]:
+    :math:`\max_i |e_i(t_k)|`.
+
+    Parameters
+    ----------
+    result : Result
+        A run.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+    """
+    # Column by column: a max over a short last axis is ~2x slower in NumPy.
+    return functools.reduce(np.maximum, np.abs(tracking_error(result)).T)
+
+
 def final_error(result: Result, window: float = 1.0) -> float:
     """Largest ``|tracking error|`` over the last `window` seconds of the run [rad].
 
@@ -50,7 +68,7 @@ def final_error(result: Result, window: float = 1.0) -> float:
     float
     """
     last = result.t >= result.t[-1] - window - 1e-12
-    return float(np.abs(tracking_error(result)[last]).max())
+    return float(error_envelope(result)[last].max())
 
 
 def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
@@ -69,7 +87,7 @@ def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
         Seconds since the impact (``t[0]`` if the error never exceeds it); NaN if the
         error is above `tolerance` at the end of the run.
     """
-    above = np.flatnonzero(np.abs(tracking_error(result)).max(axis=1) >= tolerance)
+    above = np.flatnonzero(error_envelope(result) >= tolerance)
     if above.size == 0:
         return float(result.t[0])
     if above[-1] == result.t.size - 1:

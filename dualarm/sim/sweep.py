@@ -51,9 +51,22 @@ METRICS: dict[str, tuple[str, str]] = {
 MAX_ERROR = 2000
 #: Samples per chunk (the unit of work and of writing) at most.
 MAX_CHUNK = 64
+#: glibc malloc settings of the local cluster's worker processes. Dask starts workers
+#: with ``MALLOC_TRIM_THRESHOLD_=65536``, which also turns off glibc's adaptive mmap
+#: threshold: every run's arrays (~10 MB) then come as fresh pages, ~3000 page faults
+#: and ~10 ms of kernel time per sample. Large thresholds keep one run's memory for the
+#: next (the worker's footprint stays flat at about one run's arrays).
+WORKER_MALLOC_ENV = {"MALLOC_TRIM_THRESHOLD_": str(256 << 20),
+                     "MALLOC_MMAP_THRESHOLD_": str(32 << 20)}  # fmt: skip
 #: Dask settings of the local cluster's workers (for ``dask worker`` processes of your
-#: own: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` in their environment).
-WORKER_CONFIG = {"distributed.worker.profile.enabled": False}
+#: own: ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False`` and
+#: :data:`WORKER_MALLOC_ENV` in their environment). The statistical profiler samples
+#: every task's stack every 10 ms and keeps the history: CPU taken from the
+#: simulations, and memory that grows with the sweep.
+WORKER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    **{f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in WORKER_MALLOC_ENV.items()},
+}
 
 
 def sample_metrics(result) -> dict[str, float]:
@@ -233,8 +246,6 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     import dask
 
     n = workers or os.cpu_count() or 1
-    # The workers' statistical profiler samples every task's stack every 10 ms and keeps
-    # the history: CPU taken from the simulations, and memory that grows with the sweep.
     with dask.config.set(WORKER_CONFIG), LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
         silence_logs=logging.ERROR,
