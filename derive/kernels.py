@@ -283,8 +283,8 @@ def _closed_chain_kernels(ks: _KernelSet, dv: Derivation) -> _ClosedChain:
     q_closed = ca.vertcat(qf, thR)
     ks.add("solve_closure", "Closed-chain q(qf) (9) via the angle solver, and r = |O4 O6| [m]",
            [("qf", qf), ("p", p)], [("q", q_closed), ("r", reach)])
-    ks.add("solver_jacobian", "d thR / d thL of the closed-form solver (3x3)",
-           [("qf", qf), ("p", p)], [("dthR_dthL", ca.jacobian(thR, qf[3:6]))])
+    ks.add("solver_jacobian", "d thR / d thL of the closed-form solver (3x3), and r [m]",
+           [("qf", qf), ("p", p)], [("dthR_dthL", ca.jacobian(thR, qf[3:6])), ("r", reach)])
 
     f_tp = ca.Function("tpose", [q, p], [sx.matrix(dv.target_pose)])
     qm_closed = f_tp(q_closed, p)
@@ -336,8 +336,9 @@ def _composite_kernels(ks: _KernelSet, dv: Derivation, chain: _ClosedChain) -> N
     Mbar = 0.5 * (Mbar + Mbar.T)  # exact symmetry in floating point
     ks.add("closed_chain",
            "Closed chain by projection (Eq. 16): Mbar = U D U^T + T_m^T D_m T_m, "
-           "hbar = U (D dU^T/dt dqf + h) + T_m^T D_m dT_m/dt dqf",
-           [("qf", qf), ("dqf", dqf), ("p", p)], [("Mbar", Mbar), ("hbar", hbar)])
+           "hbar = U (D dU^T/dt dqf + h) + T_m^T D_m dT_m/dt dqf, and r [m]",
+           [("qf", qf), ("dqf", dqf), ("p", p)],
+           [("Mbar", Mbar), ("hbar", hbar), ("r", reach)])
 
     # Second derivation: Lagrange on the reduced kinetic energy T(qf, dqf).
     T_red = 0.5 * ca.dot(dq_closed, Dq @ dq_closed) + 0.5 * ca.dot(dqm_closed, Dm @ dqm_closed)
@@ -345,15 +346,17 @@ def _composite_kernels(ks: _KernelSet, dv: Derivation, chain: _ClosedChain) -> N
     hbar2 = ca.jtimes(grad_dqf, qf, dqf) - ca.gradient(T_red, qf)
     ks.add("closed_chain_lagrange",
            "Closed chain by Lagrange on the reduced kinetic energy: Mbar = d2T/ddqf2, "
-           "hbar = d/dqf(dT/ddqf) dqf - dT/dqf",
-           [("qf", qf), ("dqf", dqf), ("p", p)], [("Mbar", Mbar2), ("hbar", hbar2)])
+           "hbar = d/dqf(dT/ddqf) dqf - dT/dqf, and r [m]",
+           [("qf", qf), ("dqf", dqf), ("p", p)],
+           [("Mbar", Mbar2), ("hbar", hbar2), ("r", reach)])
 
     taubar = ca.vertcat(0, 0, tau[0], tau[1:4] + S_LR.T @ tau[4:7])
     ks.add("generalized_force",
-           "taubar = U [0, 0, tau] = [0, 0, tau0, tauL + (G_R^-1 G_L)^T tauR] (Eq. 17)",
-           [("qf", qf), ("tau", tau), ("p", p)], [("taubar", taubar)])
-    ks.add("velocity_maps", "U^T (9x6: dq = U^T dqf) and T_m (3x6: dqm = T_m dqf)",
-           [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m)])
+           "taubar = U [0, 0, tau] = [0, 0, tau0, tauL + (G_R^-1 G_L)^T tauR] (Eq. 17), "
+           "and r [m]",
+           [("qf", qf), ("tau", tau), ("p", p)], [("taubar", taubar), ("r", reach)])
+    ks.add("velocity_maps", "U^T (9x6: dq = U^T dqf) and T_m (3x6: dqm = T_m dqf), and r [m]",
+           [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m), ("r", reach)])
     # Mbar is symmetric positive definite (condition number ~4e2 at the paper's pose): an
     # unpivoted L D L^T solve takes a third of the operations of CasADi's general solve,
     # and the closed-loop step calls this four times per RK4 step.
@@ -683,7 +686,7 @@ def _plant_function(fns: dict[str, ca.Function]) -> ca.Function:
     l5 = p_plant[PARAMETERS.offset("l5")]
 
     def deriv(q_: ca.SX, dq_: ca.SX) -> tuple[ca.SX, ca.SX]:
-        Ut, _ = fns["velocity_maps"](q_, p_plant)
+        Ut, _, _ = fns["velocity_maps"](q_, p_plant)
         rates = (Ut @ dq_)[3:]  # th1..th6
         friction = -(dist["viscous"] * rates
                      + dist["coulomb"] * ca.tanh(rates / dist["coulomb_velocity"]))  # fmt: skip

@@ -106,13 +106,37 @@ def test_unreachable_pose_raises_closure_error(model):
     assert isinstance(err, ValueError)
     assert err.distance > err.reach[1]
     assert "reaches" in str(err) and f"{err.distance:.6g}" in str(err)
-    for call in (
-        lambda: model.forward_dynamics(qf, np.zeros(6), np.zeros(7)),
-        lambda: model.closed_chain(qf, np.zeros(6)),
-        lambda: model.closed_state(qf, np.zeros(6)),
-    ):
-        with pytest.raises(dualarm.ClosureError):
+    for call in _closed_chain_calls(model, qf):
+        with pytest.raises(dualarm.ClosureError, match="reaches"):
             call()
+
+
+def _closed_chain_calls(model: dualarm.Model, qf: np.ndarray) -> list:
+    """Every Model method of the closed chain at ``qf``."""
+    z6, z7 = np.zeros(6), np.zeros(7)
+    return [
+        lambda: model.forward_dynamics(qf, z6, z7),
+        lambda: model.closed_chain(qf, z6),
+        lambda: model.closed_chain_lagrange(qf, z6),
+        lambda: model.closed_state(qf, z6),
+        lambda: model.generalized_force(qf, z7),
+        lambda: model.velocity_maps(qf),
+        lambda: model.solver_jacobian(qf),
+    ]
+
+
+def test_closed_chain_methods_run_the_angle_solver_once(monkeypatch):
+    """Each closed-chain kernel solves the closure itself and reports the wrist distance
+    it found: the method checks that, and never calls the solver kernel beside it."""
+    model = dualarm.Model(dualarm.Params.paper())
+
+    def refuse(*args):
+        raise AssertionError("the angle solver kernel was called a second time")
+
+    monkeypatch.setattr(model, "_solve", refuse)
+    for call in _closed_chain_calls(model, Q_CAPTURE[:6]):
+        out = call()
+        assert all(np.all(np.isfinite(v)) for v in (out if isinstance(out, tuple) else [out]))
 
 
 def test_solver_derivative_equals_closure_jacobians(model, rng):

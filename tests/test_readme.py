@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import dualarm
 
@@ -20,16 +21,23 @@ def python_blocks(text: str) -> list[str]:
     return re.findall(r"^```python\n(.*?)^```", text, re.S | re.M)
 
 
-def test_every_python_block_runs_verbatim_from_the_repo_root(tmp_path):
-    blocks = python_blocks(README)
-    assert blocks, "README.md has no ```python block"
-    for i, code in enumerate(blocks):
-        script = tmp_path / f"readme_block_{i}.py"
-        script.write_text(code)  # exactly the block's text: nothing added or replaced
-        run = subprocess.run(
-            [sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=600
-        )
-        assert run.returncode == 0, f"README block {i} failed:\n{code}\n{run.stderr[-3000:]}"
+BLOCKS = python_blocks(README)
+
+
+def test_the_readme_has_python_examples():
+    assert BLOCKS, "README.md has no ```python block"
+
+
+# One test per block: the examples run side by side on the suite's workers.
+@pytest.mark.parametrize("i", range(len(BLOCKS)))
+def test_every_python_block_runs_verbatim_from_the_repo_root(tmp_path, i):
+    code = BLOCKS[i]
+    script = tmp_path / f"readme_block_{i}.py"
+    script.write_text(code)  # exactly the block's text: nothing added or replaced
+    run = subprocess.run(
+        [sys.executable, str(script)], cwd=REPO, capture_output=True, text=True, timeout=600
+    )
+    assert run.returncode == 0, f"README block {i} failed:\n{code}\n{run.stderr[-3000:]}"
 
 
 def test_capture_numbers_in_readme_are_current():

@@ -16,6 +16,7 @@ in C for its shape and for NaN/inf, and refused with a ``ValueError`` naming it.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -329,10 +330,16 @@ class Model:
         ClosureError
             When the right arm cannot reach the wrist point the left arm sets.
         """
-        q, r = self._solve(qf)
+        return self._reached(qf, *self._solve(qf))
+
+    def _reached(self, qf: Any, *outputs: Any) -> Any:
+        """A closed-chain kernel's outputs without its last, the wrist distance ``r``
+        [m] its angle solver found, once ``r`` is checked to be in reach: one output
+        as it is, several as a tuple (each kernel solves the closure once, itself)."""
+        *values, r = outputs
         if not math.isfinite(r) or r < self._reach[0] or r > self._reach[1]:
             self._check_reach(r, qf)
-        return q
+        return values[0] if len(values) == 1 else tuple(values)
 
     def solver_jacobian(self, qf: np.ndarray) -> np.ndarray:
         """``d thR / d thL`` (3, 3) of the closed-form solver (equals ``G_R^-1 G_L``).
@@ -351,8 +358,7 @@ class Model:
         ClosureError
             When the right arm cannot reach the wrist point the left arm sets.
         """
-        self.solve_closure(qf)
-        return self._k["solver_jacobian"](qf)
+        return self._reached(qf, *self._k["solver_jacobian"](qf))
 
     def target_pose(self, qf: np.ndarray) -> np.ndarray:
         """Pose ``[xm, ym, thm]`` (3,) of the grasped target, from the left hand (Eq. 9).
@@ -389,8 +395,7 @@ class Model:
 
         {closure_raises}
         """
-        self.solve_closure(qf)
-        return self._k["closed_chain"](qf, dqf)
+        return self._reached(qf, *self._k["closed_chain"](qf, dqf))
 
     def closed_chain_lagrange(
         self, qf: np.ndarray, dqf: np.ndarray
@@ -411,8 +416,7 @@ class Model:
 
         {closure_raises}
         """
-        self.solve_closure(qf)
-        return self._k["closed_chain_lagrange"](qf, dqf)
+        return self._reached(qf, *self._k["closed_chain_lagrange"](qf, dqf))
 
     def generalized_force(self, qf: np.ndarray, tau: np.ndarray) -> np.ndarray:
         r""":math:`\bar\tau = [0, 0, \tau_0, \tau_L + (G_R^{-1}G_L)^T\tau_R]` (6,), Eq. (17).
@@ -429,8 +433,7 @@ class Model:
 
         {closure_raises}
         """
-        self.solve_closure(qf)
-        return self._k["generalized_force"](qf, tau)
+        return self._reached(qf, *self._k["generalized_force"](qf, tau))
 
     def velocity_maps(self, qf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r"""``(U^T (9, 6), T_m (3, 6))``: :math:`\dot q = U^T\dot q_f`,
@@ -449,8 +452,7 @@ class Model:
 
         {closure_raises}
         """
-        self.solve_closure(qf)
-        return self._k["velocity_maps"](qf)
+        return self._reached(qf, *self._k["velocity_maps"](qf))
 
     def forward_dynamics(self, qf: np.ndarray, dqf: np.ndarray, tau: np.ndarray) -> np.ndarray:
         r""":math:`\ddot q_f = \bar M^{-1}(\bar\tau - \bar h)` (6,) of the closed chain.
@@ -471,10 +473,7 @@ class Model:
 
         {closure_raises}
         """
-        ddqf, r = self._fd(qf, dqf, tau)
-        if not self._reach[0] <= r <= self._reach[1]:
-            self._check_reach(r, qf)
-        return ddqf
+        return self._reached(qf, *self._fd(qf, dqf, tau))
 
     def closed_state(
         self, qf: np.ndarray, dqf: np.ndarray
@@ -499,10 +498,7 @@ class Model:
 
         {closure_raises}
         """
-        q, dq, qm, dqm, r = self._k["closed_state"](qf, dqf)
-        if not self._reach[0] <= r <= self._reach[1]:
-            self._check_reach(r, qf)
-        return q, dq, qm, dqm
+        return self._reached(qf, *self._k["closed_state"](qf, dqf))
 
     # ------------------------------------------------------------------ momentum, energy
     def momentum(
