@@ -558,16 +558,16 @@ def sweep_memory(bench: Bench, first: int = 200, total: int = 10_000) -> None:
 
 def main() -> int:
     """``make bench``: every step in turn, then the table."""
+    from dualarm.progress import bar, enabled
+
     bench = Bench.seeded(dualarm.load_model())
-    per_call_peers(bench)
-    per_run_peers(bench)
-    flight_computer_run(bench)
-    batch(bench)
-    sweep_throughput(bench)
-    sweep_memory(bench)
-    memory(bench)
-    capture_planner(bench)
-    figures_cost(bench)
+    steps = (per_call_peers, per_run_peers, flight_computer_run, batch, sweep_throughput,
+             sweep_memory, memory, capture_planner, figures_cost)  # fmt: skip
+    with bar(len(steps), "make bench", enabled(), unit="step") as done:
+        for step in steps:
+            done.set_postfix_str(step.__name__)
+            step(bench)
+            done.update()
     print_table(bench)
     return 0
 

@@ -218,7 +218,8 @@ def test_a_killed_run_leaves_the_old_directory_and_the_next_run_cleans_up(tmp_pa
 def test_two_runs_into_one_directory_one_wins_whole(tmp_path):
     out = tmp_path / "out"
     runs = [
-        subprocess.Popen(_dualarm("run", str(_short(tmp_path, name=f"r{i}")), "--out", str(out)),
+        subprocess.Popen(_dualarm("run", str(_short(tmp_path, name=f"r{i}")), "--out", str(out),
+                                  "--no-figures"),
                          cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         for i in range(2)
     ]  # fmt: skip
@@ -230,7 +231,7 @@ def test_two_runs_into_one_directory_one_wins_whole(tmp_path):
     assert not list(tmp_path.glob(".out.dualarm-stage-*"))
 
 
-def _stderr_on_a_terminal(tmp_path: Path, delay: float, *args: str) -> str:
+def _stderr_on_a_terminal(tmp_path: Path, monkeypatch, delay: float, *args: str) -> str:
     """What ``dualarm run`` draws on stderr when stderr is a terminal (a pty), the
     progress bar's delay set to ``delay`` seconds."""
     import fcntl
@@ -238,31 +239,38 @@ def _stderr_on_a_terminal(tmp_path: Path, delay: float, *args: str) -> str:
     import struct
     import termios
 
-    code = ("import sys, dualarm.cli as c; c.PROGRESS_DELAY_S = float(sys.argv[1]); "
-            "sys.exit(c.main(sys.argv[2:]))")  # fmt: skip
+    import dualarm.cli
+
     leader, follower = pty.openpty()
     # A fresh pty is 0 columns wide (tqdm would draw nothing): make it a real terminal's.
     fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
-    cmd = [sys.executable, "-c", code, str(delay), "run", str(_short(tmp_path)), "--no-figures",
-           "--out", str(tmp_path / "out"), *args]  # fmt: skip
-    proc = subprocess.run(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=follower, timeout=120)
-    os.close(follower)
-    drawn = b""
-    while True:
-        try:
-            chunk = os.read(leader, 65536)
-        except OSError:  # the pty is drained once the child has closed it
-            break
-        if not chunk:
-            break
-        drawn += chunk
+    os.set_blocking(leader, False)
+    with open(follower, "w", closefd=True) as terminal:
+        monkeypatch.setattr(sys, "stderr", terminal)
+        monkeypatch.setattr(dualarm.cli, "PROGRESS_DELAY_S", delay)
+        status = cli_main(["run", str(_short(tmp_path)), "--no-figures",
+                           "--out", str(tmp_path / "out"), *args])  # fmt: skip
+        terminal.flush()
+        monkeypatch.undo()
+        drawn = b""
+        while True:
+            try:
+                chunk = os.read(leader, 65536)
+            except (BlockingIOError, OSError):  # all read
+                break
+            if not chunk:
+                break
+            drawn += chunk
     os.close(leader)
-    assert proc.returncode == 0, drawn
+    assert status == 0, drawn
     return drawn.decode(errors="replace")
 
 
-def test_a_long_run_shows_its_progress_on_a_terminal_and_a_short_one_does_not(tmp_path):
-    drawn = _stderr_on_a_terminal(tmp_path, 0.0)
+def test_a_long_run_shows_its_progress_on_a_terminal_and_a_short_one_does_not(
+    tmp_path, monkeypatch, capsys
+):
+    drawn = _stderr_on_a_terminal(tmp_path, monkeypatch, 0.0)
     assert "simulating" in drawn and "step/s" in drawn
-    assert "simulating" not in _stderr_on_a_terminal(tmp_path, 2.0)  # 0.2 s run: no bar
-    assert "simulating" not in _stderr_on_a_terminal(tmp_path, 0.0, "--quiet")
+    # a run shorter than the delay: no bar (a 60 s delay: safe on a loaded machine)
+    assert "simulating" not in _stderr_on_a_terminal(tmp_path, monkeypatch, 60.0)
+    assert "simulating" not in _stderr_on_a_terminal(tmp_path, monkeypatch, 0.0, "--quiet")

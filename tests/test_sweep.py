@@ -277,7 +277,7 @@ def test_sensitivity_of_a_sobol_sweep(tmp_path, cluster, random_sweep):
         dualarm.sensitivity(ds, "speed")
 
 
-def test_killed_sweep_resumes_with_only_the_missing_samples(tmp_path):
+def test_killed_sweep_resumes_with_only_the_missing_samples(tmp_path, cluster, capsys):
     spec = random_spec(tmp_path, samples=32, t_end=4.0)
     store = tmp_path / "k.zarr"
     cmd = [sys.executable, "-m", "dualarm", "sweep", str(spec), "--out", str(store),
@@ -308,17 +308,20 @@ def test_killed_sweep_resumes_with_only_the_missing_samples(tmp_path):
     assert not np.isin(first["status"].values[first["done"].values], ["pending"]).any()
     assert np.isnat(first["computed_at"].values[~first["done"].values]).all()
     t0 = time.monotonic()
-    again = cli("sweep", str(spec), "--out", str(store), "--workers", "1", "--quiet")
+    # The same command, on the module's running cluster (the workers do not matter).
+    status = main(["sweep", str(spec), "--out", str(store), "--scheduler", cluster,
+                       "--quiet"])  # fmt: skip
+    again = capsys.readouterr()
     print(f"killed at {n_done} done after {t_kill:.1f} s; resumed in {time.monotonic() - t0:.1f} s")
-    assert again.returncode == 0, again.stderr
-    assert f"computed {32 - n_done} now" in again.stdout
-    assert f"{n_done} were already there" in again.stdout
+    assert status == 0, again.err
+    assert f"computed {32 - n_done} now" in again.out
+    assert f"{n_done} were already there" in again.out
     ds = dualarm.open_sweep(store)
     assert bool(ds["done"].all())
     kept = first["done"].values
     np.testing.assert_array_equal(ds["computed_at"].values[kept], first["computed_at"].values[kept])
     wild = ds["dq_target[2]"].values == WILD_SPIN
-    assert f"{int(wild.sum())} of 32 samples failed (see status, error)" in again.stdout
+    assert f"{int(wild.sum())} of 32 samples failed (see status, error)" in again.out
 
 
 def _free_port() -> int:
@@ -334,7 +337,11 @@ def test_sweep_on_a_running_scheduler_and_workers(tmp_path):
     logs = open(tmp_path / "dask.log", "w")  # noqa: SIM115
     sched = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], stdout=logs, stderr=logs)  # fmt: skip
-    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+    from dualarm.sim.sweep import WORKER_MALLOC_ENV
+
+    # as the README has it: no task profiler, malloc thresholds kept
+    env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
+           **WORKER_MALLOC_ENV}  # fmt: skip
     worker = subprocess.Popen([str(dask), "worker", address, "--nthreads", "1", "--nworkers", "1",
                                "--host", "127.0.0.1", "--no-dashboard"], stdout=logs,
                               stderr=logs, env=env)  # fmt: skip
