@@ -1,8 +1,10 @@
 """Shared pieces of numpydoc docstrings: each coordinate vector's meaning and units,
-written once.
+written once, and the parameter and return entries that several functions share.
 
 A docstring line that holds only ``{name}`` (indented as a parameter entry would be) is
-replaced, at import, by the entry of that name below, at that indentation::
+replaced, at import, by the entry of that name below, at that indentation; an entry may
+itself hold such lines (filled the same way), so a whole ``Parameters`` section can be
+made of shared entries::
 
     @shared_docs
     def mass_matrix(self, q):
@@ -22,7 +24,15 @@ from typing import TypeVar
 
 F = TypeVar("F", bound=Callable)
 
+
+def _parameters_then_returns(*names: str) -> str:
+    """A ``Parameters`` section of the entries `names`, then the ``Returns`` header."""
+    tokens = [f"{{{name}}}" for name in names]
+    return "\n".join(["Parameters", "----------", *tokens, "", "Returns", "-------"])
+
+
 ENTRIES: dict[str, str] = {
+    # The coordinate vectors.
     "q": "q : array_like, shape (9,)\n    Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].",
     "dq": "dq : array_like, shape (9,)\n    Robot rates [m/s, rad/s].",
     "qm": "qm : array_like, shape (3,)\n    Target pose ``[xm, ym, thm]`` [m, m, rad].",
@@ -32,6 +42,19 @@ ENTRIES: dict[str, str] = {
     "dqf": "dqf : array_like, shape (6,)\n    Closed-chain rates [m/s, rad/s].",
     "tau": "tau : array_like, shape (7,)\n"
     "    Torques ``[tau0, tau1..tau6]``: base attitude torque and joint torques [N m].",
+    "closure_raises": "Raises\n------\nClosureError\n"
+    "    When ``qf`` is not a closable configuration.",
+    "reach_raises": "Raises\n------\nClosureError\n"
+    "    When the right arm cannot reach the wrist point the left arm sets.",
+    # The impact.
+    "dq_before": "dq : array_like, shape (9,)\n    Robot rates before the impact [m/s, rad/s].",
+    "dqm_before": "dqm : array_like, shape (3,)\n"
+    "    Target rates before the impact [m/s, m/s, rad/s].",
+    "q_contact": "q : array_like (9,)\n"
+    "    Robot configuration at which the hands touch the grasp points [m, rad].",
+    "qm_dqm": "qm, dqm : array_like (3,)\n"
+    "    Target pose ``[xm, ym, thm]`` and velocity [m, rad, m/s, rad/s].",
+    # The controller.
     "z": "z : ndarray, shape (4 N,)\n"
     "    Adaptive weights ``W_i`` of th0, th1, th2, th3, flattened [rad/s^2].",
     "t_or_goal": "t : float or None\n"
@@ -41,15 +64,41 @@ ENTRIES: dict[str, str] = {
     "rho": "rho : float\n"
     "    H-infinity attenuation level :math:`\\rho` (``2 rho^2 > lambda``).",
     "Q": "Q : ndarray, shape (2, 2)\n    Symmetric positive definite weight.",
-    "closure_raises": "Raises\n------\nClosureError\n"
-    "    When ``qf`` is not a closable configuration.",
+    "riccati_settings": "{K}\n{lam}\n{rho}\n{Q}",
+    # Runs, sweeps and their figures.
+    "result": "result : Result\n    A run.",
+    "run": "result : dualarm.Result\n    A simulated run.",
+    "controlled_run": "result : dualarm.Result\n"
+    "    A simulated run (meaningful with a controller).",
+    "ax": "ax : matplotlib.axes.Axes, optional\n    Where to draw; default: a new figure.",
+    "returns_axes": "Returns\n-------\nmatplotlib.axes.Axes",
+    "error_plot_params": "Parameters\n----------\n{controlled_run}\n{ax}\n\n{returns_axes}",
+    "sweep_ds": "ds : xarray.Dataset\n    A sweep.",
+    "varied_inputs": "inputs : list of str\n    The varied keys.",
+    "returns_figure": "Returns\n-------\nmatplotlib.figure.Figure",
+    # Files.
+    "atomic_file": "path : str or Path\n"
+    "    The file (replaced if it exists); its directory must exist.",
+    "returns_given_path": "Returns\n-------\nPath\n    ``path``.",
+    "returns_written": "Returns\n-------\nPath\n    The written file.",
+    # Whole ``Parameters`` sections, with the ``Returns`` header that follows them.
+    "params_q_returns": _parameters_then_returns("q"),
+    "params_q_dq_returns": _parameters_then_returns("q", "dq"),
+    "params_qm_returns": _parameters_then_returns("qm"),
+    "params_qf_returns": _parameters_then_returns("qf"),
+    "params_qf_dqf_returns": _parameters_then_returns("qf", "dqf"),
+    "params_state_returns": _parameters_then_returns("q", "dq", "qm", "dqm"),
+    "params_impact_returns": _parameters_then_returns("q", "dq_before", "dqm_before"),
+    "params_law_returns": _parameters_then_returns("qf", "dqf", "z", "t_or_goal"),
+    "params_result_returns": _parameters_then_returns("result"),
 }
+
 
 _TOKEN = re.compile(r"^(?P<indent>[ \t]*)\{(?P<name>\w+)\}[ \t]*$", re.M)
 
 
 def fill(doc: str) -> str:
-    """`doc` with every ``{name}`` line replaced by its entry, indented like the token.
+    """`doc` with every ``{name}`` line replaced by its entry (filled too), indented like it.
 
     Parameters
     ----------
@@ -63,7 +112,8 @@ def fill(doc: str) -> str:
 
     def entry(m: re.Match[str]) -> str:
         indent = m.group("indent")
-        return "\n".join(indent + line for line in ENTRIES[m.group("name")].splitlines())
+        lines = fill(ENTRIES[m.group("name")]).splitlines()
+        return "\n".join(indent + line if line else line for line in lines)
 
     return _TOKEN.sub(entry, doc)
 

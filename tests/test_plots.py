@@ -352,3 +352,19 @@ def test_importing_plots_keeps_the_backend_and_skips_pyplot() -> None:
     before = _python("import matplotlib; print(matplotlib.get_backend())")
     after = _python("import dualarm.viz, matplotlib; print(matplotlib.get_backend())")
     assert after == before
+
+
+def test_checks_figure_draws_the_momentum_balance_with_an_external_base_torque():
+    """A constant disturbance torque on the base is external: the balance panel
+    integrates it with tau0, so a correct run shows round-off, not a ramp."""
+    sc = dualarm.Scenario.paper().replace(
+        t_end=3.0, disturbance=dualarm.Disturbance(base_torque=0.5))  # fmt: skip
+    result = dualarm.simulate(sc)
+    axes = plots.plot_checks(result)
+    balance = axes[0, 1].get_lines()[0]
+    assert "tau_{ext}" in balance.get_label()
+    drawn = np.asarray(balance.get_ydata())
+    want = np.maximum(result.momentum_residuals()[:, 2], plots.LOG_FLOOR)
+    np.testing.assert_array_equal(drawn, want)
+    assert drawn.max() < 1e-9  # the 0.5 N m over 3 s would be 1.5 N m s if ignored
+    axes[0, 0].figure.clf()

@@ -96,44 +96,46 @@ SERIES: tuple[Variable, ...] = (
              "adaptive fuzzy weights W_i (subsystems th0..th3, rules)"),
 )  # fmt: skip
 
+
+def _before_and_after(
+    before: str, after: str, *quantities: tuple[str, slice | int | None, tuple[str, ...], str, str]
+) -> tuple[Variable, ...]:
+    """The impact variables of the CaptureResult fields `before` and `after`: for each
+    ``(stem, cols, dims, units, long_name)`` of `quantities`, ``capture_<stem>_before``,
+    then for each ``capture_<stem>_after``; ``{}`` in a long name says which."""
+    return tuple(
+        Variable(f"capture_{stem}_{when}", source, cols, dims, units, long_name.format(when))
+        for when, source in (("before", before), ("after", after))
+        for stem, cols, dims, units, long_name in quantities
+    )
+
+
 #: The impact (no time dimension).
 CAPTURE: tuple[Variable, ...] = (
     Variable("capture_linear_impulse", "impulse", None, ("hand", "xy"), "N s",
              "linear impulse of the target on each hand (inertial frame)"),
     Variable("capture_angular_impulse", "impulse", None, ("hand",), "N m s",
              "angular impulse of the target on each hand"),
-    Variable("capture_base_velocity_before", "dq_before", _XY, ("xy",), "m/s",
-             "base velocity just before the impact"),
-    Variable("capture_base_rate_before", "dq_before", _TH, (), "rad/s",
-             "base attitude rate just before the impact"),
-    Variable("capture_joint_rate_before", "dq_before", slice(3, 9), ("joint",), "rad/s",
-             "joint rates just before the impact"),
-    Variable("capture_base_velocity_after", "dq", _XY, ("xy",), "m/s",
-             "base velocity just after the impact"),
-    Variable("capture_base_rate_after", "dq", _TH, (), "rad/s",
-             "base attitude rate just after the impact"),
-    Variable("capture_joint_rate_after", "dq", slice(3, 9), ("joint",), "rad/s",
-             "joint rates just after the impact"),
-    Variable("capture_target_velocity_before", "dqm_before", _XY, ("xy",), "m/s",
-             "target velocity just before the impact"),
-    Variable("capture_target_rate_before", "dqm_before", _TH, (), "rad/s",
-             "target rate just before the impact"),
-    Variable("capture_target_velocity_after", "dqm", _XY, ("xy",), "m/s",
-             "target velocity just after the impact"),
-    Variable("capture_target_rate_after", "dqm", _TH, (), "rad/s",
-             "target rate just after the impact"),
-    Variable("capture_linear_momentum_before", "momentum_before", _XY, ("xy",), "N s",
-             "linear momentum before the impact"),
-    Variable("capture_angular_momentum_before", "momentum_before", _TH, (), "N m s",
-             "angular momentum about the origin before the impact"),
-    Variable("capture_linear_momentum_after", "momentum_after", _XY, ("xy",), "N s",
-             "linear momentum after the impact"),
-    Variable("capture_angular_momentum_after", "momentum_after", _TH, (), "N m s",
-             "angular momentum about the origin after the impact"),
-    Variable("capture_energy_before", "energy_before", None, (), "J",
-             "kinetic energy before the impact"),
-    Variable("capture_energy_after", "energy_after", None, (), "J",
-             "kinetic energy after the impact"),
+    *_before_and_after(
+        "dq_before", "dq",
+        ("base_velocity", _XY, ("xy",), "m/s", "base velocity just {} the impact"),
+        ("base_rate", _TH, (), "rad/s", "base attitude rate just {} the impact"),
+        ("joint_rate", slice(3, 9), ("joint",), "rad/s", "joint rates just {} the impact"),
+    ),
+    *_before_and_after(
+        "dqm_before", "dqm",
+        ("target_velocity", _XY, ("xy",), "m/s", "target velocity just {} the impact"),
+        ("target_rate", _TH, (), "rad/s", "target rate just {} the impact"),
+    ),
+    *_before_and_after(
+        "momentum_before", "momentum_after",
+        ("linear_momentum", _XY, ("xy",), "N s", "linear momentum {} the impact"),
+        ("angular_momentum", _TH, (), "N m s",
+         "angular momentum about the origin {} the impact"),
+    ),
+    *_before_and_after(
+        "energy_before", "energy_after", ("energy", None, (), "J", "kinetic energy {} the impact")
+    ),
     Variable("capture_energy_loss", "energy_loss", None, (), "J",
              "kinetic energy lost in the impact"),
 )  # fmt: skip

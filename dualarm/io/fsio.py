@@ -19,6 +19,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+from .._docs import shared_docs
+
 
 def _temp_name(path: Path, suffix: str = ".tmp") -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}{suffix}")
@@ -60,20 +62,17 @@ def _write_all(fd: int, data: bytes) -> None:
         view = view[os.write(fd, view):]
 
 
+@shared_docs
 def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     """Write ``data`` to ``path`` atomically (temporary file, fsync, rename).
 
     Parameters
     ----------
-    path : str or Path
-        The file (replaced if it exists); its directory must exist.
+    {atomic_file}
     data : bytes
         The content.
 
-    Returns
-    -------
-    Path
-        ``path``.
+    {returns_given_path}
 
     Raises
     ------
@@ -92,22 +91,19 @@ def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
     return path
 
 
+@shared_docs
 def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> Path:
     """Write ``text`` to ``path`` atomically, encoded as ``encoding`` (UTF-8).
 
     Parameters
     ----------
-    path : str or Path
-        The file (replaced if it exists); its directory must exist.
+    {atomic_file}
     text : str
         The content.
     encoding : str
         Text encoding.
 
-    Returns
-    -------
-    Path
-        ``path``.
+    {returns_given_path}
     """
     return atomic_write_bytes(path, text.encode(encoding))
 

@@ -50,6 +50,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from .._docs import shared_docs
 from .fsio import atomic_write_text
 
 if TYPE_CHECKING:
@@ -265,6 +266,7 @@ def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -
 """
 
 
+@shared_docs
 def check_mjcf_path(path: str | Path, what: str = "--out") -> Path:
     """``path`` if an MJCF file can be written there, else a ``ValueError`` saying why.
 
@@ -275,9 +277,7 @@ def check_mjcf_path(path: str | Path, what: str = "--out") -> Path:
     what : str
         How the path is named in the message.
 
-    Returns
-    -------
-    Path
+    {returns_given_path}
 
     Raises
     ------
@@ -298,6 +298,7 @@ def check_mjcf_path(path: str | Path, what: str = "--out") -> Path:
     return path
 
 
+@shared_docs
 def write_mjcf(
     scenario: Scenario | None, path: str | Path, *, model: Model | None = None
 ) -> Path:
@@ -313,10 +314,7 @@ def write_mjcf(
     model : dualarm.Model, optional
         The plant model; default ``dualarm.load_model(scenario.params)``.
 
-    Returns
-    -------
-    Path
-        The written file.
+    {returns_written}
 
     Raises
     ------

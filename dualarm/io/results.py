@@ -21,6 +21,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .._docs import shared_docs
 from .dataset import from_dataset, to_dataset
 from .fsio import atomic_path
 from .rundir import MANIFEST, ResultError, read_manifest
@@ -96,6 +97,7 @@ def _encoding(ds: xr.Dataset) -> dict[str, dict[str, Any]]:
     return enc
 
 
+@shared_docs
 def save_result(result: Result, path: str | Path, run_id: str | None = None) -> Path:
     """Write ``result`` to a NetCDF4 file at ``path`` (atomically).
 
@@ -108,10 +110,7 @@ def save_result(result: Result, path: str | Path, run_id: str | None = None) -> 
     run_id : str, optional
         The run's id, stored as a global attribute (default: a new one).
 
-    Returns
-    -------
-    Path
-        The written file.
+    {returns_written}
 
     Raises
     ------

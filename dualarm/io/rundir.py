@@ -13,13 +13,13 @@ with a matching hash list.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import secrets
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from ..model._buildrecord import file_sha256, read_json
 from .fsio import atomic_write_text
 
 MANIFEST = "manifest.json"
@@ -40,14 +40,6 @@ def new_run_id() -> str:
     return f"{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{secrets.token_hex(4)}"
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def write_manifest(directory: Path, run_id: str) -> Path:
     """List every file of ``directory`` (but the manifest) with its SHA-256 and size.
 
@@ -64,7 +56,7 @@ def write_manifest(directory: Path, run_id: str) -> Path:
         The manifest written.
     """
     files = {
-        p.name: {"sha256": _sha256(p), "bytes": p.stat().st_size}
+        p.name: {"sha256": file_sha256(p), "bytes": p.stat().st_size}
         for p in sorted(directory.iterdir())
         if p.is_file() and p.name != MANIFEST
     }
@@ -93,12 +85,12 @@ def read_manifest(directory: str | Path) -> dict[str, Any]:
     """
     directory = Path(directory)
     path = directory / MANIFEST
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ResultError(f"run directory {directory}: no {MANIFEST}") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ResultError(f"{path}: unreadable ({exc})") from None
+    manifest = read_json(
+        path,
+        ResultError,
+        f"run directory {directory}: no {MANIFEST}",
+        lambda exc: f"{path}: unreadable ({exc})",
+    )
     files = manifest.get("files") if isinstance(manifest, dict) else None
     if not isinstance(files, dict) or not isinstance(manifest.get("run_id"), str):
         raise ResultError(f"{path}: not a dualarm run manifest")
@@ -121,7 +113,7 @@ def _check_file(path: Path, entry: Any) -> None:
     size = path.stat().st_size
     if size != entry["bytes"]:
         raise ResultError(f"{path}: {size} bytes, {MANIFEST} says {entry['bytes']} (damaged)")
-    if _sha256(path) != entry["sha256"]:
+    if file_sha256(path) != entry["sha256"]:
         raise ResultError(f"{path}: SHA-256 differs from {MANIFEST} (damaged or replaced)")
 
 

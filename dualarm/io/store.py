@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from .._docs import shared_docs
+
 #: Version of the store layout (attribute ``dualarm_sweep``).
 FORMAT = 1
 #: ``status`` of a sample not computed yet, and of a computed one without error.
@@ -51,6 +53,7 @@ def _now_us() -> int:
     return int(datetime.now(UTC).timestamp() * 1e6)
 
 
+@shared_docs
 @dataclass(frozen=True)
 class Layout:
     """What a store holds, by name: sample count, chunk length, inputs and metrics.
@@ -61,8 +64,7 @@ class Layout:
         Samples.
     chunk : int
         Samples per chunk (the unit of work and of writing).
-    inputs : list of str
-        The varied keys.
+    {varied_inputs}
     metrics : list of str
     """
 
@@ -125,6 +127,7 @@ def new_dataset(
     return xr.Dataset(data, coords=coords, attrs=attrs)
 
 
+@shared_docs
 def create(path: str | Path, ds, chunk: int) -> Path:
     """Write a new store at ``path`` whole (staged beside it, then renamed into place).
 
@@ -137,9 +140,7 @@ def create(path: str | Path, ds, chunk: int) -> Path:
     chunk : int
         Samples per Zarr chunk.
 
-    Returns
-    -------
-    Path
+    {returns_given_path}
 
     Raises
     ------

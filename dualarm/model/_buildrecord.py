@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,13 +49,51 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
+def read_json(
+    path: str | os.PathLike[str],
+    error: type[Exception],
+    missing: str,
+    unreadable: Callable[[Exception], str],
+) -> Any:
+    """The JSON document in the UTF-8 file `path`.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    error : type of Exception
+        What to raise (without the cause) when the document cannot be had.
+    missing : str
+        The message when there is no such file.
+    unreadable : callable
+        ``unreadable(exc) -> str``: the message when the file cannot be read, is not
+        UTF-8 or is not JSON, ``exc`` saying why.
+
+    Returns
+    -------
+    Any
+        The parsed document.
+
+    Raises
+    ------
+    Exception
+        ``error``, with the message ``missing`` or ``unreadable(exc)``.
+    """
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(missing) from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise error(unreadable(exc)) from None
+
+
 def record_path(shared: str | os.PathLike[str]) -> Path:
     """Where the build record of `shared` lives: ``<shared>.build.json`` beside it.
 
     Parameters
     ----------
     shared : path-like
-        The shared object.
+        The shared object (it need not exist: only its name is read).
 
     Returns
     -------
@@ -117,12 +156,12 @@ def verify(shared: str | os.PathLike[str]) -> dict[str, Any]:
     """
     shared = Path(shared)
     rec_path = record_path(shared)
-    try:
-        record = json.loads(rec_path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ValueError(f"{shared}: no build record ({rec_path.name} missing)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{rec_path}: unreadable build record: {exc}") from None
+    record = read_json(
+        rec_path,
+        ValueError,
+        f"{shared}: no build record ({rec_path.name} missing)",
+        lambda exc: f"{rec_path}: unreadable build record: {exc}",
+    )
     keys = ("file", "sha256", "bytes", "manifest_sha256")
     if not isinstance(record, dict) or record.get("format") != FORMAT or any(
         k not in record for k in keys

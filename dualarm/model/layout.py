@@ -172,7 +172,7 @@ class Layout:
         Parameters
         ----------
         name : str
-            A field name.
+            A field name; any other is refused as by :meth:`field` (``KeyError``).
 
         Returns
         -------

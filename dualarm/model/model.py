@@ -153,13 +153,7 @@ class Model:
         :math:`h_i = \sum_{jk}\Gamma_{ijk}\dot q_j\dot q_k` with the Christoffel symbols of
         :math:`D`; no gravity in orbit.
 
-        Parameters
-        ----------
-        {q}
-        {dq}
-
-        Returns
-        -------
+        {params_q_dq_returns}
         ndarray, shape (9,)
             ``h`` [N, N, N m x 7].
         """
@@ -169,13 +163,7 @@ class Model:
         r"""Christoffel Coriolis matrix :math:`C(q,\dot q)` (9, 9): :math:`C\dot q = H\dot q`
         and :math:`\dot D - 2C` is skew-symmetric.
 
-        Parameters
-        ----------
-        {q}
-        {dq}
-
-        Returns
-        -------
+        {params_q_dq_returns}
         ndarray, shape (9, 9)
             ``C``; ``C dq`` is in [N, N, N m x 7].
         """
@@ -184,12 +172,7 @@ class Model:
     def hand_poses(self, q: np.ndarray) -> np.ndarray:
         """Hand poses ``[xL, yL, phiL, xR, yR, phiR]`` (6,) [m, rad]: tips of links 3, 6.
 
-        Parameters
-        ----------
-        {q}
-
-        Returns
-        -------
+        {params_q_returns}
         ndarray, shape (6,)
             ``[xL, yL, phiL, xR, yR, phiR]`` [m, m, rad, m, m, rad].
         """
@@ -199,12 +182,7 @@ class Model:
         """Hand Jacobian ``J = d hand_poses / dq`` (6, 9), Eq. (1); ``J_L = J[:3]``,
         ``J_R = J[3:]``.
 
-        Parameters
-        ----------
-        {q}
-
-        Returns
-        -------
+        {params_q_returns}
         ndarray, shape (6, 9)
             ``J``; ``J dq`` are the hand velocities [m/s, rad/s].
         """
@@ -213,13 +191,7 @@ class Model:
     def hand_jacobian_dot(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         r"""Hand drift :math:`\dot J \dot q` (6,) [m/s^2, rad/s^2].
 
-        Parameters
-        ----------
-        {q}
-        {dq}
-
-        Returns
-        -------
+        {params_q_dq_returns}
         ndarray, shape (6,)
             ``dJ/dt dq`` [m/s^2, m/s^2, rad/s^2, m/s^2, m/s^2, rad/s^2].
         """
@@ -239,12 +211,7 @@ class Model:
     def target_grasp_poses(self, qm: np.ndarray) -> np.ndarray:
         """Grasp-point poses ``[gL, thm, gR, thm + pi]`` (6,) as the hands see them.
 
-        Parameters
-        ----------
-        {qm}
-
-        Returns
-        -------
+        {params_qm_returns}
         ndarray, shape (6,)
             Grasp-point positions and the hand orientations they ask for [m, m, rad] x 2.
         """
@@ -253,12 +220,7 @@ class Model:
     def target_jacobian(self, qm: np.ndarray) -> np.ndarray:
         """``J_m = [J_mL; J_mR]`` (6, 3), Eq. (2).
 
-        Parameters
-        ----------
-        {qm}
-
-        Returns
-        -------
+        {params_qm_returns}
         ndarray, shape (6, 3)
             ``J_m``; ``J_m dqm`` are the grasp-point velocities [m/s, rad/s].
         """
@@ -269,12 +231,7 @@ class Model:
         r"""``(G_L, G_R)`` (3, 3 each) of Eq. (10), :math:`G_L\dot\theta_L = G_R\dot\theta_R`,
         in the base frame.
 
-        Parameters
-        ----------
-        {q}
-
-        Returns
-        -------
+        {params_q_returns}
         G_L, G_R : ndarray, shape (3, 3)
             Closure Jacobians of the left and right arm (rows in [m, m, 1]).
         """
@@ -283,12 +240,7 @@ class Model:
     def closure_residual(self, q: np.ndarray) -> np.ndarray:
         """Closure residual ``c_R(thR) - c_L(thL)`` (3,) [m, m, rad]; zero when grasped.
 
-        Parameters
-        ----------
-        {q}
-
-        Returns
-        -------
+        {params_q_returns}
         ndarray, shape (3,)
             ``c_R(thR) - c_L(thL)`` [m, m, rad].
         """
@@ -316,19 +268,11 @@ class Model:
         r"""Full robot configuration ``q`` (9,) of the closed chain, ``thR`` from the
         closed-form angle solver (law of cosines, branch :math:`\theta_5 \ge 0`).
 
-        Parameters
-        ----------
-        {qf}
-
-        Returns
-        -------
+        {params_qf_returns}
         ndarray, shape (9,)
             ``q = [qf, th4, th5, th6]`` [m, rad].
 
-        Raises
-        ------
-        ClosureError
-            When the right arm cannot reach the wrist point the left arm sets.
+        {reach_raises}
         """
         return self._reached(qf, *self._solve(qf))
 
@@ -344,31 +288,18 @@ class Model:
     def solver_jacobian(self, qf: np.ndarray) -> np.ndarray:
         """``d thR / d thL`` (3, 3) of the closed-form solver (equals ``G_R^-1 G_L``).
 
-        Parameters
-        ----------
-        {qf}
-
-        Returns
-        -------
+        {params_qf_returns}
         ndarray, shape (3, 3)
             ``d thR / d thL`` [1].
 
-        Raises
-        ------
-        ClosureError
-            When the right arm cannot reach the wrist point the left arm sets.
+        {reach_raises}
         """
         return self._reached(qf, *self._k["solver_jacobian"](qf))
 
     def target_pose(self, qf: np.ndarray) -> np.ndarray:
         """Pose ``[xm, ym, thm]`` (3,) of the grasped target, from the left hand (Eq. 9).
 
-        Parameters
-        ----------
-        {qf}
-
-        Returns
-        -------
+        {params_qf_returns}
         ndarray, shape (3,)
             ``qm = [xm, ym, thm]`` [m, m, rad].
         """
@@ -381,13 +312,7 @@ class Model:
         By the paper's projection, Eq. (16): :math:`\bar M = U D U^T + T_m^T D_m T_m`,
         :math:`\bar h = U(D\dot U^T\dot q_f + H\dot q) + T_m^T D_m\dot T_m\dot q_f`.
 
-        Parameters
-        ----------
-        {qf}
-        {dqf}
-
-        Returns
-        -------
+        {params_qf_dqf_returns}
         Mbar : ndarray, shape (6, 6)
             Closed-chain inertia, symmetric positive definite [kg, kg m, kg m^2].
         hbar : ndarray, shape (6,)
@@ -402,13 +327,7 @@ class Model:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(Mbar, hbar)`` by Lagrange on the reduced kinetic energy (second derivation).
 
-        Parameters
-        ----------
-        {qf}
-        {dqf}
-
-        Returns
-        -------
+        {params_qf_dqf_returns}
         Mbar : ndarray, shape (6, 6)
             Closed-chain inertia [kg, kg m, kg m^2].
         hbar : ndarray, shape (6,)
@@ -439,12 +358,7 @@ class Model:
         r"""``(U^T (9, 6), T_m (3, 6))``: :math:`\dot q = U^T\dot q_f`,
         :math:`\dot q_m = T_m\dot q_f`.
 
-        Parameters
-        ----------
-        {qf}
-
-        Returns
-        -------
+        {params_qf_returns}
         Ut : ndarray, shape (9, 6)
             ``U^T``: robot rates ``dq = U^T dqf``.
         Tm : ndarray, shape (3, 6)
@@ -480,13 +394,7 @@ class Model:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``(q (9), dq (9), qm (3), dqm (3))`` of the closed chain at ``(qf, dqf)``.
 
-        Parameters
-        ----------
-        {qf}
-        {dqf}
-
-        Returns
-        -------
+        {params_qf_dqf_returns}
         q : ndarray, shape (9,)
             Robot coordinates [m, rad].
         dq : ndarray, shape (9,)
@@ -507,15 +415,7 @@ class Model:
         r"""``[px, py, Lz]`` (3,) of robot + target: linear momentum [N s] and angular
         momentum about O [N m s], :math:`L_O = \sum m_k r_k\times\dot r_k + I_k\dot\phi_k`.
 
-        Parameters
-        ----------
-        {q}
-        {dq}
-        {qm}
-        {dqm}
-
-        Returns
-        -------
+        {params_state_returns}
         ndarray, shape (3,)
             ``[px, py, Lz]`` [N s, N s, N m s].
         """
@@ -526,15 +426,7 @@ class Model:
     ) -> float:
         r""":math:`T = \frac12\dot q^T D\dot q + \frac12\dot q_m^T D_m\dot q_m` [J].
 
-        Parameters
-        ----------
-        {q}
-        {dq}
-        {qm}
-        {dqm}
-
-        Returns
-        -------
+        {params_state_returns}
         float
             ``T`` [J].
         """
@@ -558,12 +450,7 @@ class Model:
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
         """Points for drawing the robot (2, 9) [m]: O0, O1, O2, O3, pL, O4, O5, O6, pR.
 
-        Parameters
-        ----------
-        {q}
-
-        Returns
-        -------
+        {params_q_returns}
         ndarray, shape (2, 9)
             Row 0: x, row 1: y of each point [m].
         """
@@ -581,16 +468,7 @@ class Model:
         ``U`` from ``G_R^-1 G_L`` at ``q`` (the right arm as given). On a closed pose it
         is the impact map; elsewhere a smooth extension of it (no check).
 
-        Parameters
-        ----------
-        {q}
-        dq : array_like, shape (9,)
-            Robot rates before the impact [m/s, rad/s].
-        dqm : array_like, shape (3,)
-            Target rates before the impact [m/s, m/s, rad/s].
-
-        Returns
-        -------
+        {params_impact_returns}
         impulse : ndarray, shape (6,)
             ``[PxL, PyL, MzL, PxR, PyR, MzR]`` of the target on the hands [N s, N m s].
         energy_loss : float
@@ -604,16 +482,7 @@ class Model:
         """:meth:`capture_map` and its exact derivatives with respect to ``q`` (CasADi's
         algorithmic differentiation at derive time, compiled).
 
-        Parameters
-        ----------
-        {q}
-        dq : array_like, shape (9,)
-            Robot rates before the impact [m/s, rad/s].
-        dqm : array_like, shape (3,)
-            Target rates before the impact [m/s, m/s, rad/s].
-
-        Returns
-        -------
+        {params_impact_returns}
         impulse : ndarray, shape (6,)
             As :meth:`capture_map` [N s, N m s].
         energy_loss : float

@@ -36,16 +36,45 @@ UNITS: dict[str, str] = {
 MAX_TOML_BYTES = 16 * 2**20
 
 
-def _read_text(path: Path, what: str) -> str:
-    """The file's UTF-8 text; a ``ValueError`` naming ``what`` and ``path`` otherwise."""
+def read_bounded(path: str | Path, label: str, limit: int, kind: str) -> bytes:
+    """The bytes of a small input file; one larger than `limit` bytes is refused.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    label : str
+        What the file is and where, the start of every error message (e.g.
+        ``"params file p.toml"``).
+    limit : int
+        Largest size accepted [bytes], a whole number of MiB.
+    kind : str
+        What a larger file is not, for the message (e.g. ``"a spec"``).
+
+    Returns
+    -------
+    bytes
+        The file's content, at most `limit` bytes.
+
+    Raises
+    ------
+    ValueError
+        ``"<label>: <why>"`` when the file cannot be read, ``"<label>: larger than
+        <limit> MiB, not <kind>"`` when it is larger.
+    """
     try:
         with open(path, "rb") as f:
-            data = f.read(MAX_TOML_BYTES + 1)
+            data = f.read(limit + 1)
     except OSError as exc:
-        raise ValueError(f"{what} {path}: {exc.strerror or exc}") from None
-    if len(data) > MAX_TOML_BYTES:
-        raise ValueError(f"{what} {path}: larger than {MAX_TOML_BYTES // 2**20} MiB, "
-                         "not a scenario or parameter file")
+        raise ValueError(f"{label}: {exc.strerror or exc}") from None
+    if len(data) > limit:
+        raise ValueError(f"{label}: larger than {limit >> 20} MiB, not {kind}")
+    return data
+
+
+def _read_text(path: Path, what: str) -> str:
+    """The file's UTF-8 text; a ``ValueError`` naming ``what`` and ``path`` otherwise."""
+    data = read_bounded(path, f"{what} {path}", MAX_TOML_BYTES, "a scenario or parameter file")
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -164,6 +193,7 @@ class Params:
         Returns
         -------
         Params
+            The paper's values, those named in ``values`` replaced.
 
         Raises
         ------
@@ -191,6 +221,7 @@ class Params:
         Returns
         -------
         Params
+            The paper's values, those the file names replaced (validated).
 
         Raises
         ------

@@ -327,10 +327,7 @@ def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    {K}
-    {lam}
-    {rho}
-    {Q}
+    {riccati_settings}
 
     Returns
     -------
@@ -379,10 +376,7 @@ def riccati_residual(P: np.ndarray, K: np.ndarray, lam: float, rho: float, Q: np
     ----------
     P : ndarray, shape (2, 2)
         Candidate solution.
-    {K}
-    {lam}
-    {rho}
-    {Q}
+    {riccati_settings}
 
     Returns
     -------
@@ -633,15 +627,7 @@ class FuzzyHinfController:
         adaptive weights ``z`` at time ``t`` [s] (``t = None``: the reference at its
         goal): the torques to hold until the next sample, and the next weights.
 
-        Parameters
-        ----------
-        {qf}
-        {dqf}
-        {z}
-        {t_or_goal}
-
-        Returns
-        -------
+        {params_law_returns}
         ControlOutput
             Torques ``tau`` (7) [N m], the signals behind them and ``z_next``.
 
@@ -669,15 +655,7 @@ class FuzzyHinfController:
         r"""Continuous adaptive law :math:`\dot W_i = \eta (e_i^T P_i B) \xi_i`,
         flattened (4 N,); a sample's update is ``z + period * rate`` (unless frozen).
 
-        Parameters
-        ----------
-        {qf}
-        {dqf}
-        {z}
-        {t_or_goal}
-
-        Returns
-        -------
+        {params_law_returns}
         ndarray, shape (4 N,)
             Rates of ``z`` [rad/s^3].
         """

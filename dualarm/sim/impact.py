@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._docs import shared_docs
 from ..model.model import ClosureError, Model
 from ..validate import array, number
 
@@ -195,6 +196,7 @@ def _check_regular(model: Model, q: np.ndarray, qm: np.ndarray) -> None:
         raise CaptureError(f"qm: J_m is singular (singular values {s})")
 
 
+@shared_docs
 def capture(
     model: Model,
     q: np.ndarray,
@@ -210,12 +212,10 @@ def capture(
     Parameters
     ----------
     model : Model
-    q : array_like (9,)
-        Robot configuration at which the hands touch the grasp points [m, rad].
+    {q_contact}
     dq : array_like (9,)
         Pre-impact robot velocity (need not satisfy the closure) [m/s, rad/s].
-    qm, dqm : array_like (3,)
-        Target pose ``[xm, ym, thm]`` and velocity [m, rad, m/s, rad/s].
+    {qm_dqm}
     tol : float
         Largest distance between hands and grasp points that counts as contact.
 
@@ -269,6 +269,7 @@ def _impulse(model: Model, q, qm, robot_jump: np.ndarray, target_jump: np.ndarra
     return P
 
 
+@shared_docs
 def capture_kkt(
     model: Model, q: np.ndarray, dq: np.ndarray, qm: np.ndarray, dqm: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -285,12 +286,10 @@ def capture_kkt(
     Parameters
     ----------
     model : Model
-    q : array_like (9,)
-        Robot configuration at which the hands touch the grasp points [m, rad].
+    {q_contact}
     dq : array_like (9,)
         Pre-impact robot velocity [m/s, rad/s].
-    qm, dqm : array_like (3,)
-        Target pose ``[xm, ym, thm]`` and velocity [m, rad, m/s, rad/s].
+    {qm_dqm}
 
     Returns
     -------

@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .._docs import shared_docs
+
 if TYPE_CHECKING:
     from .simulate import Result
 
@@ -21,45 +23,35 @@ CONTROLLED = slice(2, 6)
 SETTLE_TOLERANCE = 1e-3
 
 
+@shared_docs
 def tracking_error(result: Result) -> np.ndarray:
     """``qf_desired - qf`` on th0..th3, (n, 4) [rad].
 
-    Parameters
-    ----------
-    result : Result
-        A run.
-
-    Returns
-    -------
+    {params_result_returns}
     ndarray, shape (n, 4)
     """
     return result.qf_desired[:, CONTROLLED] - result.qf[:, CONTROLLED]
 
 
+@shared_docs
 def error_envelope(result: Result) -> np.ndarray:
     r"""Largest ``|tracking error|`` over th0..th3 at each sample, (n,) [rad]:
     :math:`\max_i |e_i(t_k)|`.
 
-    Parameters
-    ----------
-    result : Result
-        A run.
-
-    Returns
-    -------
+    {params_result_returns}
     ndarray, shape (n,)
     """
     # Column by column: a max over a short last axis is ~2x slower in NumPy.
     return functools.reduce(np.maximum, np.abs(tracking_error(result)).T)
 
 
+@shared_docs
 def final_error(result: Result, window: float = 1.0) -> float:
     """Largest ``|tracking error|`` over the last `window` seconds of the run [rad].
 
     Parameters
     ----------
-    result : Result
-        A run.
+    {result}
     window : float
         Length of the final window [s].
 
@@ -71,13 +63,13 @@ def final_error(result: Result, window: float = 1.0) -> float:
     return float(error_envelope(result)[last].max())
 
 
+@shared_docs
 def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
     """The time from which every ``|tracking error|`` stays below `tolerance` [s].
 
     Parameters
     ----------
-    result : Result
-        A run.
+    {result}
     tolerance : float
         Threshold [rad].
 
@@ -95,16 +87,11 @@ def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
     return float(result.t[above[-1] + 1])
 
 
+@shared_docs
 def peak_torque(result: Result) -> float:
     """Largest ``|tau|`` over time and actuators [N m].
 
-    Parameters
-    ----------
-    result : Result
-        A run.
-
-    Returns
-    -------
+    {params_result_returns}
     float
     """
     return float(np.abs(result.tau).max())

@@ -44,6 +44,7 @@ from typing import Any
 
 import numpy as np
 
+from .._docs import shared_docs
 from ..model.model import Model, load_model
 from ..validate import number, show
 from .impact import CaptureResult, capture
@@ -87,6 +88,7 @@ def _rot(th: np.ndarray, v: tuple[float, float]) -> np.ndarray:
     return np.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]], axis=-1)
 
 
+@shared_docs
 class GraspGeometry:
     """Both arms' closed-form inverse kinematics onto a target fixed in the world.
 
@@ -99,8 +101,7 @@ class GraspGeometry:
     ----------
     params : Params
         Robot and target geometry.
-    qm : array_like, shape (3,)
-        Target pose ``[xm, ym, thm]`` [m, m, rad].
+    {qm}
     """
 
     def __init__(self, params, qm) -> None:

@@ -445,6 +445,7 @@ class Scenario:
         Returns
         -------
         Scenario
+            The scenario the document describes.
 
         Raises
         ------
@@ -494,6 +495,7 @@ class Scenario:
         Returns
         -------
         Scenario
+            The file's document through :meth:`from_mapping`.
 
         Raises
         ------

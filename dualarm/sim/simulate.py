@@ -74,31 +74,36 @@ class Result:
         "mass_centre", "weights",
     )  # fmt: skip
 
-    def momentum_balance(self) -> np.ndarray:
-        r"""How well the run keeps the momentum balance of robot + target (3,).
+    def momentum_residuals(self) -> np.ndarray:
+        r"""The momentum balance of robot + target at each sample, (n, 3).
 
         The base torque ``tau0`` (held over each step) and the disturbance's constant
         ``base_torque`` are the only external torques (joint friction is internal), so
 
-        .. math:: [\max|p_x - p_{x0}|,\ \max|p_y - p_{y0}|,\
-                  \max|L_z - L_{z0} - \textstyle\int_0^t (\tau_0 + \tau_{ext})\,dt|]
+        .. math:: [|p_x - p_{x0}|,\ |p_y - p_{y0}|,\
+                  |L_z - L_{z0} - \textstyle\int_0^t (\tau_0 + \tau_{ext})\,dt|]
 
         is round-off for a correct run [N s, N s, N m s].
 
         Returns
         -------
-        ndarray, shape (3,)
+        ndarray, shape (n, 3)
         """
         p = self.momentum
-        dt = np.diff(self.t)
         dist = self.scenario.disturbance
         external = self.tau[:-1, 0] + (0.0 if dist is None else dist.base_torque)
-        impulse = np.concatenate([[0.0], np.cumsum(external * dt)])
-        return np.array([
-            np.abs(p[:, 0] - p[0, 0]).max(),
-            np.abs(p[:, 1] - p[0, 1]).max(),
-            np.abs(p[:, 2] - p[0, 2] - impulse).max(),
-        ])  # fmt: skip
+        impulse = np.concatenate([[0.0], np.cumsum(external * np.diff(self.t))])
+        return np.abs(p - p[0] - np.c_[np.zeros((p.shape[0], 2)), impulse])
+
+    def momentum_balance(self) -> np.ndarray:
+        """The largest :meth:`momentum_residuals` over the run (3,) [N s, N s, N m s]:
+        round-off for a correct run.
+
+        Returns
+        -------
+        ndarray, shape (3,)
+        """
+        return self.momentum_residuals().max(axis=0)
 
     def __repr__(self) -> str:
         s = self.scenario

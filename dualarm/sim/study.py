@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from ..model.params import PARAM_NAMES, UNITS
+from ..model.params import PARAM_NAMES, UNITS, read_bounded
 from ..validate import show
 from .control import ControllerConfig
 from .scenario import ANGULAR, DEG, SIZES, Scenario
@@ -515,13 +515,7 @@ class StudySpec:
         """
         path = Path(path)
         what = f"study spec {path}"
-        try:
-            with open(path, "rb") as f:
-                data = f.read(MAX_SPEC_BYTES + 1)
-        except OSError as exc:
-            raise ValueError(f"{what}: {exc.strerror or exc}") from None
-        if len(data) > MAX_SPEC_BYTES:
-            raise ValueError(f"{what}: larger than {MAX_SPEC_BYTES >> 20} MiB, not a spec")
+        data = read_bounded(path, what, MAX_SPEC_BYTES, "a spec")
         try:
             text = data.decode("utf-8")
         except UnicodeDecodeError as exc:
@@ -644,6 +638,7 @@ class StudySpec:
         Returns
         -------
         Scenario
+            The spec's scenario with the varied keys set to ``values``.
 
         Raises
         ------

@@ -45,6 +45,7 @@ from .plots import (
     _geometry,
     _legend_below,
     _move_robot,
+    _plane_axes,
 )
 
 if TYPE_CHECKING:
@@ -279,12 +280,7 @@ class _Frames:
         legend_only = _draw_robot(ax, first, labels=True)
         legend_only += ax.plot([], [], "D", color="gold", markeredgecolor="k",
                                label="grasp points")  # fmt: skip
-        ax.set_xlim(lo[0], hi[0])
-        ax.set_ylim(lo[1], hi[1])
-        ax.set_aspect("equal", adjustable="box")
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.grid(True, alpha=0.3)
+        _plane_axes(ax, lo, hi)
         ax.set_title(f"Capture - scenario '{result.scenario.name}'", fontsize="medium")
         _legend_below(self.fig, [ax])
         for a in legend_only:  # the legend has its own copies; the robot moves

@@ -19,7 +19,8 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from .plots import _bounds, _draw_robot, _legend_below, _save
+from .._docs import shared_docs
+from .plots import _bounds, _draw_robot, _geometry, _legend_below, _plane_axes, _save
 
 if TYPE_CHECKING:
     from ..model.model import Model
@@ -39,6 +40,7 @@ def _pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.array(front, dtype=int)
 
 
+@shared_docs
 def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
     """Linear impulse ``|P_L| + |P_R|`` [N s] against ``|dth0|`` after the impact [rad/s]
     (log scale) over the feasible sampled poses, coloured by the energy lost [J], with
@@ -52,9 +54,7 @@ def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
     ax : matplotlib.axes.Axes, optional
         Default: a new figure.
 
-    Returns
-    -------
-    matplotlib.axes.Axes
+    {returns_axes}
     """
     if ax is None:
         fig = Figure(figsize=(8.0, 6.0), layout="constrained")
@@ -90,21 +90,6 @@ def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize="small", loc="lower right")
     return ax
-
-
-def _pose_geometry(model: Model, q: np.ndarray, qm: np.ndarray) -> dict[str, np.ndarray]:
-    """The drawing points of :func:`dualarm.viz.plots._draw_robot` for pose ``q``."""
-    p = model.params
-    pts = np.asarray(model.joint_positions(q), dtype=float).reshape(2, 9)
-    c, s = np.cos(q[2]), np.sin(q[2])
-    corners = np.array([[-p.a, p.b], [p.a, p.b], [p.a, -p.b], [-p.a, -p.b]]).T
-    g = model.target_grasp_poses(qm)
-    return {
-        "base": np.array([[c, -s], [s, c]]) @ corners + q[:2, None],
-        "O0": pts[:, 0], "left": pts[:, 1:5], "right": pts[:, 5:9],
-        "bar": np.array([[g[0], g[3]], [g[1], g[4]]]), "Om": np.asarray(qm[:2], dtype=float),
-        "rc": np.asarray(model.mass_centre(q, qm), dtype=float),
-    }  # fmt: skip
 
 
 def _draw_hand_impulses(ax: Axes, pts: np.ndarray, impulse: np.ndarray, scale: float) -> None:
@@ -158,7 +143,7 @@ def plot_plan_geometry(
     poses = [("input pose", plan.original, np.asarray(plan.original.q_capture)),
              ("planned pose", plan.plan, np.asarray(plan.scenario.q_capture))]  # fmt: skip
     caps = [capture(model, q, np.zeros(9), qm, dqm) for _, _, q in poses]
-    geos = [_pose_geometry(model, q, qm) for _, _, q in poses]
+    geos = [_geometry(model, q, qm, model.mass_centre(q, qm)) for _, _, q in poses]
     lo, hi = _bounds(geos)
     longest = max(max(c.hand_impulse_norms()) for c in caps)
     scale = 0.12 * float(np.max(hi - lo)) / max(longest, 1e-300)
@@ -171,12 +156,7 @@ def plot_plan_geometry(
             rf"$\theta_0$ = {q[2] * _DEG:.1f} deg, $\theta_2$ = {q[4] * _DEG:.1f} deg, "
             rf"$\theta_5$ = {q[7] * _DEG:.1f} deg", fontsize="medium",
         )  # fmt: skip
-        a.set_xlim(lo[0], hi[0])
-        a.set_ylim(lo[1], hi[1])
-        a.set_aspect("equal", adjustable="box")
-        a.set_xlabel("x [m]")
-        a.set_ylabel("y [m]")
-        a.grid(True, alpha=0.3)
+        _plane_axes(a, lo, hi)
     if ax is None:
         fig = axes[0].figure
         fig.suptitle(f"Capture planner ({plan.objective}): scenario '{plan.scenario.name}', "

@@ -36,6 +36,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
+from .._docs import shared_docs
 from ..io.fsio import atomic_path
 from ..progress import bar
 
@@ -160,6 +161,7 @@ def _time_panels(
 
 
 # ----------------------------------------------------------------------------- time plots
+@shared_docs
 def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     """Base motion: attitude, angular rate and mass-centre position against time.
 
@@ -168,8 +170,7 @@ def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run.
+    {run}
     ax : sequence of 3 matplotlib.axes.Axes, optional
         The panels to draw into, top to bottom; default: a new figure.
 
@@ -190,6 +191,7 @@ def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray
     )
 
 
+@shared_docs
 def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     """Joint angles of both arms against time.
 
@@ -198,8 +200,7 @@ def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run.
+    {run}
     ax : sequence of 2 matplotlib.axes.Axes, optional
         The panels (left arm, right arm); default: a new figure.
 
@@ -221,6 +222,7 @@ def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     )
 
 
+@shared_docs
 def plot_target_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     """Attitude and angular rate of the captured target (the load) against time.
 
@@ -229,8 +231,7 @@ def plot_target_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarr
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run.
+    {run}
     ax : sequence of 2 matplotlib.axes.Axes, optional
         The panels (attitude, rate); default: a new figure.
 
@@ -265,6 +266,7 @@ def _error_panel(
     )[0]
 
 
+@shared_docs
 def plot_attitude_errors(result: Result, ax: Axes | None = None) -> Axes:
     """The paper's Fig. 3: attitude tracking errors of the base and of the load.
 
@@ -272,16 +274,7 @@ def plot_attitude_errors(result: Result, ax: Axes | None = None) -> Axes:
     (the load is held at its attitude just after the capture), in degrees, against
     ``t`` [s], with a zero line.
 
-    Parameters
-    ----------
-    result : dualarm.Result
-        A simulated run (meaningful with a controller).
-    ax : matplotlib.axes.Axes, optional
-        Where to draw; default: a new figure.
-
-    Returns
-    -------
-    matplotlib.axes.Axes
+    {error_plot_params}
     """
     series = (
         ((result.qf_desired[:, 2] - result.qf[:, 2]) * _DEG, "C0", r"$e_{\theta_0}$ (base)"),
@@ -298,22 +291,14 @@ def _joint_series(errors: np.ndarray, first: int) -> list[_Series]:
     return [(errors[:, j], f"C{j}", rf"$e_{{\theta_{j + first}}}$") for j in range(3)]
 
 
+@shared_docs
 def plot_left_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
     """The paper's Fig. 4: joint tracking errors of the left arm.
 
     ``e_thetaj = theta_j,desired - theta_j`` for ``j = 1, 2, 3``, in degrees, against
     ``t`` [s], with a zero line.
 
-    Parameters
-    ----------
-    result : dualarm.Result
-        A simulated run (meaningful with a controller).
-    ax : matplotlib.axes.Axes, optional
-        Where to draw; default: a new figure.
-
-    Returns
-    -------
-    matplotlib.axes.Axes
+    {error_plot_params}
     """
     errors = (result.qf_desired[:, 3:6] - result.qf[:, 3:6]) * _DEG
     return _error_panel(
@@ -322,6 +307,7 @@ def plot_left_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
     )  # fmt: skip
 
 
+@shared_docs
 def plot_right_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
     """The paper's Fig. 5: joint tracking errors of the right arm.
 
@@ -329,16 +315,7 @@ def plot_right_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
     to its angles at ``t = 0``: ``e_thetaj = theta_j(0) - theta_j`` for ``j = 4, 5, 6``,
     in degrees, against ``t`` [s], with a zero line.
 
-    Parameters
-    ----------
-    result : dualarm.Result
-        A simulated run (meaningful with a controller).
-    ax : matplotlib.axes.Axes, optional
-        Where to draw; default: a new figure.
-
-    Returns
-    -------
-    matplotlib.axes.Axes
+    {error_plot_params}
     """
     errors = (result.q[0, 6:9] - result.q[:, 6:9]) * _DEG
     return _error_panel(
@@ -371,6 +348,7 @@ def _clip_to_run(ax: Axes, sel: np.ndarray, after: np.ndarray) -> None:
     )  # fmt: skip
 
 
+@shared_docs
 def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     """Applied torques over the whole run (left column) and around the controller onset
     (right column).
@@ -385,8 +363,7 @@ def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run (meaningful with a controller).
+    {controlled_run}
     ax : sequence of 6 matplotlib.axes.Axes, optional
         The panels in row-major order (whole run, zoom) per row; default: a new figure.
 
@@ -444,17 +421,17 @@ def _free_energy_drift(result: Result) -> float:
 
 
 def _plot_momentum(ax_p: Axes, ax_l: Axes, result: Result) -> None:
-    """Linear momentum drift (log) and the angular momentum balance (log):
-    ``|L_z - L_z(0) - int tau0 dt|``, the base torque being the only external torque."""
+    """Linear momentum drift (log) and the angular momentum balance (log), as
+    :meth:`Result.momentum_residuals` has them (the external torques integrated)."""
     t, mom = result.t, result.momentum
-    drift = mom - mom[:1]
-    ax_p.semilogy(t, _log_floor(drift[:, 0]), color="C0", label=r"$|p_x - p_x(0)|$")
-    ax_p.semilogy(t, _log_floor(drift[:, 1]), color="C1", label=r"$|p_y - p_y(0)|$")
+    residual = result.momentum_residuals()
+    ax_p.semilogy(t, _log_floor(residual[:, 0]), color="C0", label=r"$|p_x - p_x(0)|$")
+    ax_p.semilogy(t, _log_floor(residual[:, 1]), color="C1", label=r"$|p_y - p_y(0)|$")
     _finish_time_axes(ax_p, result, "momentum drift [N s]", "Linear momentum drift")
-    impulse = np.concatenate([[0.0], np.cumsum(result.tau[:-1, 0] * np.diff(t))])
-    balance = np.abs(drift[:, 2] - impulse)
-    ax_l.semilogy(t, _log_floor(balance), color="C2",
-                  label=r"$|L_z - L_z(0) - \int\tau_0\,dt|$")  # fmt: skip
+    dist = result.scenario.disturbance
+    torque = r"\tau_0" if dist is None or dist.base_torque == 0 else r"(\tau_0 + \tau_{ext})"
+    ax_l.semilogy(t, _log_floor(residual[:, 2]), color="C2",
+                  label=rf"$|L_z - L_z(0) - \int{torque}\,dt|$")  # fmt: skip
     _finish_time_axes(
         ax_l, result, "balance [N m s]",
         f"Angular momentum balance ($L_z(0)$ = {mom[0, 2]:.4g} N m s)",
@@ -477,7 +454,6 @@ def _checks_text(result: Result) -> str:
     """The capture's impulses and energy loss, and the integration's largest drifts."""
     cap = result.capture
     imp = np.asarray(cap.impulse, dtype=float)
-    mom = result.momentum
     mc = result.mass_centre - result.mass_centre[:1]
     ctrl = " (t < t_control)" if _has_controller(result) else ""
     lines = [
@@ -493,7 +469,7 @@ def _checks_text(result: Result) -> str:
         "",
         "Integration",
         "",
-        f"max |p - p(0)|:   {np.abs(mom[:, :2] - mom[:1, :2]).max():.2e} N s",
+        f"max |p - p(0)|:   {result.momentum_balance()[:2].max():.2e} N s",
         f"max |E - E(0)|:   {_free_energy_drift(result):.2e} J{ctrl}",
         f"max closure:      {np.abs(result.closure).max():.2e}",
         f"max c.o.m. drift: {np.abs(mc).max():.2e} m",
@@ -501,20 +477,21 @@ def _checks_text(result: Result) -> str:
     return "\n".join(lines)
 
 
+@shared_docs
 def plot_checks(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     """Conservation and consistency checks of a run, against time ``t`` [s].
 
-    Panels, row-major: linear momentum drift ``|p - p(0)|`` [N s] (log); angular momentum
-    about O, ``L_z`` [N m s] with a controller (its base torque changes it), else its
-    drift ``|L_z - L_z(0)|`` (log); kinetic energy of robot + target [J]; the largest
-    closure residual [m or rad] (log); the system mass-centre drift ``|r_c - r_c(0)|`` [m]
-    (log); a text panel with the capture's impulses [N s, N m s], its energy loss [J] and
-    the largest drifts. Log-scale values are floored at :data:`LOG_FLOOR`.
+    Panels, row-major: linear momentum drift ``|p - p(0)|`` [N s] (log); the angular
+    momentum balance about O, ``|L_z - L_z(0) - int (tau0 + tau_ext) dt|`` [N m s] (log;
+    :meth:`Result.momentum_residuals`, the external torques integrated); kinetic energy
+    of robot + target [J]; the largest closure residual [m or rad] (log); the system
+    mass-centre drift ``|r_c - r_c(0)|`` [m] (log); a text panel with the capture's
+    impulses [N s, N m s], its energy loss [J] and the largest drifts. Log-scale values
+    are floored at :data:`LOG_FLOOR`.
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run.
+    {run}
     ax : sequence of 6 matplotlib.axes.Axes, optional
         The panels, row-major; default: a new figure (2 rows of 3).
 
@@ -676,6 +653,17 @@ def _bounds(geos: Sequence[dict[str, np.ndarray]]) -> tuple[np.ndarray, np.ndarr
     return lo - pad, hi + pad
 
 
+def _plane_axes(ax: Axes, lo: np.ndarray, hi: np.ndarray) -> None:
+    """A plane view from the corner ``lo`` to ``hi`` [m] (:func:`_bounds`): equal aspect,
+    ``x [m]`` and ``y [m]`` labels, a light grid."""
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.grid(True, alpha=0.3)
+
+
 def _legend_below(fig: Figure, axes: Sequence[Axes]) -> None:
     """One figure legend below the panels, of the distinct labels of ``axes``."""
     handles, labels = [], []
@@ -691,6 +679,7 @@ def _legend_below(fig: Figure, axes: Sequence[Axes]) -> None:
         )  # fmt: skip
 
 
+@shared_docs
 def plot_capture_geometry(
     result: Result,
     ax: AxesLike | None = None,
@@ -711,8 +700,7 @@ def plot_capture_geometry(
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run.
+    {run}
     ax : sequence of matplotlib.axes.Axes, optional
         One Axes per instant (spare ones are turned off); default: a new figure,
         :data:`GEOMETRY_COLUMNS` panels a row.
@@ -771,12 +759,7 @@ def plot_capture_geometry(
             rf"$\theta_m$ = {result.qm[k, 2] * _DEG:.2f} deg",
             fontsize="medium",
         )
-        a.set_xlim(lo[0], hi[0])
-        a.set_ylim(lo[1], hi[1])
-        a.set_aspect("equal", adjustable="box")
-        a.set_xlabel("x [m]")
-        a.set_ylabel("y [m]")
-        a.grid(True, alpha=0.3)
+        _plane_axes(a, lo, hi)
     if ax is None:
         fig = flat[0].figure
         _legend_below(fig, flat[: min(2, len(geos))])
@@ -832,6 +815,7 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+@shared_docs
 def write_figures(
     result: Result, model: Model, out_dir: Path, progress: bool = False
 ) -> list[Path]:
@@ -851,8 +835,7 @@ def write_figures(
 
     Parameters
     ----------
-    result : dualarm.Result
-        A simulated run.
+    {run}
     model : dualarm.Model
         The plant model, ``dualarm.load_model(result.scenario.params)``; used to draw the
         robot and the target.

@@ -21,6 +21,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .._docs import shared_docs
 from ..io.fsio import atomic_path, atomic_write_text, staged_directory
 
 DPI = 110
@@ -60,22 +61,19 @@ def _grid(rows: int, cols: int, w: float, h: float, bottom: float = 0.55, gap_h:
     return fig, axes
 
 
+@shared_docs
 def plot_metrics(ds, metrics: list[str], inputs: list[str]) -> Figure:
     """Each metric (rows) against each input (columns); the samples that failed are
     marked below the panel's data (they have no metric).
 
     Parameters
     ----------
-    ds : xarray.Dataset
-        A sweep.
+    {sweep_ds}
     metrics : list of str
         Metrics of the sweep.
-    inputs : list of str
-        The varied keys.
+    {varied_inputs}
 
-    Returns
-    -------
-    matplotlib.figure.Figure
+    {returns_figure}
     """
     ok, failed = _masks(ds)
     fig, axes = _grid(len(metrics), len(inputs), 2.6, 1.7)
@@ -102,20 +100,17 @@ def plot_metrics(ds, metrics: list[str], inputs: list[str]) -> Figure:
     return fig
 
 
+@shared_docs
 def plot_failures(ds, inputs: list[str]) -> Figure:
     """The failure envelope: the samples that ran and those that failed, over every pair
     of the first :data:`MAX_PAIRS` inputs (a strip per input when there is one).
 
     Parameters
     ----------
-    ds : xarray.Dataset
-        A sweep.
-    inputs : list of str
-        The varied keys.
+    {sweep_ds}
+    {varied_inputs}
 
-    Returns
-    -------
-    matplotlib.figure.Figure
+    {returns_figure}
     """
     ok, failed = _masks(ds)
     keys = inputs[:MAX_PAIRS]
@@ -152,6 +147,7 @@ def plot_failures(ds, inputs: list[str]) -> Figure:
     return fig
 
 
+@shared_docs
 def plot_sobol(indices: dict) -> Figure:
     """First (S1) and total (ST) order Sobol' indices of each metric, with their
     confidence intervals.
@@ -161,9 +157,7 @@ def plot_sobol(indices: dict) -> Figure:
     indices : dict
         Metric -> the :func:`dualarm.sensitivity` dataset.
 
-    Returns
-    -------
-    matplotlib.figure.Figure
+    {returns_figure}
     """
     names = list(indices)
     cols = min(len(names), 3)
