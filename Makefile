@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 # derivation can depend on set iteration order.
 DERIVE := PYTHONHASHSEED=0 $(BIN)/python -m derive
 
-.PHONY: all venv derive test run bench study inspect clean
+.PHONY: all venv derive test test-all run bench study inspect clean
 
 all: test
 
@@ -31,11 +31,18 @@ derive: $(STAMP)
 
 ## test: lint, check generated/ is what derive writes, run the test suite on TEST_JOBS
 ## pytest-xdist workers (the tests that need the SymPy derivation share one worker, which
-## derives once); `make test TEST_JOBS=0` runs it in a single process
+## derives once); `make test TEST_JOBS=0` runs it in a single process. Every physics check
+## runs; the end-to-end process tests (marker `slow`: wheel, clusters, kills, the README's
+## examples) run with `make test-all`, which CI runs (`TESTS=all`).
 TEST_JOBS ?= auto
+TESTS ?= fast
+TEST_SELECT := $(if $(filter all,$(TESTS)),,-m "not slow")
 test: $(STAMP)
 	$(BIN)/ruff check derive dualarm tests bench setup.py
-	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder
+	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder $(TEST_SELECT)
+
+test-all:
+	$(MAKE) test TESTS=all
 
 ## run: the paper's capture scenario into out/paper/
 study: $(STAMP)

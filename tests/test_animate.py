@@ -210,6 +210,7 @@ def test_bad_input_is_one_line_and_status_2(run_dir: Path, tmp_path: Path, capsy
     assert sorted(run_dir.iterdir()) == before
 
 
+@pytest.mark.slow
 def test_rendering_picks_no_backend_and_no_pyplot(run_dir: Path, tmp_path: Path) -> None:
     code = (
         "import sys, matplotlib, dualarm\n"

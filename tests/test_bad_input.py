@@ -411,6 +411,7 @@ def test_oversized_file(tmp_path, capsys, monkeypatch):
     _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD), "s.toml: larger than")
 
 
+@pytest.mark.slow
 def test_syntax_error_and_bad_key_through_python_dash_m(tmp_path):
     """The same refusals from a fresh interpreter (the console entry point's path)."""
     cases = {

@@ -25,6 +25,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+#: Builds a wheel and a virtual environment: run by CI and `make test-all`.
+pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")

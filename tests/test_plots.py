@@ -342,6 +342,7 @@ def test_import_dualarm_does_not_import_matplotlib() -> None:
     assert _python(code) == ["False"]
 
 
+@pytest.mark.slow
 def test_importing_plots_keeps_the_backend_and_skips_pyplot() -> None:
     code = (
         "import sys, matplotlib; print(matplotlib.get_backend())\n"

@@ -30,6 +30,7 @@ def test_the_readme_has_python_examples():
 
 # One test per block: the examples run side by side on the suite's workers.
 @pytest.mark.parametrize("i", range(len(BLOCKS)))
+@pytest.mark.slow
 def test_every_python_block_runs_verbatim_from_the_repo_root(tmp_path, i):
     code = BLOCKS[i]
     script = tmp_path / f"readme_block_{i}.py"

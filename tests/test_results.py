@@ -194,6 +194,7 @@ def _dualarm(*args: str) -> list[str]:
     return [sys.executable, "-m", "dualarm", *args]
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_the_old_directory_and_the_next_run_cleans_up(tmp_path):
     out = tmp_path / "out"
     assert cli_main(["run", str(_short(tmp_path)), "--out", str(out), "--no-figures"]) == 0
@@ -215,6 +216,7 @@ def test_a_killed_run_leaves_the_old_directory_and_the_next_run_cleans_up(tmp_pa
     assert not list(tmp_path.glob(".out.dualarm-stage-*"))  # the killed run's stage is gone
 
 
+@pytest.mark.slow
 def test_two_runs_into_one_directory_one_wins_whole(tmp_path):
     out = tmp_path / "out"
     runs = [

@@ -277,6 +277,7 @@ def test_sensitivity_of_a_sobol_sweep(tmp_path, cluster, random_sweep):
         dualarm.sensitivity(ds, "speed")
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_with_only_the_missing_samples(tmp_path, cluster, capsys):
     spec = random_spec(tmp_path, samples=32, t_end=4.0)
     store = tmp_path / "k.zarr"
@@ -330,6 +331,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_sweep_on_a_running_scheduler_and_workers(tmp_path):
     dask = Path(sys.executable).with_name("dask")
     port = _free_port()
@@ -420,6 +422,7 @@ def test_simulate_many_names_the_failing_scenario_and_frees_shared_memory():
         dualarm.simulate_many(_batch(), errors="ignore")
 
 
+@pytest.mark.slow
 def test_simulate_many_interrupted_leaves_no_shared_memory(tmp_path):
     script = tmp_path / "many.py"
     script.write_text(textwrap.dedent("""\
