@@ -458,3 +458,31 @@ def test_store_is_described_in_its_attributes(random_sweep):
     assert json.loads(ds.attrs["inputs"]) == ["params.mm", "params.Im", "dq_target[2]"]
     assert ds.attrs["method"] == "random" and len(ds.attrs["spec_sha256"]) == 64
     assert (store / "zarr.json").is_file()
+
+
+def test_a_chunk_recorded_but_not_marked_done_reads_as_pending(tmp_path):
+    """The state a kill leaves between a chunk's variables and its done mask: those
+    samples read as pending (computed again by the next run); a lost task's record, also
+    not done, keeps its error."""
+    from dualarm.io import store as stores
+    from dualarm.sim.sweep import _input_attrs, _lost_chunk, _store_attrs, run_chunk
+
+    spec = StudySpec.from_toml(random_spec(tmp_path, samples=8, t_end=2.5))
+    values = spec.sample_values()
+    path = tmp_path / "torn.zarr"
+    ds = stores.new_dataset(values, _input_attrs(spec), METRICS, _store_attrs(spec, 8))
+    stores.create(path, ds, 2)
+    st = stores.SweepStore(path)
+    st.write(0, run_chunk(spec.document, spec.targets, 0, values[0:2]))  # done
+    st.write(2, run_chunk(spec.document, spec.targets, 2, values[2:4]), done=False)  # torn
+    st.write(4, _lost_chunk(4, 6, OSError("worker lost")), done=False)  # a lost task
+    read = dualarm.open_sweep(path)
+    assert list(read["done"].values) == [True] * 2 + [False] * 6
+    assert read["status"].values[0] in ("ok", "FloatingPointError", "ClosureError")
+    assert list(read["status"].values[2:4]) == ["pending", "pending"]
+    assert list(read["error"].values[2:4]) == ["", ""]
+    assert np.isnan(read["energy_loss"].values[2:4]).all()
+    assert np.isnat(read["computed_at"].values[2:4]).all()
+    assert list(read["status"].values[4:6]) == ["OSError", "OSError"]
+    assert "worker lost" in read["error"].values[4]
+    assert st.pending() == [(2, 4), (4, 6), (6, 8)]

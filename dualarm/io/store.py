@@ -36,6 +36,9 @@ from .._docs import shared_docs
 FORMAT = 1
 #: ``status`` of a sample not computed yet, and of a computed one without error.
 PENDING = "pending"
+#: How the ``error`` of a lost task's samples starts (a worker died: not done, and
+#: computed again by the next run).
+LOST_TASK = "the task failed"
 OK = "ok"
 #: Variables every store has besides the inputs and the metrics.
 BOOKKEEPING = ("status", "error", "computed_at", "done")
@@ -382,4 +385,24 @@ def open_sweep(path: str | Path):
                          f"expected {st.layout.n})")  # fmt: skip
     for name in ("status", "error"):  # plain Python strings (numpy's StringDType otherwise)
         ds[name] = ds[name].copy(data=np.array([str(v) for v in ds[name].values], dtype=object))
+    return _without_torn_records(ds, st.layout.metrics)
+
+
+def _without_torn_records(ds, metrics: tuple[str, ...]):
+    """``ds`` with the samples of a chunk whose recording was cut short shown as pending.
+
+    A chunk's variables are written first and its ``done`` mask last, so a sweep killed
+    in between leaves records that are not done (the next run computes them again):
+    they read as pending (metrics NaN, no error, no time). A lost task's record (not
+    done, its ``error`` starting with :data:`LOST_TASK`) stays, saying why.
+    """
+    lost = np.array([str(e).startswith(LOST_TASK) for e in ds["error"].values], bool)
+    torn = ~ds["done"].values & ~lost
+    if not torn.any():
+        return ds
+    for name in metrics:
+        ds[name].values[torn] = np.nan
+    ds["status"].values[torn] = PENDING
+    ds["error"].values[torn] = ""
+    ds["computed_at"].values[torn] = np.datetime64("NaT")
     return ds

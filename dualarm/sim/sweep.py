@@ -183,12 +183,14 @@ def run_chunk(
 
 def _lost_chunk(a: int, b: int, exc: BaseException) -> dict[str, Any]:
     """The record of a chunk whose task failed as a whole (a worker died): not done."""
+    from ..io.store import LOST_TASK
+
     m = b - a
     name = type(exc).__name__
     return {
         **{k: np.full(m, np.nan) for k in METRICS},
         "status": np.full(m, name, dtype=object),
-        "error": np.full(m, _one_line(f"the task failed ({exc}); computed again by the next "
+        "error": np.full(m, _one_line(f"{LOST_TASK} ({exc}); computed again by the next "
                                       "run"), dtype=object),
         "computed_at": np.full(m, _now_us(), np.int64),
     }  # fmt: skip
