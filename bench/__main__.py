@@ -123,19 +123,19 @@ def machine_ceiling(model: dualarm.Model, runs: int = 8) -> float:
     import multiprocessing as mp
 
     from dualarm.sim import law
-    from dualarm.sim.simulate import _disturbance_parts, _step_layouts, make_controller
+    from dualarm.sim.simulate import (
+        _step_layouts,
+        initial_step_state,
+        make_controller,
+        step_parameters,
+    )
 
     global _CEILING_STEP
     sc = dualarm.Scenario.paper()
-    ctrl = make_controller(sc)
     lay = _step_layouts(model)
-    pc = lay.params.pack(plant=sc.params.as_vector(), nominal=ctrl.config.nominal.as_vector(),
-                         controller=ctrl.constants(),
-                         disturbance=_disturbance_parts(model, lay, None))  # fmt: skip
-    step = model.kernels.bind("closed_loop_step", pc)
-    x0 = lay.state.pack(qf=sc.q_capture[:6], dqf=np.full(6, 0.01),
-                        weights=np.zeros(lay.state.field("weights").shape), t=0.0,
-                        tau=np.zeros(lay.state.field("tau").shape))  # fmt: skip
+    step = model.kernels.bind("closed_loop_step",
+                              step_parameters(model, lay, make_controller(sc), None))  # fmt: skip
+    x0 = initial_step_state(lay, sc.q_capture[:6], np.full(6, 0.01))
     u = lay.input.pack(active=1.0, dt=sc.dt, sample=1.0, noise=np.zeros(law.N_MEASURED))
     _CEILING_STEP = (step, x0, sc.n_steps, u)
     cores = os.cpu_count() or 1

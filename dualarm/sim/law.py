@@ -874,7 +874,7 @@ def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence
 
 def pack(
     config, input_scale: np.ndarray, P: np.ndarray, goal: np.ndarray,
-    q0: np.ndarray, dq0: np.ndarray, t0: float, period: float, Z_root: np.ndarray | None = None,
+    q0: np.ndarray, dq0: np.ndarray, t0: float, period: float, Z_root: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
     """The constants vector ``c`` for a :class:`~dualarm.control.ControllerConfig`
     (paper's three rules); no torque limit is encoded as 1e300. ``q0``, ``dq0``, ``t0``:
@@ -896,8 +896,8 @@ def pack(
         Controller start time [s].
     period : float
         Sample period of the law [s].
-    Z_root : ndarray, shape (6, 6), optional
-        :func:`z_root` of ``config.Z`` (computed when not given).
+    Z_root : ndarray, shape (6, 6)
+        :func:`z_root` of ``config.Z``.
 
     Returns
     -------
@@ -921,7 +921,7 @@ def pack(
         robust_on=float(config.use_robust), t0=t0, T=config.blend_time, period=period,
         centres=np.asarray(config.centres, float),
         inv_widths=1.0 / np.asarray(config.widths, float), Z=np.asarray(config.Z, float),
-        Z_root=z_root(config.Z) if Z_root is None else Z_root, limit=limit,
+        Z_root=Z_root, limit=limit,
     )  # fmt: skip
 
 

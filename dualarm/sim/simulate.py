@@ -519,19 +519,11 @@ def _simulate_compiled(
     # Without a controller the constants are still needed to keep the (switched-off)
     # law finite; the default settings serve.
     law_ctrl = controller or FuzzyHinfController(ControllerConfig(), scenario.desired)
-    pc = lay.params.pack(
-        plant=plant.params.as_vector(), nominal=law_ctrl.config.nominal.as_vector(),
-        controller=law_ctrl.constants(),
-        disturbance=_disturbance_parts(plant, lay, scenario.disturbance),
-    )  # fmt: skip
+    pc = step_parameters(plant, lay, law_ctrl, scenario.disturbance)
     step = plant.kernels.bind("closed_loop_step", pc)
     n, dt = scenario.n_steps, scenario.dt
     n_free = _free_steps(scenario) if controller is not None else n
-    x0 = lay.state.pack(
-        qf=scenario.q_capture[:6], dqf=cap.dqf,
-        weights=np.zeros(lay.state.field("weights").shape), t=0.0,
-        tau=np.zeros(lay.state.field("tau").shape),
-    )  # fmt: skip
+    x0 = initial_step_state(lay, scenario.q_capture[:6], cap.dqf)
     t = np.arange(n + 1) * dt
     try:
         rows = _compiled_phases(step, lay, x0, law_ctrl, pc, scenario, n_free, progress)
@@ -542,6 +534,51 @@ def _simulate_compiled(
             scenario, lay, cap, controller, rows, t, n_free)  # fmt: skip
         raise _diverged(exc, partial) from None
     return _compiled_result(scenario, lay, cap, controller, rows, t, n_free)
+
+
+def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfController,
+                    dist: Disturbance | None) -> np.ndarray:  # fmt: skip
+    """The parameter vector ``p`` of ``closed_loop_step``: the plant's parameters, the
+    controller's nominal ones, its constants and the disturbance, packed by field name.
+
+    Parameters
+    ----------
+    plant : Model
+        The simulated robot and target.
+    lay : _StepLayouts
+        The step's port layouts (:func:`_step_layouts`).
+    law_ctrl : FuzzyHinfController
+        The controller whose law the step evaluates.
+    dist : Disturbance or None
+        What acts on the plant (``None``: nothing).
+
+    Returns
+    -------
+    ndarray
+    """
+    return lay.params.pack(
+        plant=plant.params.as_vector(), nominal=law_ctrl.config.nominal.as_vector(),
+        controller=law_ctrl.constants(), disturbance=_disturbance_parts(plant, lay, dist),
+    )  # fmt: skip
+
+
+def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray) -> np.ndarray:
+    """The state ``x`` of ``closed_loop_step`` at ``(qf, dqf)`` [m, rad, m/s, rad/s],
+    at ``t = 0``, with zero adaptive weights and zero held torques.
+
+    Parameters
+    ----------
+    lay : _StepLayouts
+        The step's port layouts (:func:`_step_layouts`).
+    qf, dqf : ndarray, shape (6,)
+        Closed-chain coordinates and rates.
+
+    Returns
+    -------
+    ndarray
+    """
+    return lay.state.pack(qf=qf, dqf=dqf, weights=np.zeros(lay.state.field("weights").shape),
+                          t=0.0, tau=np.zeros(lay.state.field("tau").shape))  # fmt: skip
 
 
 def _disturbance_parts(plant: Model, lay: _StepLayouts, dist: Disturbance | None) -> np.ndarray:

@@ -430,9 +430,14 @@ def _get(doc: dict, path: tuple[str | int, ...]) -> Any:
     return value
 
 
-def _set(doc: dict, path: tuple[str | int, ...], value: Any) -> None:
+def _set(doc: dict, path: tuple[str | int, ...], value: Any, copy_path: bool = False) -> None:
+    """``doc[path[0]]...[path[-1]] = value``; with ``copy_path``, each table or list on
+    the way is replaced by a shallow copy first, so a document shared with others is left
+    as it was (cheaper than a deep copy of the whole document)."""
     node: Any = doc
     for step in path[:-1]:
+        if copy_path:
+            node[step] = copy.copy(node[step])
         node = node[step]
     node[path[-1]] = value
 
@@ -686,11 +691,7 @@ def scenario_for(document: dict, targets: tuple[Target, ...], values: np.ndarray
     """
     doc = dict(document)  # copied only along the paths set (a deep copy costs ~2 ms)
     for target, value in zip(targets, values, strict=True):
-        node: Any = doc
-        for step in target.path[:-1]:
-            node[step] = copy.copy(node[step])
-            node = node[step]
-        node[target.path[-1]] = float(value) * target.factor
+        _set(doc, target.path, float(value) * target.factor, copy_path=True)
     return Scenario.from_mapping(doc)
 
 
