@@ -310,6 +310,32 @@ def test_hash_follows_code_not_comments(tmp_path):
     assert K.derive_sources_sha256(_derive_dir(tmp_path, changed)) != h0
 
 
+def test_hash_is_cached_by_the_sources_exact_bytes(tmp_path, monkeypatch):
+    """A run from a checkout looks the hash up in the per-user cache (normalizing the
+    trees takes a quarter of a second): found again for the same bytes without
+    normalizing anything, recomputed for any other bytes, even a comment's."""
+    monkeypatch.setenv("DUALARM_CACHE", str(tmp_path / "cache"))
+    d = _derive_dir(tmp_path, SOURCE)
+    first = K.derive_sources_sha256(d)
+    assert (tmp_path / "cache" / "derive_sha256.json").is_file()
+
+    def not_again(source):
+        raise AssertionError("normalized again")
+
+    monkeypatch.setattr(K, "source_fingerprint", not_again)
+    assert K.derive_sources_sha256(d) == first
+    (d / "m.py").write_text(SOURCE + "\n# a comment\n")
+    with pytest.raises(AssertionError, match="normalized again"):
+        K.derive_sources_sha256(d)
+    monkeypatch.undo()
+    monkeypatch.setenv("DUALARM_CACHE", str(tmp_path / "cache"))
+    assert K.derive_sources_sha256(d) == first  # a comment: recomputed, the same hash
+    (d / "m.py").write_text(SOURCE.replace("X = 1.5", "X = 2.5"))
+    assert K.derive_sources_sha256(d) != first
+    (tmp_path / "cache" / "derive_sha256.json").write_text("{not json")  # damaged: ignored
+    assert K.derive_sources_sha256(_derive_dir(tmp_path, SOURCE)) == first
+
+
 def test_hash_covers_the_traced_modules_through_the_import_system(tmp_path, manifest):
     d = _derive_dir(tmp_path, SOURCE)
     assert K.derive_sources_sha256(d, ["dualarm.sim.law"]) != K.derive_sources_sha256(d)

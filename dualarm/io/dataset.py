@@ -25,7 +25,8 @@ if TYPE_CHECKING:
 
 CONVENTIONS = "CF-1.10"
 FORMAT = "dualarm-result"
-FORMAT_VERSION = 2
+#: 3: the global attribute ``content_sha256`` (:mod:`dualarm.io.results`).
+FORMAT_VERSION = 3
 
 LABELS: dict[str, list[str]] = {
     "xy": ["x", "y"],
@@ -151,6 +152,95 @@ def _take(array: np.ndarray, cols: slice | int | None) -> np.ndarray:
     return array if cols is None else array[..., cols]
 
 
+@dataclass(frozen=True)
+class FileVariable:
+    """One variable as it goes into the file: name, dimensions, values, attributes.
+
+    Attributes
+    ----------
+    name : str
+        Variable name.
+    dims : tuple of str
+        Its dimensions (a coordinate variable has its own name as its one dimension).
+    values : numpy.ndarray
+        float64, or str labels for a label coordinate.
+    attrs : dict
+        ``units``, ``long_name`` (and ``standard_name``, ``axis`` for ``time``).
+    """
+
+    name: str
+    dims: tuple[str, ...]
+    values: np.ndarray
+    attrs: dict[str, Any]
+
+
+def file_layout(
+    result: Result, attrs: dict[str, Any] | None = None
+) -> tuple[dict[str, int], list[FileVariable], list[FileVariable], dict[str, Any]]:
+    """Everything :func:`to_dataset` and the result-file writer store, in one place.
+
+    Parameters
+    ----------
+    result : Result
+        The run.
+    attrs : dict, optional
+        More global attributes (run id, versions, hashes).
+
+    Returns
+    -------
+    dims : dict of str to int
+        Every dimension and its length.
+    coords : list of FileVariable
+        The coordinate variables: ``time`` [s] and the label coordinates of
+        :data:`LABELS` and ``weight``.
+    data_vars : list of FileVariable
+        Every variable of :data:`SERIES` and :data:`CAPTURE`, in that order.
+    global_attrs : dict
+        ``Conventions``, ``title``, ``format``, ``format_version``, ``scenario_name``,
+        ``scenario_toml`` and `attrs`.
+
+    Raises
+    ------
+    ValueError
+        If ``result.qf`` is not the first six columns of ``result.q`` (the file stores
+        them once).
+    """
+    if not np.array_equal(result.q[:, :6], result.qf):
+        raise ValueError("result: qf differs from q[:, :6]; cannot store it once")
+    data_vars = []
+    for v in SERIES:
+        values = _take(np.asarray(getattr(result, v.source), dtype=float), v.cols)
+        data_vars.append(FileVariable(v.name, ("time", *v.dims), values, _var_attrs(v)))
+    cap = result.capture
+    for v in CAPTURE:
+        value = getattr(cap, v.source)
+        if v.source == "impulse":
+            value = _impulse_columns(v.name, value)
+        values = _take(np.asarray(value, dtype=float), v.cols)
+        data_vars.append(FileVariable(v.name, v.dims, values, _var_attrs(v)))
+    n_rules = result.weights.shape[1] // 4
+    labels = {**LABELS, "weight": [f"W{i}_{k}" for i in range(4) for k in range(n_rules)]}
+    time_attrs = {"units": "s", "long_name": "time since the impact", "standard_name": "time",
+                  "axis": "T"}  # fmt: skip
+    coords = [FileVariable("time", ("time",), np.asarray(result.t, dtype=float), time_attrs)]
+    coords += [FileVariable(d, (d,), np.array(names, dtype=str), {}) for d, names in labels.items()]
+    dims = {c.name: c.values.shape[0] for c in coords}
+    global_attrs = {
+        "Conventions": CONVENTIONS,
+        "title": f"dualarm run: {result.scenario.name}",
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "scenario_name": result.scenario.name,
+        "scenario_toml": result.scenario.to_toml(),
+        **(attrs or {}),
+    }
+    return dims, coords, data_vars, global_attrs
+
+
+def _var_attrs(v: Variable) -> dict[str, str]:
+    return {"units": v.units, "long_name": v.long_name}
+
+
 def to_dataset(result: Result, attrs: dict[str, Any] | None = None) -> xr.Dataset:
     """The run as a CF-1.10 :class:`xarray.Dataset`.
 
@@ -167,7 +257,7 @@ def to_dataset(result: Result, attrs: dict[str, Any] | None = None) -> xr.Datase
         Dimension ``time`` with its coordinate in seconds; every variable of
         :data:`SERIES` and :data:`CAPTURE` with ``units`` and ``long_name``; global
         attributes ``Conventions``, ``title``, ``format``, ``format_version``,
-        ``scenario_toml`` and `attrs`.
+        ``scenario_toml`` and `attrs` (:func:`file_layout`).
 
     Raises
     ------
@@ -177,38 +267,34 @@ def to_dataset(result: Result, attrs: dict[str, Any] | None = None) -> xr.Datase
     """
     import xarray as xr
 
-    if not np.array_equal(result.q[:, :6], result.qf):
-        raise ValueError("result: qf differs from q[:, :6]; cannot store it once")
-    data_vars: dict[str, Any] = {}
-    for v in SERIES:
-        data_vars[v.name] = (("time", *v.dims), _take(getattr(result, v.source), v.cols))
-    cap = result.capture
-    for v in CAPTURE:
-        value = getattr(cap, v.source)
-        if v.source == "impulse":
-            value = _impulse_columns(v.name, value)
-        data_vars[v.name] = (v.dims, _take(np.asarray(value, dtype=float), v.cols))
-    n_rules = result.weights.shape[1] // 4
-    coords = {
-        "time": ("time", result.t),
-        **{dim: (dim, labels) for dim, labels in LABELS.items()},
-        "weight": ("weight", [f"W{i}_{k}" for i in range(4) for k in range(n_rules)]),
-    }
-    ds = xr.Dataset(data_vars, coords=coords)
-    ds["time"].attrs.update(units="s", long_name="time since the impact", standard_name="time",
-                            axis="T")  # fmt: skip
-    for v in (*SERIES, *CAPTURE):
-        ds[v.name].attrs.update(units=v.units, long_name=v.long_name)
-    ds.attrs.update(
-        Conventions=CONVENTIONS,
-        title=f"dualarm run: {result.scenario.name}",
-        format=FORMAT,
-        format_version=FORMAT_VERSION,
-        scenario_name=result.scenario.name,
-        scenario_toml=result.scenario.to_toml(),
-        **(attrs or {}),
+    _, coords, data_vars, global_attrs = file_layout(result, attrs)
+    return xr.Dataset(
+        {v.name: (v.dims, v.values, v.attrs) for v in data_vars},
+        coords={c.name: (c.dims, c.values, c.attrs) for c in coords},
+        attrs=global_attrs,
     )
-    return ds
+
+
+def check_format(ds: xr.Dataset) -> None:
+    """Check that ``ds`` is a dualarm result of this format version.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+
+    Raises
+    ------
+    ValueError
+        Saying which: the global attribute ``format`` is missing or another, or
+        ``format_version`` is not :data:`FORMAT_VERSION`.
+    """
+    if ds.attrs.get("format") != FORMAT:
+        raise ValueError("not a dualarm result (global attribute 'format' missing)")
+    if ds.attrs.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"format_version {ds.attrs.get('format_version')!r}, this version reads "
+            f"{FORMAT_VERSION}"
+        )
 
 
 def from_dataset(ds: xr.Dataset) -> Result:
@@ -236,13 +322,7 @@ def from_dataset(ds: xr.Dataset) -> Result:
     from ..sim.scenario import Scenario
     from ..sim.simulate import Result
 
-    if ds.attrs.get("format") != FORMAT:
-        raise ValueError("not a dualarm result (global attribute 'format' missing)")
-    if ds.attrs.get("format_version") != FORMAT_VERSION:
-        raise ValueError(
-            f"format_version {ds.attrs.get('format_version')!r}, this version reads "
-            f"{FORMAT_VERSION}"
-        )
+    check_format(ds)
     missing = [v.name for v in (*SERIES, *CAPTURE) if v.name not in ds]
     if missing:
         raise ValueError(f"variable {missing[0]!r} missing")

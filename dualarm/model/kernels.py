@@ -53,7 +53,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from . import _buildrecord
+from . import _buildrecord, cache
 from .layout import Layout
 
 __all__ = [
@@ -287,15 +287,31 @@ def derive_sources_sha256(derive_dir: Path, traced: Sequence[str] = ()) -> str:
     files = sorted(
         (p.relative_to(derive_dir).as_posix(), p) for p in derive_dir.rglob("*.py") if p.is_file()
     )
-    h = hashlib.sha256()
     parts = [(rel, path.read_bytes()) for rel, path in files]
     parts += [(f"module:{name}", _module_source(name)) for name in traced]
+    # Normalizing the syntax trees takes ~0.25 s, the raw bytes' digest ~1 ms: a run
+    # from a checkout looks the hash up by the sources' exact bytes (and the Python
+    # version, whose parser makes the trees) in the per-user cache.
+    key = hashlib.sha256(f"{_FINGERPRINT_FORMAT}\0{sys.version_info[:2]}".encode())
+    for label, source in parts:
+        key.update(b"%d\0%s\0%d\0%s" % (len(label), label.encode(), len(source), source))
+    cached = cache.lookup(_FINGERPRINT_CACHE, key.hexdigest())
+    if cached is not None:
+        return cached
+    h = hashlib.sha256()
     for label, source in parts:
         h.update(label.encode("utf-8"))
         h.update(b"\0")
         h.update(source_fingerprint(source))
         h.update(b"\0")
+    cache.store(_FINGERPRINT_CACHE, key.hexdigest(), h.hexdigest())
     return h.hexdigest()
+
+
+#: The cache file of :func:`derive_sources_sha256` and the version of its algorithm
+#: (a change of :func:`source_fingerprint` must change it).
+_FINGERPRINT_CACHE = "derive_sha256.json"
+_FINGERPRINT_FORMAT = "dualarm-derive-sha256-v1"
 
 
 def _manifest_error(path: Path, what: str) -> KernelError:

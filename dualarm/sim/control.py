@@ -72,7 +72,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 
 from .._docs import shared_docs
 from ..model.params import Params
@@ -355,7 +354,10 @@ def riccati(K: np.ndarray, lam: float, rho: float, Q: np.ndarray) -> np.ndarray:
     if (np.all(np.isfinite(P)) and p11 > 0 and p11 * p22 - p12 * p12 > 0
             and 1e-100 < min(p11, p22) and scale < 1e100):  # fmt: skip
         return P
-    # Degenerate or absurdly scaled settings: SciPy's solver and its checks decide.
+    # Degenerate or absurdly scaled settings: SciPy's solver and its checks decide
+    # (imported here: a run whose gains solve in closed form never loads SciPy).
+    import scipy.linalg
+
     Ak = np.array([[0.0, 1.0], [-k1, -k2]])
     try:
         P = scipy.linalg.solve_continuous_are(Ak, B_DI, Q, np.array([[1.0 / r_inv]]))
