@@ -336,6 +336,36 @@ def test_hash_is_cached_by_the_sources_exact_bytes(tmp_path, monkeypatch):
     assert K.derive_sources_sha256(_derive_dir(tmp_path, SOURCE)) == first
 
 
+def test_hash_covers_what_the_entry_module_imports_not_a_scratch_file(tmp_path, monkeypatch):
+    """With a ``__main__.py`` (what `make derive` runs), the derivation is its import
+    closure in the package: a module nothing imports (a step being written) changes no
+    kernel, so it does not make generated/ stale; once imported, it counts."""
+    monkeypatch.setenv("DUALARM_CACHE", str(tmp_path / "cache"))
+    d = tmp_path / "derive"
+    (d / "sub").mkdir(parents=True)
+    (d / "__init__.py").write_text("")
+    (d / "__main__.py").write_text("from .codegen import run\nimport derive.sub.deep\n")
+    (d / "codegen.py").write_text("from . import model as m\n\ndef run():\n    return m.X\n")
+    (d / "model.py").write_text(SOURCE)
+    (d / "sub" / "__init__.py").write_text("")
+    (d / "sub" / "deep.py").write_text("Y = 1\n")
+    (d / "scratch.py").write_text("Z = 1\n")
+    h0 = K.derive_sources_sha256(d)
+    (d / "scratch.py").write_text("Z = 2\n")
+    assert K.derive_sources_sha256(d) == h0
+    for path, old, new in (("model.py", "X = 1.5", "X = 2.5"), ("sub/deep.py", "1", "2")):
+        text = (d / path).read_text()
+        (d / path).write_text(text.replace(old, new))
+        assert K.derive_sources_sha256(d) != h0, path
+        (d / path).write_text(text)
+        assert K.derive_sources_sha256(d) == h0, path
+    (d / "codegen.py").write_text("from . import model as m, scratch\n\ndef run():\n"
+                                  "    return m.X\n")  # fmt: skip
+    with_scratch = K.derive_sources_sha256(d)
+    (d / "scratch.py").write_text("Z = 3\n")
+    assert K.derive_sources_sha256(d) != with_scratch
+
+
 def test_hash_covers_the_traced_modules_through_the_import_system(tmp_path, manifest):
     d = _derive_dir(tmp_path, SOURCE)
     assert K.derive_sources_sha256(d, ["dualarm.sim.law"]) != K.derive_sources_sha256(d)

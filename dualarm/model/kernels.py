@@ -256,6 +256,56 @@ def _module_source(name: str) -> bytes:
     return Path(origin).read_bytes()
 
 
+#: The module ``make derive`` runs (``python -m derive``): the derivation is what it
+#: imports from ``derive/``.
+DERIVE_ENTRY = "__main__.py"
+
+
+def _imported_files(derive_dir: Path, rel: str, source: bytes) -> set[str]:
+    """The files of ``derive_dir`` (the package ``derive``) that the module at ``rel``
+    imports, relatively or by absolute name, by relative POSIX path."""
+    try:
+        tree = ast.parse(source.decode("utf-8", errors="surrogateescape"))
+    except (SyntaxError, ValueError):
+        return set()
+    package = [derive_dir.name, *rel.split("/")[:-1]]
+    modules: list[str] = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            modules += [alias.name for alias in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = ".".join(package[: len(package) - node.level + 1]) if node.level else ""
+            module = ".".join(part for part in (base, node.module) if part)
+            # `from . import x` imports the module x; `from .m import f` the module m
+            modules += [module, *(f"{module}.{alias.name}" for alias in node.names)]
+    found = set()
+    for module in modules:
+        parts = module.split(".")
+        if parts[0] != derive_dir.name or len(parts) < 2:
+            continue
+        for candidate in ("/".join(parts[1:]) + ".py", "/".join([*parts[1:], "__init__.py"])):
+            if (derive_dir / candidate).is_file():
+                found.add(candidate)
+    return found
+
+
+def _derivation_files(derive_dir: Path, sources: dict[str, bytes]) -> list[str]:
+    """The files of the derivation: ``__init__.py`` and the import closure of
+    :data:`DERIVE_ENTRY` within ``derive_dir`` (a module that nothing imports, a
+    scratch file or a step still being written, produces no kernel), or every file
+    when there is no entry module."""
+    if DERIVE_ENTRY not in sources:
+        return sorted(sources)
+    todo, seen = [DERIVE_ENTRY], {DERIVE_ENTRY}
+    seen.update(name for name in sources if name == "__init__.py")
+    while todo:
+        for dep in _imported_files(derive_dir, (rel := todo.pop()), sources[rel]):
+            if dep in sources and dep not in seen:
+                seen.add(dep)
+                todo.append(dep)
+    return sorted(seen)
+
+
 def derive_sources_sha256(derive_dir: Path, traced: Sequence[str] = ()) -> str:
     """Hash of the derivation's mathematics, as recorded in ``manifest["derive_sha256"]``.
 
@@ -272,11 +322,13 @@ def derive_sources_sha256(derive_dir: Path, traced: Sequence[str] = ()) -> str:
     Returns
     -------
     str
-        Hex SHA-256 over every ``*.py`` file below `derive_dir` (recursively), taken
-        in order of relative POSIX path: for each file, the UTF-8 relative path,
-        ``b"\0"``, its :func:`source_fingerprint`, ``b"\0"``; then for each traced
-        module in order, ``"module:<name>"``, ``b"\0"``, the fingerprint of its source,
-        ``b"\0"``. Comments and docstrings do not count; code does.
+        Hex SHA-256 over the derivation's ``*.py`` files below `derive_dir`
+        (``__init__.py`` and what ``__main__.py`` imports from the package, directly or
+        not; every file if there is no ``__main__.py``), taken in order of relative
+        POSIX path: for each file, the UTF-8 relative path, ``b"\0"``, its
+        :func:`source_fingerprint`, ``b"\0"``; then for each traced module in order,
+        ``"module:<name>"``, ``b"\0"``, the fingerprint of its source, ``b"\0"``.
+        Comments and docstrings do not count; code does.
 
     Raises
     ------
@@ -284,22 +336,21 @@ def derive_sources_sha256(derive_dir: Path, traced: Sequence[str] = ()) -> str:
         A traced module does not import.
     """
     derive_dir = Path(derive_dir)
-    files = sorted(
-        (p.relative_to(derive_dir).as_posix(), p) for p in derive_dir.rglob("*.py") if p.is_file()
-    )
-    parts = [(rel, path.read_bytes()) for rel, path in files]
-    parts += [(f"module:{name}", _module_source(name)) for name in traced]
+    sources = {p.relative_to(derive_dir).as_posix(): p.read_bytes()
+               for p in sorted(derive_dir.rglob("*.py")) if p.is_file()}  # fmt: skip
+    traced_parts = [(f"module:{name}", _module_source(name)) for name in traced]
     # Normalizing the syntax trees takes ~0.25 s, the raw bytes' digest ~1 ms: a run
-    # from a checkout looks the hash up by the sources' exact bytes (and the Python
-    # version, whose parser makes the trees) in the per-user cache.
+    # from a checkout looks the hash up by the sources' exact bytes (every file's, and
+    # the Python version, whose parser makes the trees) in the per-user cache.
     key = hashlib.sha256(f"{_FINGERPRINT_FORMAT}\0{sys.version_info[:2]}".encode())
-    for label, source in parts:
+    for label, source in [*sources.items(), *traced_parts]:
         key.update(b"%d\0%s\0%d\0%s" % (len(label), label.encode(), len(source), source))
     cached = cache.lookup(_FINGERPRINT_CACHE, key.hexdigest())
     if cached is not None:
         return cached
+    parts = [(rel, sources[rel]) for rel in _derivation_files(derive_dir, sources)]
     h = hashlib.sha256()
-    for label, source in parts:
+    for label, source in [*parts, *traced_parts]:
         h.update(label.encode("utf-8"))
         h.update(b"\0")
         h.update(source_fingerprint(source))
@@ -311,7 +362,7 @@ def derive_sources_sha256(derive_dir: Path, traced: Sequence[str] = ()) -> str:
 #: The cache file of :func:`derive_sources_sha256` and the version of its algorithm
 #: (a change of :func:`source_fingerprint` must change it).
 _FINGERPRINT_CACHE = "derive_sha256.json"
-_FINGERPRINT_FORMAT = "dualarm-derive-sha256-v1"
+_FINGERPRINT_FORMAT = "dualarm-derive-sha256-v2"
 
 
 def _manifest_error(path: Path, what: str) -> KernelError:
