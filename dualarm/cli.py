@@ -453,6 +453,10 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rate = f" ({stats.rate:.3g} samples/s)" if stats.computed else ""
     print(f"{stats.store}: {stats.samples} samples; computed {stats.computed} now{rate}, "
           f"{before} were already there")
+    if stats.damaged:
+        shown = "; ".join(stats.damaged[:3]) + ("; ..." if len(stats.damaged) > 3 else "")
+        print(f"computed again the samples of {len(stats.damaged)} damaged chunk file(s): "
+              f"{shown}")
     if stats.report is not None:
         print(f"report: {stats.report / 'report.md'}")
     if stats.not_done:

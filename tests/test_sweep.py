@@ -6,12 +6,14 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
 import textwrap
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +23,7 @@ import zarr
 import dualarm
 from dualarm.cli import main
 from dualarm.sim import metrics
-from dualarm.sim.study import StudySpec
+from dualarm.sim.study import MAX_SAMPLES, StudySpec
 from dualarm.sim.sweep import METRICS, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
@@ -139,6 +141,18 @@ BAD_SPECS = {
     "negative std": ("'dq_target[2]' = { normal = [0.35, -0.1] }", "std > 0"),
     "unknown distribution": ("'params.mm' = { beta = [1.0, 2.0] }", "unknown distribution"),
     "vector without index": ("'dq_target' = { uniform = [0.0, 1.0] }", "index"),
+    "negative index": ("'dq_target[-1]' = { uniform = [0.0, 1.0] }", "not a key"),
+    "a number, not a distribution": ("'params.mm' = 50.0", "expected one distribution"),
+    "two distributions": ("'params.mm' = { uniform = [1.0, 2.0], normal = [1.0, 1.0] }",
+                          "expected one distribution"),
+    "one bound": ("'params.mm' = { uniform = [1.0] }", "expects [lo, hi]"),
+    "infinite bound": ("'params.mm' = { uniform = [1.0, inf] }", "finite"),
+    "text bounds": ("'params.mm' = { uniform = ['a', 'b'] }", "list of numbers"),
+    "empty choice": ("'params.mm' = { choice = [] }", "at least one value"),
+    "loguniform from 0": ("'params.Im' = { loguniform = [0.0, 2.0] }", "0 < lo < hi"),
+    "one entry in degrees and radians": ("'q_capture[3]' = { uniform = [1.0, 2.0] }\n"
+                                         "'q_capture_deg[3]' = { uniform = [60.0, 90.0] }",
+                                         "sets the same value"),
 }
 
 
@@ -160,7 +174,14 @@ def test_bad_method_and_counts_refused(tmp_path, capsys):
                            ("samples = 0\n", "samples: expected a whole number >= 1"),
                            ("samples = 6\nmethod = 'sobol'\n", "power of 2"),
                            ("samples = 4\n[fixed]\nt_end = -1.0\n", "t_end"),
-                           ("samples = 4\nscenario = 'missing.toml'\n", "missing.toml")):
+                           ("samples = 4\nscenario = 'missing.toml'\n", "missing.toml"),
+                           ("samples = true\n", "samples: expected a whole number >= 1"),
+                           ("samples = 100000000000\n", f"more than {MAX_SAMPLES}"),
+                           ("samples = 4\nseed = -1\n", "seed: expected a whole number >= 0"),
+                           ("samples = 4\nscenario = 5\n", "scenario: expected a file name"),
+                           ("samples = 4\n[fixed]\n'params.mm' = 50.0\n",
+                            "sets the same value as fixed"),
+                           ("samples = = 4\n", "invalid TOML")):
         spec = write_spec(tmp_path, head + vary)
         assert main(["sweep", str(spec), "--out", str(tmp_path / "o.zarr")]) == 2
         err = capsys.readouterr().err
@@ -169,6 +190,30 @@ def test_bad_method_and_counts_refused(tmp_path, capsys):
     assert main(["sweep", str(spec), "--out", str(tmp_path / "o.zarr"), "--workers", "0"]) == 2
     assert "workers: expected a whole number >= 1" in capsys.readouterr().err
     assert not (tmp_path / "o.zarr").exists()
+
+
+def test_more_workers_than_the_machine_can_run_refused_at_once(tmp_path, capsys, monkeypatch):
+    from dualarm.sim import sweep as sweeps
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(sweeps, "_client", no_cluster)
+    spec = random_spec(tmp_path)
+    limit = sweeps.MAX_WORKERS_PER_CORE * sweeps.usable_cores()
+    for workers, expected in ((10**6, f"use at most {limit}"), (limit + 1, f"use at most {limit}"),
+                              (0, "expected a whole number >= 1"),
+                              (-3, "expected a whole number >= 1")):  # fmt: skip
+        t0 = time.monotonic()
+        assert main(["sweep", str(spec), "--out", str(tmp_path / "o.zarr"), "--workers",
+                     str(workers)]) == 2  # fmt: skip
+        err = capsys.readouterr().err
+        assert err.startswith(f"dualarm: error: workers: {workers if workers > 0 else ''}")
+        assert err.count("\n") == 1 and expected in err, err
+        assert time.monotonic() - t0 < 5
+    with pytest.raises(ValueError, match="cores can run"):
+        run_sweep(spec, tmp_path / "o.zarr", workers=10**6)
+    assert sorted(os.listdir(tmp_path)) == ["spec.toml"]
 
 
 # --------------------------------------------------------------------------- sweeps
@@ -486,3 +531,189 @@ def test_a_chunk_recorded_but_not_marked_done_reads_as_pending(tmp_path):
     assert list(read["status"].values[4:6]) == ["OSError", "OSError"]
     assert "worker lost" in read["error"].values[4]
     assert st.pending() == [(2, 4), (4, 6), (6, 8)]
+
+
+# --------------------------------------------------------------------------- the store's files
+
+
+def fake_store(folder: Path, samples: int = 32, chunk: int = 4):
+    """A store of ``random_spec`` whose every chunk is recorded done with made-up numbers
+    (distinct per sample and metric; sample 5 failed), without simulating: ``(spec path,
+    store path, the records by chunk start)``."""
+    from dualarm.io import store as stores
+    from dualarm.sim.sweep import _input_attrs, _store_attrs
+
+    spec_path = random_spec(folder, samples=samples)
+    spec = StudySpec.from_toml(spec_path)
+    values = spec.sample_values()
+    path = folder / "s.zarr"
+    ds = stores.new_dataset(values, _input_attrs(spec), METRICS, _store_attrs(spec, samples))
+    stores.create(path, ds, chunk)
+    st = stores.SweepStore(path)
+    records = {}
+    for a, b in st.layout.chunks():
+        k = np.arange(a, b)
+        rec = {name: k + 0.25 * j + 0.5 for j, name in enumerate(METRICS)}
+        rec["status"] = np.where(k == 5, "ClosureError", "ok").astype(object)
+        rec["error"] = np.where(k == 5, "the arms cannot reach", "").astype(object)
+        rec["computed_at"] = 1_800_000_000_000_000 + k
+        st.write(a, rec)
+        records[a] = rec
+    return spec_path, path, records
+
+
+def test_store_opens_quietly_in_xarray_with_plain_strings(tmp_path):
+    import xarray as xr
+
+    _, store, _ = fake_store(tmp_path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ds = xr.open_zarr(store).load()
+        status = ds["status"].values.astype(str)
+    assert list(status[4:7]) == ["ok", "ClosureError", "ok"]
+    assert (ds["status"].values == "ok").sum() == 31 and ds["status"].values[5] != "ok"
+    assert np.isin(ds["status"].values, ["ok", "pending"]).sum() == 31
+    assert ds["error"].values[5] == "the arms cannot reach" and ds["error"].values[4] == ""
+    assert list(ds["error"].values.astype(object)[5:7]) == ["the arms cannot reach", ""]
+    np.testing.assert_array_equal(ds["energy_loss"].values, np.arange(32) + 0.5)
+    assert "record" not in ds  # the store's own record stays out of the dataset
+    assert json.loads((store / "zarr.json").read_text())["consolidated_metadata"]["metadata"]
+
+
+DAMAGE = {
+    # case: (what is done to chunk 3 of a store of 4-sample chunks, the file named)
+    "chunk deleted": (lambda s: (s / "energy_loss" / "c" / "3").unlink(), "energy_loss/c/3"),
+    "chunk truncated": (lambda s: os.truncate(s / "peak_torque" / "c" / "3", 9),
+                        "peak_torque/c/3"),
+    "chunk copied over another": (
+        lambda s: shutil.copy(s / "final_error" / "c" / "1", s / "final_error" / "c" / "3"),
+        "final_error/c/3"),
+    "status copied over another": (
+        lambda s: shutil.copy(s / "status" / "c" / "1", s / "status" / "c" / "3"),
+        "status/c/3"),
+    "record deleted": (lambda s: (s / "record" / "sha256" / "c" / "3" / "0" / "0").unlink(),
+                       "record/sha256/c/3/0/0"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("case", sorted(DAMAGE))
+def test_a_damaged_chunk_is_named_and_computed_again(tmp_path, case):
+    """A chunk file missing, truncated or copied over another's place: open_sweep names
+    it, and the next sweep sees that chunk as not done (and computes it again)."""
+    from dualarm.io import store as stores
+
+    spec_path, store, records = fake_store(tmp_path)
+    if case == "status copied over another":  # make the copy differ from what it replaces
+        records[4]["status"][:] = "ValueError"
+        stores.SweepStore(store).write(4, records[4])
+    before = dualarm.open_sweep(store)
+    damage, name = DAMAGE[case]
+    damage(store)
+    with pytest.raises(dualarm.ResultError, match=f"{name} .samples 12..15.") as info:
+        dualarm.open_sweep(store)
+    assert "computes those samples again" in str(info.value)
+    spec = StudySpec.from_toml(spec_path)
+    st, audit = stores.resume(store, spec.fingerprint(), spec.sample_values())
+    assert [d.file for d in audit.damage] == [name]
+    assert list(np.flatnonzero(~audit.done)) == [3] and st.pending() == [(12, 16)]
+    st.reset([3])  # what the sweep does first: until computed again, pending
+    read = dualarm.open_sweep(store)
+    assert list(read["status"].values[12:16]) == ["pending"] * 4
+    assert np.isnan(read["final_error"].values[12:16]).all()
+    st.write(12, records[12])  # computed again: the store is whole
+    after = dualarm.open_sweep(store)
+    for var in (*METRICS, "status", "error", "computed_at", "done"):
+        np.testing.assert_array_equal(after[var].values, before[var].values, err_msg=var)
+
+
+def test_a_deleted_done_mask_chunk_reads_as_pending(tmp_path):
+    from dualarm.io import store as stores
+
+    _, store, _ = fake_store(tmp_path)
+    (store / "done" / "c" / "3").unlink()
+    ds = dualarm.open_sweep(store)
+    assert list(np.flatnonzero(~ds["done"].values)) == [12, 13, 14, 15]
+    assert list(ds["status"].values[12:16]) == ["pending"] * 4
+    assert np.isnan(ds["energy_loss"].values[12:16]).all() and ds["done"].values[11]
+    assert stores.SweepStore(store).pending() == [(12, 16)]
+
+
+def test_a_damaged_input_chunk_is_refused_before_any_cluster(tmp_path, capsys, monkeypatch):
+    from dualarm.sim import sweep as sweeps
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(sweeps, "_client", no_cluster)
+    spec, store, _ = fake_store(tmp_path)
+    shutil.copy(store / "params.mm" / "c" / "2", store / "params.mm" / "c" / "3")
+    before = {p: p.read_bytes() for p in store.rglob("*") if p.is_file()}
+    with pytest.raises(dualarm.ResultError, match="params.mm/c/3 .samples 12..15. holds other"):
+        dualarm.open_sweep(store)
+    assert main(["sweep", str(spec), "--out", str(store), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dualarm: error: store ") and err.count("\n") == 1, err
+    assert "params.mm/c/3" in err and "remove the store" in err
+    assert {p: p.read_bytes() for p in store.rglob("*") if p.is_file()} == before
+
+
+def test_out_that_cannot_be_a_store_is_refused_before_any_cluster(tmp_path, capsys, monkeypatch):
+    from dualarm.sim import sweep as sweeps
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a cluster was started")
+
+    monkeypatch.setattr(sweeps, "_client", no_cluster)
+    spec = random_spec(tmp_path)
+    (tmp_path / "notes.txt").write_text("mine")
+    zarr.open_group(str(tmp_path / "plain.zarr"), mode="w", zarr_format=3)
+    (tmp_path / "dangling.zarr").symlink_to(tmp_path / "nowhere")
+    old = tmp_path / "old"
+    old.mkdir()
+    _, old_store, _ = fake_store(old)
+    with warnings.catch_warnings():  # zarr: status's fixed-width type has no v3 spec yet
+        warnings.simplefilter("ignore")
+        group = zarr.open_group(str(old_store), mode="r+")
+        group.attrs["dualarm_sweep"] = 1  # a store of the layout before the record
+    for out, expected in ((tmp_path / "notes.txt", "is not a Zarr store"),
+                          (tmp_path / "notes.txt" / "s.zarr", "notes.txt is not a directory"),
+                          (spec, "is not a Zarr store"),
+                          (tmp_path / "plain.zarr", "not a dualarm sweep store"),
+                          (tmp_path / "dangling.zarr", "broken symbolic link"),
+                          (old_store, "written by an older dualarm")):  # fmt: skip
+        before = {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()}
+        assert main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("dualarm: error: store ") and err.count("\n") == 1, err
+        assert expected in err, err
+        assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
+
+
+def test_a_damaged_chunk_is_computed_again_by_the_next_sweep(random_sweep, cluster, tmp_path,
+                                                             capsys):
+    _, store, ds, _ = random_sweep
+    spec = random_spec(tmp_path)  # the same spec
+    ok = np.flatnonzero(ds["status"].values == "ok")
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(store, copy)
+    # a chunk of one sample's energy loss over another's: both numbers are plausible
+    shutil.copy(copy / "energy_loss" / "c" / str(ok[0]), copy / "energy_loss" / "c" / str(ok[1]))
+    with pytest.raises(dualarm.ResultError, match=f"energy_loss/c/{ok[1]} "):
+        dualarm.open_sweep(copy)
+    assert main(["sweep", str(spec), "--out", str(copy), "--quiet", "--scheduler", cluster]) == 0
+    out = capsys.readouterr().out
+    assert "computed 1 now" in out and "5 were already there" in out
+    assert f"energy_loss/c/{ok[1]} (samples {ok[1]}..{ok[1]})" in out
+    again = dualarm.open_sweep(copy)
+    for var in (*METRICS, "status", "error"):
+        np.testing.assert_array_equal(again[var].values, ds[var].values, err_msg=var)
+
+
+@pytest.mark.slow
+def test_refusing_a_damaged_store_prints_one_line_every_time(tmp_path):
+    spec, store, _ = fake_store(tmp_path, samples=256, chunk=8)
+    os.truncate(store / "params.mm" / "c" / "3", 5)  # unreadable: one read of 32 fails
+    for _ in range(4):
+        run = cli("sweep", str(spec), "--out", str(store), "--workers", "1", "--quiet")
+        assert run.returncode == 2 and run.stderr.count("\n") == 1, run.stderr
+        assert run.stderr.startswith("dualarm: error: store ") and "params.mm/c/3" in run.stderr

@@ -25,7 +25,7 @@ import time
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -51,6 +51,11 @@ METRICS: dict[str, tuple[str, str]] = {
 MAX_ERROR = 2000
 #: Samples per chunk (the unit of work and of writing) at most.
 MAX_CHUNK = 64
+#: Worker processes of a local cluster per usable core, at most (``workers``): a sweep's
+#: workers are single-threaded and compute-bound, so more than one per core only queues
+#: them (and each takes ~100 MB); beyond a few per core it is a typo, and starting them
+#: would take minutes.
+MAX_WORKERS_PER_CORE = 4
 #: glibc malloc settings of the local cluster's worker processes. Dask starts workers
 #: with ``MALLOC_TRIM_THRESHOLD_=65536``, which also turns off glibc's adaptive mmap
 #: threshold: every run's arrays (~10 MB) then come as fresh pages, ~3000 page faults
@@ -216,11 +221,33 @@ def worker_identity() -> tuple[str, str]:
 # --------------------------------------------------------------------------- the cluster
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the system has one,
+    else ``os.cpu_count()``).
+
+    Returns
+    -------
+    int
+    """
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # no affinity on this system
+        return os.cpu_count() or 1
+
+
 def _check_workers(workers: int | None, scheduler: str | None) -> int | None:
+    from ..validate import show
+
     if workers is None:
         return None
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ValueError(f"workers: expected a whole number >= 1, got {workers!r}")
+        raise ValueError(f"workers: expected a whole number >= 1, got {show(workers)}")
+    cores = usable_cores()
+    if workers > MAX_WORKERS_PER_CORE * cores:
+        raise ValueError(
+            f"workers: {show(workers)} is more than this machine's {cores} cores can run (use "
+            f"at most {MAX_WORKERS_PER_CORE * cores}, {MAX_WORKERS_PER_CORE} per core)"
+        )
     if scheduler is not None:
         raise ValueError(
             f"workers: {workers} asked for with a scheduler ({scheduler}); the workers of a "
@@ -232,7 +259,7 @@ def _check_workers(workers: int | None, scheduler: str | None) -> int | None:
 @contextmanager
 def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
     """A ``distributed.Client``: of a new ``LocalCluster`` (one single-threaded worker
-    process per core, or ``workers``) or of the running scheduler at ``scheduler``."""
+    process per usable core, or ``workers``) or of the running scheduler at ``scheduler``."""
     from distributed import Client, LocalCluster
 
     if scheduler is not None:
@@ -247,7 +274,7 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         return
     import dask
 
-    n = workers or os.cpu_count() or 1
+    n = workers or usable_cores()
     with dask.config.set(WORKER_CONFIG), LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
         silence_logs=logging.ERROR,
@@ -299,6 +326,9 @@ class SweepStats:
         Samples still missing (their task was lost: the next run computes them).
     elapsed : float
         Wall time of the computing part [s].
+    damaged : list of str
+        The damaged chunk files this call found, whose samples it computed again
+        (:class:`dualarm.io.store.Damage`, as text).
     """
 
     store: Path
@@ -308,6 +338,7 @@ class SweepStats:
     failed: int
     not_done: int
     elapsed: float
+    damaged: list[str] = field(default_factory=list)
 
     @property
     def rate(self) -> float:
@@ -345,9 +376,10 @@ def _check_report_path(path: Path) -> None:
 def _store_attrs(spec: StudySpec, n: int) -> dict[str, Any]:
     from .._version import __version__
     from ..io.results import git_revision, kernel_manifest_sha256
+    from ..io.store import FORMAT
 
     return {
-        "dualarm_sweep": 1,
+        "dualarm_sweep": FORMAT,
         "title": f"dualarm sweep: {spec.method}, {n} samples of {spec.scenario.name!r}",
         "spec": spec.text,
         "spec_sha256": spec.fingerprint(),
@@ -373,15 +405,14 @@ def _input_attrs(spec: StudySpec) -> dict[str, dict[str, str]]:
     return out
 
 
-def _compute(client: Any, st: Any, spec: StudySpec, values: np.ndarray, nthreads: int,
-             progress: bool) -> tuple[int, float]:  # fmt: skip
-    """Run the pending chunks of ``st``, at most ``2 nthreads`` in flight, each recorded
-    as it finishes. Returns (samples computed, wall time)."""
+def _compute(client: Any, st: Any, pending: list[tuple[int, int]], spec: StudySpec,
+             values: np.ndarray, nthreads: int, progress: bool) -> tuple[int, float]:  # fmt: skip
+    """Run the chunks ``pending`` of ``st``, at most ``2 nthreads`` in flight, each
+    recorded as it finishes. Returns (samples computed, wall time)."""
     from distributed import as_completed
 
     from ..progress import bar
 
-    pending = st.pending()
     total = sum(b - a for a, b in pending)
     queue = iter(pending)
     spans: dict[str, tuple[int, int]] = {}
@@ -458,18 +489,29 @@ def run_sweep(
     store = Path(store)
     workers = _check_workers(workers, scheduler)
     values = spec.sample_values()
-    exists = stores.matches(store, spec.fingerprint(), values)  # refuses a foreign store
+    # A foreign or damaged store is refused here, before any cluster is started; what is
+    # left to do (chunks not done, or damaged: computed again) is known from here on.
+    found = stores.resume(store, spec.fingerprint(), values)
+    if found is None:
+        stores.check_creatable(store)
     if report:
         _check_report_path(report_path(store))
     worker_identity()  # stale or damaged kernels are refused here, before any work
     n = len(values)
+    damage = found[1].damage if found else []
     with _client(scheduler, workers) as client:
         nthreads = _verify_workers(client, f"scheduler {scheduler}" if scheduler else "cluster")
-        if not exists:
+        if found is None:
             ds = stores.new_dataset(values, _input_attrs(spec), METRICS, _store_attrs(spec, n))
             stores.create(store, ds, chunk_size(n))
-        st = stores.SweepStore(store)
-        computed, elapsed = _compute(client, st, spec, values, nthreads, progress)
+            st = stores.SweepStore(store)
+            pending = st.layout.chunks()
+        else:
+            st, audit = found
+            st.reset(audit.damaged_chunks())  # pending, until computed again
+            pending = [c for k, c in enumerate(st.layout.chunks()) if not audit.done[k]]
+        computed, elapsed = _compute(client, st, pending, spec, values, nthreads, progress)
+    stores.consolidate(store)
     ds = stores.open_sweep(store)
     where = None
     if report:
@@ -479,7 +521,7 @@ def run_sweep(
     stats = SweepStats(
         store=store, report=where, samples=n, computed=computed,
         failed=int((~ds["status"].isin(["ok", "pending"])).sum()),
-        not_done=int((~ds["done"]).sum()), elapsed=elapsed,
+        not_done=int((~ds["done"]).sum()), elapsed=elapsed, damaged=[str(d) for d in damage],
     )  # fmt: skip
     return ds, stats
 
@@ -533,7 +575,8 @@ def sweep(
 
 
 def open_sweep(store: str | Path):
-    """Read a sweep store, checked (layout, variables, chunk checksums), into memory.
+    """Read a sweep store, checked (layout, variables, every chunk against the store's
+    record of it), into memory.
 
     Parameters
     ----------
@@ -544,8 +587,16 @@ def open_sweep(store: str | Path):
     -------
     xarray.Dataset
         Dimension ``sample``: one variable per input (named by its key), the metrics of
-        :data:`METRICS`, ``status``, ``error``, ``computed_at``, ``done``; the spec text,
-        its fingerprint, the seed and the package version as attributes.
+        :data:`METRICS`, ``status``, ``error`` (Python strings), ``computed_at``,
+        ``done``; the spec text, its fingerprint, the seed and the package version as
+        attributes. The samples not done read as pending (no numbers).
+
+    Raises
+    ------
+    ValueError
+        Not a sweep store; :class:`dualarm.ResultError` when damaged, naming the chunk
+        files (missing, unreadable, changed or copied from another place): the same
+        :func:`sweep` computes those samples again.
     """
     from ..io.store import open_sweep as _open
 
