@@ -384,3 +384,126 @@ def numpy_hand_poses(params: Any, q: Any) -> np.ndarray:
     zero = np.zeros(NQ)
     left, right = _chains(params, q, zero)[7:]
     return np.array([*left[3], left[5], *right[3], right[5]], dtype=float)
+
+
+# ----------------------------------------------------------------------------------------
+# Pinocchio engine for any topology of a robot file (MODEL.md, "Any robot of a robot file")
+# ----------------------------------------------------------------------------------------
+
+
+def general_arms(desc: Any) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Return the joint numbers of the first and the second arm of ``desc``.
+
+    Parameters
+    ----------
+    desc : object
+        A robot description: attributes ``n_left``, ``n_right`` (links per arm) and
+        ``params``, a mapping with ``m0, I0, sx1, sy1, sx2, sy2, l1..lN, c1..cN, m1..mN,
+        I1..IN`` (``N = n_left + n_right``; the target's entries are not read here).
+
+    Returns
+    -------
+    tuple of tuple of int
+        ``(1..n_left)`` and ``(n_left+1..N)``.
+    """
+    n_left, n_right = int(desc.n_left), int(desc.n_right)
+    return tuple(range(1, n_left + 1)), tuple(range(n_left + 1, n_left + n_right + 1))
+
+
+def pinocchio_robot_general(desc: Any) -> tuple[pin.Model, pin.Data]:
+    """Build the robot of ``desc`` (base and ``N`` links, no target) as a Pinocchio tree.
+
+    As :func:`pinocchio_robot`, generalized: the base ``PX -> PY -> RZ`` carries
+    ``(m0, I0)``; arm ``i`` is a revolute-Z chain mounted at ``(sxi, syi)`` of the base
+    frame; link ``k`` lies along its joint's local x-axis with its mass centre at
+    ``(ck, 0)`` and the next joint at ``(lk, 0)``. Frames ``"hand_1"`` and ``"hand_2"`` sit
+    at the tips of each arm's last link. Gravity is zero.
+
+    Parameters
+    ----------
+    desc : object
+        Robot description (see :func:`general_arms`).
+
+    Returns
+    -------
+    model : pinocchio.Model
+        ``q`` and ``v`` ordered as ``[x0, y0, th0, th1..thN]``; joint ``k`` is
+        Pinocchio joint ``3 + k``.
+    data : pinocchio.Data
+    """
+    prm = desc.params
+    model = pin.Model()
+    model.name = "dualarm_oracle_general"
+    model.gravity = pin.Motion.Zero()
+    jx = model.addJoint(0, pin.JointModelPX(), pin.SE3.Identity(), "base_x")
+    jy = model.addJoint(jx, pin.JointModelPY(), pin.SE3.Identity(), "base_y")
+    j0 = model.addJoint(jy, pin.JointModelRZ(), pin.SE3.Identity(), "base_th")
+    model.appendBodyToJoint(j0, _body_inertia(float(prm["m0"]), 0.0, float(prm["I0"])),
+                            pin.SE3.Identity())
+    for i, links in enumerate(general_arms(desc), start=1):
+        parent, placement = j0, _se3(float(prm[f"sx{i}"]), float(prm[f"sy{i}"]))
+        for k in links:
+            jk = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{k}")
+            inertia = _body_inertia(float(prm[f"m{k}"]), float(prm[f"c{k}"]), float(prm[f"I{k}"]))
+            model.appendBodyToJoint(jk, inertia, pin.SE3.Identity())
+            parent, placement = jk, _se3(float(prm[f"l{k}"]), 0.0)
+        frame = model.getFrameId(f"joint{links[-1]}")
+        model.addFrame(pin.Frame(f"hand_{i}", parent, frame, placement, pin.FrameType.OP_FRAME))
+    nq = 3 + sum(len(arm) for arm in general_arms(desc))
+    assert model.nq == model.nv == nq, (model.nq, model.nv)
+    assert list(model.idx_qs[1:]) == list(range(nq))
+    return model, model.createData()
+
+
+def _as_q_general(desc: Any, q: Any) -> np.ndarray:
+    """Return ``q`` as a float array of shape ``(3 + N,)``, checking the shape."""
+    nq = 3 + int(desc.n_left) + int(desc.n_right)
+    arr = np.asarray(q, dtype=float).reshape(-1)
+    if arr.shape != (nq,):
+        raise ValueError(f"expected {nq} coordinates, got shape {np.shape(q)}")
+    return arr
+
+
+def pin_general_mass_matrix(desc: Any, q: Any) -> np.ndarray:
+    """Return the mass matrix of ``desc`` at ``q`` from CRBA (symmetric, mirrored)."""
+    model, data = pinocchio_robot_general(desc)
+    mass = np.array(pin.crba(model, data, _as_q_general(desc, q)), dtype=float, copy=True)
+    return np.triu(mass) + np.triu(mass, 1).T
+
+
+def pin_general_bias(desc: Any, q: Any, dq: Any) -> np.ndarray:
+    """Return ``C(q, dq) dq`` of ``desc`` from RNEA (zero gravity)."""
+    model, data = pinocchio_robot_general(desc)
+    return np.array(
+        pin.nonLinearEffects(model, data, _as_q_general(desc, q), _as_q_general(desc, dq)),
+        dtype=float,
+    )
+
+
+def pin_general_hand_poses(desc: Any, q: Any) -> np.ndarray:
+    """Return ``[x1, y1, phi1, x2, y2, phi2]`` of ``desc`` from frame placements.
+
+    The angles are read from the rotation matrices and shifted by a multiple of 2 pi
+    onto the continuous link angles (``th0`` plus the arm's joint angles), as in
+    :func:`pin_hand_poses`.
+    """
+    qa = _as_q_general(desc, q)
+    model, data = pinocchio_robot_general(desc)
+    pin.framesForwardKinematics(model, data, qa)
+    out = np.empty(6)
+    for i, links in enumerate(general_arms(desc)):
+        placement = data.oMf[model.getFrameId(f"hand_{i + 1}")]
+        rot, pos = np.asarray(placement.rotation), np.asarray(placement.translation)
+        ref = float(qa[2] + sum(qa[2 + k] for k in links))
+        angle = _wrap_near(math.atan2(rot[1, 0], rot[0, 0]), ref)
+        out[3 * i : 3 * i + 3] = (pos[0], pos[1], angle)
+    return out
+
+
+def pin_general_joint_origins(desc: Any, q: Any) -> np.ndarray:
+    """Return the positions of joints ``1..N`` of ``desc`` at ``q`` (``(N, 2)``)."""
+    qa = _as_q_general(desc, q)
+    model, data = pinocchio_robot_general(desc)
+    pin.forwardKinematics(model, data, qa)
+    n = int(desc.n_left) + int(desc.n_right)
+    return np.array([np.asarray(data.oMi[3 + k].translation)[:2] for k in range(1, n + 1)])
