@@ -508,3 +508,36 @@ def test_out_of_reach_detected_by_r2(robot):
         if min(found.values()) >= 3:
             break
     assert min(found.values()) >= 3, found
+
+
+def test_pieces_convert_to_casadi(robot):
+    """Every piece is made of the SymPy nodes derive/bridge.py maps (the kernels' route),
+    and the CasADi graph evaluates to what lambdify gives."""
+    ca = pytest.importorskip("casadi")
+    from derive.bridge import SxBridge
+
+    num = robot.negative
+    model = num.model
+    sym = {name: ca.SX.sym(name, len(getattr(model, name))) for name in ("q", "dq", "qm", "dqm")}
+    p = ca.SX.sym("p", len(model.params))
+    mapping = {s: sym[name][i] for name in sym for i, s in enumerate(getattr(model, name))}
+    mapping |= {s: p[i] for i, s in enumerate(model.params)}
+    bridge = SxBridge(mapping)
+    sol = model.angle_solver(clip=True)
+    pieces = {
+        name: getattr(model, name)
+        for name in ("D", "h", "C", "hand_poses", "J", "Jdot_dq", "joint_positions",
+                     "robot_momentum", "mass_centre", "D_m", "target_grasp", "J_m",
+                     "target_momentum", "G_1", "G_2", "closure_residual", "target_pose",
+                     "solver_jacobian")
+    }  # fmt: skip
+    pieces["solver_reach"] = sp.Matrix([*sol.theta, sol.r2, sol.reach_min, sol.reach_max])
+    rng = np.random.default_rng(202)
+    _, dq, qm, dqm = random_state(rng, robot.topology.nq)
+    q, _ = num.solver()(closed_states(num, rng, 1)[0])  # reachable: no NaN anywhere
+    for name, expr in pieces.items():
+        f = ca.Function(name, [*sym.values(), p], [bridge.matrix(expr)])
+        got = np.asarray(f(q, dq, qm, dqm, num.p), dtype=float)
+        want = num.fn(name, expr)(q, dq, qm, dqm)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, equal_nan=False,
+                                   err_msg=name)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..validate import number, table
+from ..validate import file_path, number, table
 
 #: Parameter vector order; must equal ``manifest.json["parameters"]``.
 PARAM_NAMES: tuple[str, ...] = (
@@ -100,7 +100,7 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
     dict
         The parsed document.
     """
-    path = Path(path)
+    path = file_path("path", path)
     text = _read_text(path, what)
     try:
         return tomllib.loads(text)
@@ -112,8 +112,52 @@ def read_toml(path: str | Path, what: str) -> dict[str, Any]:
         raise ValueError(f"{what} {path}: invalid TOML: {exc}") from None
 
 
-def _check_positive_number(field: str, value: Any) -> float:
-    return number(field, value, minimum=0.0)
+#: Range of each kind of parameter, by unit (both ends included): a millimetre to a
+#: kilometre, a gram to a million tonnes, and the inertias those give (mass times length
+#: squared). Beyond them the kernels' products overflow or lose all precision; every
+#: command and :class:`Params` itself refuse a parameter outside its range.
+PARAM_RANGES: dict[str, tuple[float, float]] = {
+    "m": (1e-3, 1e3),
+    "kg": (1e-3, 1e9),
+    "kg m^2": (1e-9, 1e15),
+}
+
+
+def _check_parameter(name: str, value: Any) -> float:
+    Every value is a number within :data:`PARAM_RANGES` of its unit (a length from 1e-3
+    to 1e3 m, a mass from 1e-3 to 1e9 kg, an inertia from 1e-9 to 1e15 kg m^2), and
+    ``d0 > a``: checked here, so a scenario's ``[params]``, a parameter file and the
+    Python API accept the same values.
+
+    """One parameter of :data:`PARAM_NAMES` as a float: a number > 0 within
+    :data:`PARAM_RANGES` of its unit.
+
+    Parameters
+    ----------
+    name : str
+        The parameter (the start of the message).
+    value : Any
+        What was given [m, kg or kg m^2].
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    ValueError
+        ``"<name>: ..."``; an ``ArgumentTypeError`` (a ``TypeError`` too) for a value
+        that is not a number.
+    """
+    value = number(name, value, minimum=0.0)
+    unit = UNITS[name]
+    lo, hi = PARAM_RANGES[unit]
+    if not lo <= value <= hi:
+        raise ValueError(
+            f"{name}: must be from {lo:g} to {hi:g} {unit} (dualarm.model.params.PARAM_RANGES), "
+            f"got {value!r}"
+        )
+    return value
 
 
 @dataclass(frozen=True)
@@ -166,7 +210,7 @@ class Params:
 
     def __post_init__(self) -> None:
         for name in PARAM_NAMES:
-            object.__setattr__(self, name, _check_positive_number(name, getattr(self, name)))
+            object.__setattr__(self, name, _check_parameter(name, getattr(self, name)))
         if self.d0 <= self.a:
             raise ValueError(
                 f"d0: must exceed a (shoulder offset b = sqrt(d0^2 - a^2) must be real), "

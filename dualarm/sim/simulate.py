@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,6 +27,7 @@ import numpy as np
 from ..model.kernels import KernelError
 from ..model.layout import Layout
 from ..model.model import ClosureError, Model, load_model
+from ..validate import ArgumentTypeError, choice, function, instance, number, whole
 from . import law
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
@@ -134,6 +135,9 @@ class Result:
         """
         from ..io.dataset import to_dataset
 
+        instance("attrs", attrs, Mapping, "a mapping of attribute names to values",
+                 optional=True)  # fmt: skip
+
         return to_dataset(self, attrs)
 
     def sample(self, time: float) -> int:
@@ -149,7 +153,7 @@ class Result:
         int
             Index into :attr:`t` and the other arrays.
         """
-        return int(np.argmin(np.abs(self.t - time)))
+        return int(np.argmin(np.abs(self.t - number("time", time))))
 
     def summary(self) -> dict[str, object]:
         """The numbers an engineer asks for first (JSON-ready, SI units)."""
@@ -196,6 +200,24 @@ def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
     scenario : Scenario
 
     Returns
+def check_result(result: Any, name: str = "result") -> Result:
+    """``result`` if it is a :class:`Result`, else an
+    :class:`~dualarm.validate.ArgumentTypeError` naming ``name``: the check of every
+    function that takes a run (metrics, figures, the video).
+
+    Parameters
+    ----------
+    result : Any
+    name : str
+        The argument's name, for the message.
+
+    Returns
+    -------
+    Result
+    """
+    return instance(name, result, Result, "dualarm.Result (dualarm.simulate, dualarm.load_result)")
+
+
     -------
     FuzzyHinfController or None
         ``None`` when ``scenario.controller`` is ``None`` (zero torques); its sample
@@ -220,6 +242,8 @@ def simulate(
     engine: str = "auto",
     progress: Callable[[int, int], None] | None = None,
 ) -> Result:
+#: Most worker processes :func:`simulate_many` starts.
+MAX_PROCESSES = 256
     """Run a scenario: the impact map at ``t = 0``, then RK4 on the closed chain.
 
     The controller runs at its sample instants (every ``controller.period``, default
@@ -247,22 +271,28 @@ def simulate(
     Result
     """
     compilable = _compilable(scenario, engine)
-    if progress is not None and not callable(progress):
-        raise ValueError(f"progress: expected a callable or None, got {progress!r}")
+    function("progress", progress)
+    instance("model", model, Model, "dualarm.Model", optional=True)
     plant = load_model(scenario.params) if model is None else model
     cap = _capture_state(scenario, plant)
     controller = make_controller(scenario)
     if engine != "numpy" and compilable:
+
+    Raises
+    ------
+    TypeError
+        An argument of the wrong type (also a ``ValueError``:
+        :class:`dualarm.validate.ArgumentTypeError`), before any work.
+    ValueError
+        An unknown engine; the scenario does not run (the message says why and when).
         return _simulate_compiled(scenario, plant, cap, controller, progress)
     return _simulate_numpy(scenario, plant, cap, controller, progress)
 
 
 def _compilable(scenario: Scenario, engine: str) -> bool:
     """Check the request; whether the compiled engine can run the scenario's controller."""
-    if not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario: expected dualarm.Scenario, got {type(scenario).__name__}")
-    if engine not in ENGINES:
-        raise ValueError(f"engine: expected one of {ENGINES}, got {engine!r}")
+    instance("scenario", scenario, Scenario, "dualarm.Scenario")
+    choice("engine", engine, ENGINES)
     compilable = scenario.controller is None or scenario.controller.rules == "paper"
     if engine == "compiled" and not compilable:
         raise ValueError("engine: 'compiled' has the paper's three fuzzy rules; "
@@ -950,7 +980,8 @@ def simulate_many(
     ----------
     scenarios : iterable of Scenario
     processes : int, optional
-        Worker processes (default ``os.cpu_count()``); ``1`` runs in this process.
+        Worker processes, 1 to :data:`MAX_PROCESSES` (default ``os.cpu_count()``; never
+        more than there are scenarios); ``1`` runs in this process.
     reduce : callable, optional
         Applied to each :class:`Result` in the worker, e.g. ``Result.summary`` or a
         metric: only its (small) return value travels back. A full result of the paper
@@ -980,18 +1011,19 @@ def simulate_many(
 
     scenarios = list(scenarios)
     for k, sc in enumerate(scenarios):
-        if not isinstance(sc, Scenario):
-            raise ValueError(f"scenarios[{k}]: expected dualarm.Scenario, got {type(sc).__name__}")
-    if reduce is not None and not callable(reduce):
-        raise ValueError(f"reduce: expected a callable, got {reduce!r}")
-    if errors not in ("raise", "return"):
-        raise ValueError(f"errors: expected 'raise' or 'return', got {errors!r}")
-    n = processes if processes is not None else (os.cpu_count() or 1)
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"processes: expected a whole number >= 1, got {processes!r}")
+        instance(f"scenarios[{k}]", sc, Scenario, "dualarm.Scenario")
+    function("reduce", reduce)
+    choice("errors", errors, ("raise", "return"))
+    n = os.cpu_count() or 1
+    if processes is not None:
+        n = whole("processes", processes, 1, MAX_PROCESSES)
     n = min(n, len(scenarios)) or 1
     if n == 1:
         outcomes = [_Job(reduce, False, "")(item) for item in enumerate(scenarios)]
+    instance("scenarios", scenarios, Iterable, "an iterable of dualarm.Scenario")
+    if isinstance(scenarios, Scenario):
+        raise ArgumentTypeError("scenarios: expected an iterable of dualarm.Scenario, got one "
+                                "Scenario (use dualarm.simulate, or a list of one)")  # fmt: skip
         return _collect(outcomes, scenarios, False, errors)
     # Blocks named after this call: whatever happens, the finally frees what is left.
     prefix = f"dualarm_{os.getpid()}_{secrets.token_hex(4)}_"

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..model.kernels import KernelError
+from ..validate import file_path, flag, instance, number, whole
 from . import metrics as _metrics
 from .study import StudySpec, Target, scenario_for
 
@@ -49,6 +50,10 @@ METRICS: dict[str, tuple[str, str]] = {
 }  # fmt: skip
 #: Longest error message kept per sample [characters].
 MAX_ERROR = 2000
+#: Most bootstrap resamples of :func:`sensitivity`, and most indices it may draw in all
+#: (``N * num_resamples``, int64: 512 MB).
+MAX_RESAMPLES = 10_000
+MAX_BOOTSTRAP_DRAWS = 2**26
 #: Samples per chunk (the unit of work and of writing) at most.
 MAX_CHUNK = 64
 #: Worker processes of a local cluster per usable core, at most (``workers``): a sweep's
@@ -86,7 +91,9 @@ def sample_metrics(result) -> dict[str, float]:
     -------
     dict of str to float
     """
-    cap = result.capture
+    from .simulate import check_result
+
+    cap = check_result(result).capture
     left, right = cap.hand_impulse_norms()
     return {
         "energy_loss": float(cap.energy_loss),
@@ -114,7 +121,7 @@ def chunk_size(n: int) -> int:
     -------
     int
     """
-    return min(MAX_CHUNK, max(1, n // 16))
+    return min(MAX_CHUNK, max(1, whole("n", n, 1) // 16))
 
 
 def _one_line(text: str) -> str:
@@ -358,7 +365,7 @@ def report_path(store: str | Path) -> Path:
     -------
     Path
     """
-    store = Path(store)
+    store = file_path("store", store)
     if store.suffix == ".zarr":
         return store.with_suffix(".report")
     return store.with_name(store.name + ".report")
@@ -484,10 +491,14 @@ def run_sweep(
     """
     from ..io import store as stores
 
+    instance("spec", spec, (StudySpec, str, os.PathLike), "a StudySpec or its TOML file")
+    store = file_path("store", store)
+    instance("scheduler", scheduler, str, "an address tcp://host:port", optional=True)
+    flag("progress", progress)
+    flag("report", report)
+    workers = _check_workers(workers, scheduler)
     if not isinstance(spec, StudySpec):
         spec = StudySpec.from_toml(spec)
-    store = Path(store)
-    workers = _check_workers(workers, scheduler)
     values = spec.sample_values()
     # A foreign or damaged store is refused here, before any cluster is started; what is
     # left to do (chunks not done, or damaged: computed again) is known from here on.
@@ -600,7 +611,7 @@ def open_sweep(store: str | Path):
     """
     from ..io.store import open_sweep as _open
 
-    return _open(store)
+    return _open(file_path("store", store))
 
 
 def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0.95,
@@ -614,11 +625,13 @@ def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0
     metric : str
         One of :data:`METRICS`.
     num_resamples : int
-        Bootstrap resamples of the confidence intervals.
+        Bootstrap resamples of the confidence intervals, 1 to :data:`MAX_RESAMPLES`
+        (and at most :data:`MAX_BOOTSTRAP_DRAWS` over the base samples: SALib draws
+        ``(N, num_resamples)`` indices).
     conf_level : float
-        Their confidence level.
+        Their confidence level, in (0, 1).
     seed : int, optional
-        Of the bootstrap (default: the sweep's seed).
+        Of the bootstrap, 0 to 2**63 - 1 (default: the sweep's seed).
 
     Returns
     -------
@@ -629,14 +642,27 @@ def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0
 
     Raises
     ------
+    TypeError
+        An argument of the wrong type (also a ``ValueError``), naming it.
     ValueError
-        Not a sobol sweep, an unknown metric, or samples without a value.
+        Not a sobol sweep, an unknown metric, samples without a value, or
+        ``num_resamples``, ``conf_level`` or ``seed`` out of range.
     """
     import warnings
 
     import xarray as xr
     from SALib.analyze import sobol
 
+    from .scenario import MAX_SEED
+
+    instance("ds", ds, xr.Dataset, "the xarray.Dataset of a sweep (dualarm.open_sweep)")
+    instance("metric", metric, str, "a metric name (str)")
+    num_resamples = whole("num_resamples", num_resamples, 1, MAX_RESAMPLES)
+    conf_level = number("conf_level", conf_level, minimum=0.0)
+    if not conf_level < 1.0:
+        raise ValueError(f"conf_level: must be in (0, 1), got {conf_level!r}")
+    if seed is not None:
+        seed = whole("seed", seed, 0, MAX_SEED)
     method = ds.attrs.get("method")
     if method != "sobol":
         raise ValueError(f"sensitivity: needs a sweep of method \"sobol\", this one is {method!r}")
@@ -645,6 +671,12 @@ def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0
         raise ValueError(f"metric: expected one of {', '.join(names)}, got {metric!r}")
     inputs = json.loads(ds.attrs["inputs"])
     n, d = int(ds.attrs["samples"]), len(inputs)
+    if n * num_resamples > MAX_BOOTSTRAP_DRAWS:
+        raise ValueError(
+            f"num_resamples: {num_resamples} resamples of N = {n} base samples draw "
+            f"{n * num_resamples} indices, more than {MAX_BOOTSTRAP_DRAWS}; use at most "
+            f"{max(1, MAX_BOOTSTRAP_DRAWS // n)}"
+        )
     y = np.asarray(ds[metric].values, dtype=float)
     if y.size != n * (d + 2):
         raise ValueError(f"{metric}: {y.size} samples, a sobol sweep of N = {n} over {d} inputs "
