@@ -20,7 +20,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
@@ -396,11 +396,15 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .io.rundir import new_run_id
     from .sim.plan import plan_capture
     from .sim.scenario import Scenario
+    from .validate import show
 
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
     margin = _number_arg("elbow_margin", args.elbow_margin)
     limits = {}
     for name, lo, hi in args.joint_limit_deg or []:
+        if name in limits:
+            raise ValueError(f"--joint-limit-deg: {show(name)} given twice; give each joint "
+                             "once")  # fmt: skip
         limits[name] = (np.radians(_number_arg(f"joint_limits: {name} lower", lo)),
                         np.radians(_number_arg(f"joint_limits: {name} upper", hi)))  # fmt: skip
     out = args.out if args.out is not None else Path("out") / (
@@ -469,15 +473,45 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+#: What the parser takes for a negative number (an option's value), not an option: plain
+#: (``-5``, ``-.5``), scientific notation (``-1e9``, ``-1E-3``) and ``-inf``/``-nan`` (then
+#: refused as not finite by the option's check). Python 3.11's argparse knows only the
+#: first two, and took ``--joint-limit-deg th2 -1e9 1e9`` for an unknown option ``-1e9``.
+NEGATIVE_NUMBER = re.compile(
+    r"^-(?:(?:\d+(?:\.\d*)?|\.\d+)(?:e[+-]?\d+)?|inf(?:inity)?|nan)$", re.IGNORECASE
+)
+
+
+class Parser(argparse.ArgumentParser):
+    """The parser of ``dualarm`` and of each subcommand.
+
+    A usage error (unknown option, missing argument, bad choice) is one line
+    ``dualarm: error: [<command>: ]<what>`` on stderr and exit status 2, without the
+    usage block argparse prints before it; negative numbers in any notation are values
+    (:data:`NEGATIVE_NUMBER`). ``--help`` is argparse's own.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # The (private) attribute argparse asks whether "-x" is a negative number.
+        self._negative_number_matcher = NEGATIVE_NUMBER
+
+    def error(self, message: str) -> NoReturn:
+        """Exit with status 2 after one line naming the subcommand and the problem."""
+        command = self.prog.partition(" ")[2]  # "dualarm plan" -> "plan"
+        what = f"{command}: {message}" if command else message
+        self.exit(EXIT_ERROR, f"dualarm: error: {one_line(what)}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="dualarm",
         description="Capture dynamics and post-capture control of a dual-arm space robot.",
     )
     parser.add_argument("--version", action="version", version=f"dualarm {version()}")
     parser.add_argument("--debug", action="store_true",
                         help="on an error, show the traceback instead of one line")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     run = sub.add_parser("run", help="simulate a capture scenario (default: the paper's)")
     run.add_argument("scenario", nargs="?", type=Path, help="scenario TOML file")
     run.add_argument("--out", type=Path,

@@ -1,12 +1,17 @@
-"""Input validation shared by parameters, scenarios, controller settings and the impact.
+"""Input validation shared by parameters, scenarios, controller settings, the impact and
+every public function's arguments.
 
-Every failure is a ``ValueError`` whose message starts with the field's name, then says
-what was expected and what was given.
+Every failure is a ``ValueError`` whose message starts with the field's (or argument's)
+name, then says what was expected and what was given; a value of the wrong type is an
+:class:`ArgumentTypeError`, a ``TypeError`` that is also a ``ValueError``.
 """
 
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -14,6 +19,15 @@ import numpy as np
 #: Longest rendering of a given value in a message (a 3000-element list is cut short).
 SHOW_MAX = 60
 _REAL = (int, float, np.integer, np.floating)
+
+
+class ArgumentTypeError(TypeError, ValueError):
+    """A value of the wrong type (a string for a number, ``None`` for a scenario).
+
+    A ``TypeError``, as Python's own; also a ``ValueError``, so that code refusing bad
+    input by catching ``ValueError`` (the command line's one error line, a sweep's failed
+    sample) refuses these too.
+    """
 
 
 def show(value: Any) -> str:
@@ -43,7 +57,7 @@ def _real(name: str, value: Any) -> float:
     """``float(value)`` of a real number that is not a bool, else a ``ValueError``."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, _REAL):
         what = "a boolean" if isinstance(value, (bool, np.bool_)) else type(value).__name__
-        raise ValueError(f"{name}: expected a number, got {show(value)} ({what})")
+        raise ArgumentTypeError(f"{name}: expected a number, got {show(value)} ({what})")
     try:
         return float(value)
     except OverflowError:
@@ -52,8 +66,9 @@ def _real(name: str, value: Any) -> float:
         ) from None
 
 
-def number(name: str, value: Any, minimum: float | None = None, strict: bool = True) -> float:
-    """A finite real number (not a bool), optionally bounded below.
+def number(name: str, value: Any, minimum: float | None = None, strict: bool = True,
+           maximum: float | None = None) -> float:  # fmt: skip
+    """A finite real number (not a bool), optionally bounded.
 
     Parameters
     ----------
@@ -65,10 +80,19 @@ def number(name: str, value: Any, minimum: float | None = None, strict: bool = T
         Lower bound; ``None`` for none.
     strict : bool
         ``value > minimum`` when true, ``value >= minimum`` otherwise.
+    maximum : float, optional
+        Upper bound (``value <= maximum``); ``None`` for none.
 
     Returns
     -------
     float
+
+    Raises
+    ------
+    ArgumentTypeError
+        Not a real number.
+    ValueError
+        Not finite, or out of bounds.
     """
     value = _real(name, value)
     if not math.isfinite(value):
@@ -76,7 +100,164 @@ def number(name: str, value: Any, minimum: float | None = None, strict: bool = T
     if minimum is not None and (value <= minimum if strict else value < minimum):
         op = ">" if strict else ">="
         raise ValueError(f"{name}: must be a finite number {op} {minimum:g}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{name}: must be a finite number <= {maximum:g}, got {value!r}")
     return value
+
+
+def whole(name: str, value: Any, minimum: int | None = None, maximum: int | None = None) -> int:
+    """A whole number (a Python or NumPy integer, not a bool), optionally bounded.
+
+    Parameters
+    ----------
+    name : str
+        Field or argument name for the message.
+    value : Any
+        What was given.
+    minimum, maximum : int, optional
+        Bounds, both included; ``None`` for none.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ArgumentTypeError
+        Not an integer (``1.0``, ``"3"``, ``True`` are not).
+    ValueError
+        Out of bounds.
+    """
+    if minimum is not None and maximum is not None:
+        wanted = f"a whole number from {minimum} to {maximum}"
+    elif minimum is not None:
+        wanted = f"a whole number >= {minimum}"
+    else:
+        wanted = "a whole number" if maximum is None else f"a whole number <= {maximum}"
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        what = "a boolean" if isinstance(value, (bool, np.bool_)) else type(value).__name__
+        raise ArgumentTypeError(f"{name}: expected {wanted}, got {show(value)} ({what})")
+    if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+        raise ValueError(f"{name}: expected {wanted}, got {show(value)}")
+    return int(value)
+
+
+def flag(name: str, value: Any) -> bool:
+    """A bool (Python's or NumPy's), else an :class:`ArgumentTypeError` naming ``name``.
+
+    Parameters
+    ----------
+    name : str
+    value : Any
+
+    Returns
+    -------
+    bool
+    """
+    if not isinstance(value, (bool, np.bool_)):
+        raise ArgumentTypeError(f"{name}: expected true or false, got {show(value)}")
+    return bool(value)
+
+
+def instance(name: str, value: Any, kind: type | tuple[type, ...], label: str,
+             optional: bool = False) -> Any:  # fmt: skip
+    """``value`` if it is a ``kind`` (or ``None`` when ``optional``), else an
+    :class:`ArgumentTypeError` naming ``name``.
+
+    Parameters
+    ----------
+    name : str
+        Argument name for the message.
+    value : Any
+    kind : type or tuple of type
+    label : str
+        What is expected, for the message (e.g. ``"dualarm.Scenario"``).
+    optional : bool
+        Whether ``None`` is accepted.
+
+    Returns
+    -------
+    Any
+        ``value``.
+    """
+    if (value is None and optional) or isinstance(value, kind):
+        return value
+    wanted = f"{label} or None" if optional else label
+    raise ArgumentTypeError(f"{name}: expected {wanted}, got {show(value)} "
+                            f"({type(value).__name__})")  # fmt: skip
+
+
+def function(name: str, value: Any, optional: bool = True) -> Callable[..., Any] | None:
+    """A callable (or ``None`` when ``optional``), else an :class:`ArgumentTypeError`.
+
+    Parameters
+    ----------
+    name : str
+    value : Any
+    optional : bool
+
+    Returns
+    -------
+    callable or None
+    """
+    if (value is None and optional) or callable(value):
+        return value
+    raise ArgumentTypeError(f"{name}: expected a callable{' or None' if optional else ''}, "
+                            f"got {show(value)} ({type(value).__name__})")  # fmt: skip
+
+
+def choice(name: str, value: Any, options: Sequence[str]) -> str:
+    """One of the strings ``options``, else a ``ValueError`` listing them (an
+    :class:`ArgumentTypeError` when ``value`` is not a string).
+
+    Parameters
+    ----------
+    name : str
+    value : Any
+    options : sequence of str
+
+    Returns
+    -------
+    str
+    """
+    listed = ", ".join(repr(o) for o in options)
+    if not isinstance(value, str):
+        raise ArgumentTypeError(f"{name}: expected one of {listed}, got {show(value)} "
+                                f"({type(value).__name__})")  # fmt: skip
+    if value not in options:
+        raise ValueError(f"{name}: expected one of {listed}, got {show(value)}")
+    return value
+
+
+def file_path(name: str, value: Any) -> Path:
+    """A file system path given as ``str`` or ``os.PathLike`` (not empty, no NUL byte).
+
+    Parameters
+    ----------
+    name : str
+        Argument name for the message.
+    value : Any
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    ArgumentTypeError
+        Not a str or path-like (``None``, bytes, a number).
+    ValueError
+        Empty, or holding a NUL byte.
+    """
+    if not isinstance(value, (str, os.PathLike)) or isinstance(value, bytes):
+        raise ArgumentTypeError(f"{name}: expected a path (str or os.PathLike), got "
+                                f"{show(value)} ({type(value).__name__})")  # fmt: skip
+    text = os.fspath(value)
+    if not isinstance(text, str):
+        raise ArgumentTypeError(f"{name}: expected a path of text, got {show(value)}")
+    if not text or "\0" in text:
+        raise ValueError(f"{name}: expected a path, got {show(value)}")
+    return Path(text)
 
 
 def _as_float_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -84,11 +265,13 @@ def _as_float_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray
     if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
         return value.astype(float)  # a copy
     if isinstance(value, np.ndarray) and value.dtype.kind != "O":
-        raise ValueError(
+        raise ArgumentTypeError(
             f"{name}: expected real numbers of shape {shape}, got an array of {value.dtype}"
         )
-    if isinstance(value, (str, bytes, dict)):
-        raise ValueError(f"{name}: expected numbers of shape {shape}, got {show(value)}")
+    if isinstance(value, (str, bytes, dict)) or value is None:
+        raise ArgumentTypeError(
+            f"{name}: expected numbers of shape {shape}, got {show(value)}"
+        )
     try:
         obj = np.array(value, dtype=object)
     except (TypeError, ValueError, RecursionError):

@@ -127,7 +127,7 @@ def test_library_animate_returns_what_it_wrote(run_dir: Path, tmp_path: Path) ->
     assert info.frames_per_second > 0
     meta, frames = _read_mp4(info.path)
     assert meta["size"] == (482, 272) and len(frames) == 13
-    with pytest.raises(ValueError, match="at least 480"):
+    with pytest.raises(ValueError, match="width: expected a whole number from 480 to 7680"):
         anim.animate(r, tmp_path / "b.mp4", width=400)
     with pytest.raises(ValueError, match="GIF plays at most"):
         anim.animate(r, tmp_path / "b.gif", fps=60)

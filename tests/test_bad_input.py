@@ -122,11 +122,76 @@ def test_version_through_the_module_entry_point():
     assert out.stdout == f"dualarm {want}\n"
 
 
-def test_version_and_usage_through_main(capsys):
+def test_version_and_help_through_main(capsys):
     assert cli_main(["--version"]) == 0
     assert capsys.readouterr().out.startswith("dualarm ")
-    assert cli_main(["run", "--no-such-flag"]) == 2  # argparse's usage error, unchanged
-    assert "usage:" in capsys.readouterr().err
+    for args in (["--help"], ["plan", "--help"]):  # argparse's own help, unchanged
+        assert cli_main(args) == 0
+        captured = capsys.readouterr()
+        assert captured.out.startswith(f"usage: dualarm {args[0] if len(args) > 1 else ''}")
+        assert captured.err == ""
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (["run", "--no-such-flag"], "unrecognized arguments: --no-such-flag"),
+        (["--no-such-flag", "inspect"], "unrecognized arguments: --no-such-flag"),
+        (["run", "--out"], "run: argument --out: expected one argument"),
+        (["bogus"], "argument command: invalid choice: 'bogus'"),
+        ([], "the following arguments are required: command"),
+        (["summary"], "summary: the following arguments are required: run"),
+        (["animate", "x", "--fps"], "animate: argument --fps: expected one argument"),
+        (["animate", "x", "--out", "v.mp4", "--fps", "fast"],
+         "animate: argument --fps: invalid float value: 'fast'"),
+        (["plan", "--joint-limit-deg", "th2", "-1e9"],
+         "plan: argument --joint-limit-deg: expected 3 arguments"),
+        (["sweep", "s.toml", "--out", "s.zarr", "--workers", "x\x1b[2J"],
+         "sweep: argument --workers: invalid int value: 'x\\x1b[2J'"),
+    ],
+)
+def test_every_parser_error_is_one_line(tmp_path, capsys, monkeypatch, args, fragment):
+    """Unknown options, missing arguments, bad choices and values, in any subcommand:
+    one line (no usage block), status 2, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(args) == 2
+    captured = capsys.readouterr()
+    _one_error_line(captured.err, fragment)
+    assert captured.out == "" and list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "lo, hi",
+    [("-1e9", "1e9"), ("-1E-3", "-.5"), ("-.5", "-1e-3"), ("-5", "+5"), ("-inf", "1"),
+     ("-1.5e+2", "-0")],
+)
+def test_negative_numbers_in_any_notation_are_values(lo, hi):
+    args = dualarm.cli.build_parser().parse_args(["plan", "--joint-limit-deg", "th2", lo, hi])
+    assert args.joint_limit_deg == [["th2", lo, hi]]
+
+
+@pytest.mark.parametrize(
+    "lo, hi, fragment",
+    [
+        ("-inf", "10", "joint_limits: th2 lower: must be finite, got -inf"),
+        ("-1e9", "1e9", "joint_limits: th2: need -pi <= lower < upper <= pi"),
+        ("-1E-3", "-.5", "got (-1.7453292519943296e-05, -0.008726646259971648)"),
+    ],
+)
+def test_negative_limits_reach_the_planner_checks(tmp_path, capsys, lo, hi, fragment):
+    out = tmp_path / "plan"
+    assert cli_main(["plan", "--joint-limit-deg", "th2", lo, hi, "--out", str(out)]) == 2
+    _one_error_line(capsys.readouterr().err, fragment)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_repeated_joint_limit_is_refused(tmp_path, capsys):
+    out = tmp_path / "plan"
+    args = ["plan", "--joint-limit-deg", "th2", "-10", "10", "--joint-limit-deg", "th3", "-5",
+            "5", "--joint-limit-deg", "th2", "-20", "20", "--out", str(out)]  # fmt: skip
+    assert cli_main(args) == 2
+    _one_error_line(capsys.readouterr().err, "--joint-limit-deg: 'th2' given twice")
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize(
@@ -325,11 +390,30 @@ def test_unknown_keys_and_non_tables(tmp_path, capsys, extra, fragment):
         ("a = [1.0]", "params.a: expected a number"),
         (f"m1 = {'1' * 400}", "params.m1: must be finite"),
         ("d0 = 0.5", "params.d0: must exceed a"),
+        ("mm = 1e300", "params.mm: must be from 0.001 to 1e+09 kg"),
+        ("I1 = 1e-300", "params.I1: must be from 1e-09 to 1e+15 kg m^2"),
+        ("d0 = 1e308", "params.d0: must be from 0.001 to 1000 m"),
     ],
 )
 def test_nonsense_parameters(tmp_path, capsys, params, fragment):
     text = GOOD + f"[params]\n{params}\n"
     _refused(tmp_path, capsys, _scenario_file(tmp_path, text), fragment)
+
+
+@pytest.mark.parametrize(
+    "params",
+    ["m1 = 1e308", "m0 = 1e308", "Im = 1e308", "d0 = 1e308", "l1 = 1e-300", "mm = -5.0",
+     'I0 = "heavy"', "a = 2.0"],
+)
+def test_run_and_inspect_refuse_the_same_parameters(tmp_path, capsys, params):
+    """One validation of the parameters (Params): a scenario's [params] table and
+    `dualarm inspect --params` refuse a value with the same message."""
+    line = _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD + f"[params]\n{params}\n"))
+    assert line.startswith("dualarm: error: params.")
+    path = _write(tmp_path, params + "\n", "p.toml")
+    assert cli_main(["inspect", "--params", str(path)]) == 2
+    captured = capsys.readouterr()
+    assert _one_error_line(captured.err) == line and captured.out == ""
 
 
 @pytest.mark.parametrize(
@@ -361,8 +445,6 @@ def test_controller_settings_of_the_wrong_type(tmp_path, capsys, setting, fragme
 @pytest.mark.parametrize(
     "extra, fragment",
     [
-        ("[params]\nmm = 1e300\n", "params: the closed chain's inertia Mbar at the capture "
-         "is singular"),
         ("[controller]\nlam = 1e-300\n", "controller: the Riccati equation (31) has no "
          "stabilizing solution for K = [4.0, 4.0], lam = 1e-300"),
         ("[controller]\nQ = [[1e300, 0], [0, 1e300]]\n", "controller: the Riccati equation"),
@@ -701,3 +783,169 @@ def test_load_result_refuses_foreign_or_incomplete_netcdf(tmp_path, result_file,
             f.attrs["scenario_toml"] = "t_end = = 1"
     with pytest.raises(dualarm.ResultError, match=f"^result {path}: "):
         dualarm.load_result(path)
+
+
+# ----------------------------------------------------------------------------- the Python API
+@pytest.fixture(scope="module")
+def api():
+    """What the public functions take (a short scenario, its run, the paper's model, two
+    datasets) and the modules that hold them."""
+    import xarray
+
+    import dualarm.io.mjcf
+    import dualarm.sim.metrics
+    import dualarm.sim.sweep
+    import dualarm.viz
+    import dualarm.viz.animate
+    import dualarm.viz.planplots
+    import dualarm.viz.report
+
+    sc = dualarm.Scenario.paper().replace(t_end=0.2, t_control=0.1)
+    model = dualarm.load_model()
+    return {
+        "sc": sc, "res": dualarm.simulate(sc), "model": model,
+        "qm": model.target_pose(sc.q_capture[:6]), "ds": xarray.Dataset(),
+        "sobol": xarray.Dataset(attrs={"method": "sobol"}), "mjcf": dualarm.io.mjcf,
+        "metrics": dualarm.sim.metrics, "sweeps": dualarm.sim.sweep, "viz": dualarm.viz,
+        "animate": dualarm.viz.animate.animate, "frame_times": dualarm.viz.animate.frame_times,
+        "planplots": dualarm.viz.planplots, "report": dualarm.viz.report,
+    }  # fmt: skip
+
+
+#: The plot_ functions of dualarm.viz (each takes a Result first).
+PLOTS = ("plot_attitude_errors", "plot_base_attitude", "plot_capture_geometry", "plot_checks",
+         "plot_joint_angles", "plot_left_arm_errors", "plot_right_arm_errors",
+         "plot_target_attitude", "plot_torques")  # fmt: skip
+
+
+#: (argument named in the message, call of a public function with it wrong); each also
+#: tagged as a wrong type (TypeError) or a bad value (ValueError, not a TypeError).
+API_TYPES = {
+    "simulate model": ("model", lambda o: dualarm.simulate(o["sc"], model="x")),
+    "simulate scenario": ("scenario", lambda o: dualarm.simulate(None)),
+    "simulate engine": ("engine", lambda o: dualarm.simulate(o["sc"], engine=1)),
+    "simulate progress": ("progress", lambda o: dualarm.simulate(o["sc"], progress=5)),
+    "simulate_many None": ("scenarios", lambda o: dualarm.simulate_many(None)),
+    "simulate_many one": ("scenarios", lambda o: dualarm.simulate_many(o["sc"])),
+    "simulate_many item": ("scenarios[1]", lambda o: dualarm.simulate_many([o["sc"], 5])),
+    "simulate_many processes": ("processes",
+                                lambda o: dualarm.simulate_many([o["sc"]], processes=2.0)),
+    "simulate_many reduce": ("reduce", lambda o: dualarm.simulate_many([o["sc"]], reduce=5)),
+    "write_mjcf scenario": ("scenario", lambda o: o["mjcf"].write_mjcf("paper", "m.xml")),
+    "write_mjcf path": ("path", lambda o: o["mjcf"].write_mjcf(o["sc"], None)),
+    "write_mjcf model": ("model", lambda o: o["mjcf"].write_mjcf(o["sc"], "m.xml", model="x")),
+    "mjcf_text scenario": ("scenario", lambda o: o["mjcf"].mjcf_text(5)),
+    "captured_state scenario": ("scenario", lambda o: o["mjcf"].captured_state(None)),
+    "animate result": ("result", lambda o: o["animate"](None, "a.mp4")),
+    "animate path": ("path", lambda o: o["animate"](o["res"], 5)),
+    "animate model": ("model", lambda o: o["animate"](o["res"], "a.mp4", model="x")),
+    "animate width": ("width", lambda o: o["animate"](o["res"], "a.mp4", width=800.0)),
+    "animate progress": ("progress", lambda o: o["animate"](o["res"], "a.mp4", progress="y")),
+    "animate metadata": ("metadata",
+                         lambda o: o["animate"](o["res"], "a.mp4", metadata={"comment": 5})),
+    "frame_times": ("t0", lambda o: o["frame_times"]("x", 1.0)),
+    "sensitivity ds": ("ds", lambda o: dualarm.sensitivity(None, "energy_loss")),
+    "sensitivity metric": ("metric", lambda o: dualarm.sensitivity(o["ds"], 3)),
+    "sensitivity seed": ("seed", lambda o: dualarm.sensitivity(o["ds"], "energy_loss", seed=1.5)),
+    "sweep spec": ("spec", lambda o: dualarm.sweep(5, "x.zarr")),
+    "sweep store": ("store", lambda o: dualarm.sweep("spec.toml", None)),
+    "sweep progress": ("progress", lambda o: dualarm.sweep("spec.toml", "x.zarr", progress=1)),
+    "open_sweep": ("store", lambda o: dualarm.open_sweep(None)),
+    "report_path": ("store", lambda o: o["sweeps"].report_path(3)),
+    "sample_metrics": ("result", lambda o: o["sweeps"].sample_metrics(None)),
+    "write_report ds": ("ds", lambda o: o["report"].write_report(None, "rep")),
+    "write_report directory": ("directory", lambda o: o["report"].write_report(o["ds"], None)),
+    "plan_capture scenario": ("scenario", lambda o: dualarm.plan_capture(None)),
+    "plan_capture samples": ("samples", lambda o: dualarm.plan_capture(o["sc"], samples=10.0)),
+    "plan_capture verify": ("verify", lambda o: dualarm.plan_capture(o["sc"], verify=None)),
+    "plan_capture model": ("model", lambda o: dualarm.plan_capture(o["sc"], model="x")),
+    "plot_pareto": ("plan", lambda o: o["planplots"].plot_pareto(None)),
+    "write_plan_figures": ("plan", lambda o: o["planplots"].write_plan_figures(None, ".")),
+    "capture model": ("model", lambda o: dualarm.capture(None, o["sc"].q_capture, np.zeros(9),
+                                                         o["qm"], [0, 0, 0.35])),
+    "capture q": ("q", lambda o: dualarm.capture(o["model"], "x", np.zeros(9), o["qm"],
+                                                 [0, 0, 0.35])),
+    "capture_kkt model": ("model", lambda o: dualarm.capture_kkt(
+        "m", o["sc"].q_capture, np.zeros(9), o["qm"], [0, 0, 0.35])),
+    "mean_impact_force": ("duration", lambda o: o["res"].capture.mean_impact_force("x")),
+    "load_model": ("params", lambda o: dualarm.load_model(5)),
+    "Model": ("params", lambda o: dualarm.Model(None)),
+    "Params": ("m0", lambda o: dualarm.Params(m0="x")),
+    "Params.from_toml": ("path", lambda o: dualarm.Params.from_toml(None)),
+    "Scenario.replace params": ("params", lambda o: o["sc"].replace(params=5)),
+    "Scenario.replace t_end": ("t_end", lambda o: o["sc"].replace(t_end="x")),
+    "Scenario.replace q_capture": ("q_capture", lambda o: o["sc"].replace(q_capture=None)),
+    "Scenario.replace controller": ("controller", lambda o: o["sc"].replace(controller={})),
+    "Scenario.from_toml": ("path", lambda o: dualarm.Scenario.from_toml(None)),
+    "ControllerConfig": ("controller.use_fuzzy", lambda o: dualarm.ControllerConfig(use_fuzzy=1)),
+    "FuzzyHinfController": ("config",
+                            lambda o: dualarm.FuzzyHinfController(None, np.zeros(6), 1e-3)),
+    "Disturbance": ("disturbance.seed", lambda o: dualarm.Disturbance(seed="7")),
+    "StudySpec.from_toml": ("path", lambda o: dualarm.StudySpec.from_toml(None)),
+    "StudySpec.from_text": ("text", lambda o: dualarm.StudySpec.from_text(5)),
+    "Result.sample": ("time", lambda o: o["res"].sample("x")),
+    "Result.to_xarray": ("attrs", lambda o: o["res"].to_xarray(attrs=5)),
+    "plot_capture_geometry model": ("model", lambda o: o["viz"].plot_capture_geometry(
+        o["res"], model="x")),
+    "plot_capture_geometry instants": ("instants", lambda o: o["viz"].plot_capture_geometry(
+        o["res"], instants="x")),
+    "write_figures result": ("result", lambda o: o["viz"].write_figures(None, o["model"], "figs")),
+    "write_figures model": ("model", lambda o: o["viz"].write_figures(o["res"], "x", "figs")),
+    "write_figures out_dir": ("out_dir",
+                              lambda o: o["viz"].write_figures(o["res"], o["model"], None)),
+    "final_error result": ("result", lambda o: o["metrics"].final_error(None)),
+    "final_error window": ("window", lambda o: o["metrics"].final_error(o["res"], "x")),
+    "settle_time": ("tolerance", lambda o: o["metrics"].settle_time(o["res"], "x")),
+    "peak_torque": ("result", lambda o: o["metrics"].peak_torque(None)),
+    **{f"{name} result": ("result", lambda o, name=name: getattr(o["viz"], name)(None))
+       for name in PLOTS},
+}  # fmt: skip
+API_VALUES = {
+    "simulate engine": ("engine", lambda o: dualarm.simulate(o["sc"], engine="fast")),
+    "simulate_many processes": ("processes",
+                                lambda o: dualarm.simulate_many([o["sc"]], processes=10**9)),
+    "simulate_many errors": ("errors", lambda o: dualarm.simulate_many([o["sc"]], errors="no")),
+    "plan_capture samples": ("samples", lambda o: dualarm.plan_capture(o["sc"], samples=10**9)),
+    "plan_capture starts": ("starts", lambda o: dualarm.plan_capture(o["sc"], starts=10**6)),
+    "plan_capture seed": ("seed", lambda o: dualarm.plan_capture(o["sc"], seed=-1)),
+    "animate width large": ("width", lambda o: o["animate"](o["res"], "a.mp4", width=10**6)),
+    "animate width small": ("width", lambda o: o["animate"](o["res"], "a.mp4", width=100)),
+    "animate path": ("path", lambda o: o["animate"](o["res"], "")),
+    "frame_times": ("speed", lambda o: o["frame_times"](0.0, 1.0, speed=0)),
+    "sensitivity conf_level": ("conf_level",
+                               lambda o: dualarm.sensitivity(o["sobol"], "energy_loss",
+                                                             conf_level=2)),
+    "sensitivity num_resamples": ("num_resamples",
+                                  lambda o: dualarm.sensitivity(o["sobol"], "energy_loss",
+                                                                num_resamples=10**9)),
+    "sensitivity seed": ("seed", lambda o: dualarm.sensitivity(o["sobol"], "energy_loss",
+                                                               seed=-1)),
+    "chunk_size": ("n", lambda o: o["sweeps"].chunk_size(0)),
+    "Params": ("m1", lambda o: dualarm.Params(m1=1e308)),
+    "Params tiny": ("I2", lambda o: dualarm.Params(I2=1e-300)),
+    "Scenario.replace": ("dt", lambda o: o["sc"].replace(dt=-1.0)),
+    "capture tol": ("tol", lambda o: dualarm.capture(o["model"], o["sc"].q_capture, np.zeros(9),
+                                                     o["qm"], [0, 0, 0.35], tol=-1.0)),
+    "mean_impact_force": ("duration", lambda o: o["res"].capture.mean_impact_force(0)),
+    "Result.sample": ("time", lambda o: o["res"].sample(float("nan"))),
+    "plot_capture_geometry instants": ("instants", lambda o: o["viz"].plot_capture_geometry(
+        o["res"], instants=61)),
+    "final_error window": ("window", lambda o: o["metrics"].final_error(o["res"], -1)),
+    "settle_time": ("tolerance", lambda o: o["metrics"].settle_time(o["res"], 0.0)),
+}  # fmt: skip
+API_CASES = [pytest.param(TypeError, *case, id=f"type: {k}") for k, case in API_TYPES.items()]
+API_CASES += [pytest.param(ValueError, *case, id=f"value: {k}") for k, case in API_VALUES.items()]
+
+
+@pytest.mark.parametrize("kind, argument, call", API_CASES)
+def test_public_functions_check_their_arguments_first(tmp_path, monkeypatch, api, kind,
+                                                      argument, call):  # fmt: skip
+    """Each public function refuses a wrong type with a TypeError (and a bad value with a
+    ValueError) whose message starts with the argument's name, before any work: nothing
+    is written (every path above is relative to the empty working directory)."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(kind) as info:
+        call(api)
+    assert isinstance(info.value, TypeError) == (kind is TypeError), repr(info.value)
+    assert str(info.value).startswith(f"{argument}: "), str(info.value)
+    assert list(tmp_path.iterdir()) == []

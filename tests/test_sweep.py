@@ -150,6 +150,14 @@ BAD_SPECS = {
     "text bounds": ("'params.mm' = { uniform = ['a', 'b'] }", "list of numbers"),
     "empty choice": ("'params.mm' = { choice = [] }", "at least one value"),
     "loguniform from 0": ("'params.Im' = { loguniform = [0.0, 2.0] }", "0 < lo < hi"),
+    "newline in a key": ('"params.mm\\n" = { uniform = [20.0, 120.0] }',
+                         'vary."params.mm\\n": a key may not hold control characters'),
+    "control character in a key": ('"params.mm\\u001b" = { uniform = [20.0, 120.0] }',
+                                   'vary."params.mm\\u001b": a key may not hold'),
+    "path separator in a key": ("'params/mm' = { uniform = [20.0, 120.0] }",
+                                'vary."params/mm": a key may not hold control characters or '
+                                "path separators"),
+    "backslash in a key": ("'..\\params.mm' = { uniform = [20.0, 120.0] }", "path separators"),
     "one entry in degrees and radians": ("'q_capture[3]' = { uniform = [1.0, 2.0] }\n"
                                          "'q_capture_deg[3]' = { uniform = [60.0, 90.0] }",
                                          "sets the same value"),

@@ -45,12 +45,13 @@ Choices
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
 from .._docs import shared_docs
+from ..validate import file_path, instance
 from .fsio import atomic_write_text
 
 if TYPE_CHECKING:
@@ -139,6 +140,7 @@ def captured_state(scenario: Scenario, model: Model | None = None) -> tuple[np.n
     """
     from ..sim.impact import capture
 
+    _check_scenario_model(scenario, model)
     if model is None:
         from ..model.model import load_model
 
@@ -147,6 +149,16 @@ def captured_state(scenario: Scenario, model: Model | None = None) -> tuple[np.n
     qm = np.asarray(model.target_pose(q[:6]), dtype=float)
     cap = capture(model, q, scenario.dq_robot, qm, scenario.dq_target)
     return np.r_[q, qm], np.r_[cap.dq, cap.dqm]
+
+
+def _check_scenario_model(scenario: Any, model: Any, optional: bool = False) -> None:
+    """``scenario`` a :class:`dualarm.Scenario` (or ``None`` if ``optional``), ``model``
+    a :class:`dualarm.Model` or ``None``; else an ``ArgumentTypeError`` naming it."""
+    from ..model.model import Model
+    from ..sim.scenario import Scenario
+
+    instance("scenario", scenario, Scenario, "dualarm.Scenario", optional=optional)
+    instance("model", model, Model, "dualarm.Model", optional=True)
 
 
 def _arm(side: str, joints: tuple[int, int, int], p: Params, hand: str, rgba: str) -> str:
@@ -189,6 +201,7 @@ def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -
     str
         The MJCF document; ``mujoco.MjModel.from_xml_string`` compiles it.
     """
+    _check_scenario_model(scenario, model, optional=True)
     if scenario is None:
         from ..sim.scenario import Scenario
 
@@ -284,7 +297,7 @@ def check_mjcf_path(path: str | Path, what: str = "--out") -> Path:
     ValueError
         Unknown suffix, a directory, or a missing parent directory.
     """
-    path = Path(path)
+    path = file_path(what, path)
     if path.suffix.lower() not in SUFFIXES:
         raise ValueError(
             f"{what} {path}: unknown suffix {path.suffix or '(none)'!r}; an MJCF file ends in "
@@ -318,11 +331,14 @@ def write_mjcf(
 
     Raises
     ------
+    TypeError
+        ``scenario``, ``path`` or ``model`` of the wrong type (also a ``ValueError``).
     ValueError
         A path that :func:`check_mjcf_path` refuses.
     OSError
         When it cannot be written; nothing is left behind.
     """
+    _check_scenario_model(scenario, model, optional=True)
     path = check_mjcf_path(path, "path")
     return atomic_write_text(path, mjcf_text(scenario, model=model))
 

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .._docs import shared_docs
+from ..validate import instance
 from .kernels import KernelLibrary
 from .params import PARAM_NAMES, Params
 
@@ -79,12 +80,11 @@ def load_model(params: Params | None = None) -> Model:
 
     Raises
     ------
-    ValueError
-        When ``params`` is not a :class:`Params`.
+    TypeError
+        When ``params`` is not a :class:`Params` (also a ``ValueError``).
     """
     params = Params.paper() if params is None else params
-    if not isinstance(params, Params):
-        raise ValueError(f"params: expected dualarm.Params, got {type(params).__name__}")
+    instance("params", params, Params, "dualarm.Params")
     model = _MODELS.get(params)
     if model is None:
         if len(_MODELS) >= _MAX_MODELS:  # Monte Carlo over targets: keep memory bounded
@@ -108,9 +108,7 @@ class Model:
     """
 
     def __init__(self, params: Params) -> None:
-        if not isinstance(params, Params):
-            raise ValueError(f"params: expected dualarm.Params, got {type(params).__name__}")
-        self.params = params
+        self.params = instance("params", params, Params, "dualarm.Params")
         self._p = params.as_vector()
         lib = _library()
         self.kernels = lib

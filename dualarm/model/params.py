@@ -124,11 +124,6 @@ PARAM_RANGES: dict[str, tuple[float, float]] = {
 
 
 def _check_parameter(name: str, value: Any) -> float:
-    Every value is a number within :data:`PARAM_RANGES` of its unit (a length from 1e-3
-    to 1e3 m, a mass from 1e-3 to 1e9 kg, an inertia from 1e-9 to 1e15 kg m^2), and
-    ``d0 > a``: checked here, so a scenario's ``[params]``, a parameter file and the
-    Python API accept the same values.
-
     """One parameter of :data:`PARAM_NAMES` as a float: a number > 0 within
     :data:`PARAM_RANGES` of its unit.
 
@@ -163,6 +158,11 @@ def _check_parameter(name: str, value: Any) -> float:
 @dataclass(frozen=True)
 class Params:
     """Geometry and inertia of the dual-arm robot and the target (SI units).
+
+    Every value is a number within :data:`PARAM_RANGES` of its unit (a length from 1e-3
+    to 1e3 m, a mass from 1e-3 to 1e9 kg, an inertia from 1e-9 to 1e15 kg m^2), and
+    ``d0 > a``: checked here, so a scenario's ``[params]``, a parameter file and the
+    Python API accept the same values.
 
     Attributes
     ----------

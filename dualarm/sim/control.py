@@ -75,7 +75,7 @@ import numpy as np
 
 from .._docs import shared_docs
 from ..model.params import Params
-from ..validate import array, number, show, table
+from ..validate import array, flag, instance, number, show, table
 from . import law
 
 #: Controlled coordinates: indices into qf, and their names.
@@ -211,15 +211,9 @@ class ControllerConfig:
             if np.any(lim <= 0):
                 raise ValueError(f"controller.torque_limit: must be > 0, got {lim.tolist()}")
             object.__setattr__(self, "torque_limit", lim)
-        for flag in ("use_fuzzy", "use_robust"):
-            if not isinstance(getattr(self, flag), bool):
-                raise ValueError(
-                    f"controller.{flag}: expected true or false, got {show(getattr(self, flag))}"
-                )
-        if not isinstance(self.nominal, Params):
-            raise ValueError(
-                f"controller.nominal: expected a parameter table, got {show(self.nominal)}"
-            )
+        for name in ("use_fuzzy", "use_robust"):
+            object.__setattr__(self, name, flag(f"controller.{name}", getattr(self, name)))
+        instance("controller.nominal", self.nominal, Params, "a parameter table (dualarm.Params)")
         blend = number("controller.blend_time", self.blend_time, 0.0, strict=False)
         object.__setattr__(self, "blend_time", blend)
         if self.period is not None:
@@ -503,8 +497,8 @@ class FuzzyHinfController:
     ) -> None:
         from ..model.model import load_model
 
-        self.config = config
-        self.qf_desired = np.array(qf_desired, dtype=float)
+        self.config = instance("config", config, ControllerConfig, "dualarm.ControllerConfig")
+        self.qf_desired = array("qf_desired", qf_desired, (6,))
         if period is None:
             period = config.period if config.period is not None else 1e-3
         self.period = number("controller.period", period, 0.0)

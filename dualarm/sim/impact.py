@@ -27,7 +27,7 @@ import numpy as np
 
 from .._docs import shared_docs
 from ..model.model import ClosureError, Model
-from ..validate import array, number
+from ..validate import array, instance, number
 
 #: Default tolerance on the distance between hands and grasp points at capture [m, rad].
 CONTACT_TOL = 1e-6
@@ -128,8 +128,9 @@ class CaptureResult:
         }
 
 
-def _state(q, dq, qm, dqm) -> tuple[np.ndarray, ...]:
-    """Validated capture state: q, dq (9), qm, dqm (3)."""
+def _state(model, q, dq, qm, dqm) -> tuple[np.ndarray, ...]:
+    """Validated model (a :class:`Model`) and capture state: q, dq (9), qm, dqm (3)."""
+    instance("model", model, Model, "dualarm.Model (dualarm.load_model())")
     return (
         array("q", q, (9,)), array("dq", dq, (9,)), array("qm", qm, (3,)),
         array("dqm", dqm, (3,)),
@@ -224,10 +225,13 @@ def capture(
     CaptureError
         Hands farther than ``tol`` from the grasp points, right arm off the solver
         branch, singular ``G_R``, ``J_m`` or ``Mbar``.
+    TypeError
+        ``model`` not a :class:`Model`, a state not numbers (also a ``ValueError``).
     ValueError
-        Wrong shapes, NaN or inf.
+        Wrong shapes, NaN or inf, ``tol`` not a finite number > 0.
     """
-    q, dq, qm, dqm = _state(q, dq, qm, dqm)
+    q, dq, qm, dqm = _state(model, q, dq, qm, dqm)
+    tol = number("tol", tol, minimum=0.0)
     check_contact(model, q, qm, tol)
     _check_regular(model, q, qm)
     qf = q[:6]
@@ -299,10 +303,12 @@ def capture_kkt(
 
     Raises
     ------
+    TypeError
+        ``model`` not a :class:`Model`, a state not numbers (also a ``ValueError``).
     ValueError
         Wrong shapes, NaN or inf.
     """
-    q, dq, qm, dqm = _state(q, dq, qm, dqm)
+    q, dq, qm, dqm = _state(model, q, dq, qm, dqm)
     M = np.zeros((12, 12))
     M[:9, :9] = model.mass_matrix(q)
     M[9:, 9:] = model.target_mass_matrix()

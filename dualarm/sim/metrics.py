@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .._docs import shared_docs
+from ..validate import number
 
 if TYPE_CHECKING:
     from .simulate import Result
@@ -30,6 +31,9 @@ def tracking_error(result: Result) -> np.ndarray:
     {params_result_returns}
     ndarray, shape (n, 4)
     """
+    from .simulate import check_result
+
+    check_result(result)
     return result.qf_desired[:, CONTROLLED] - result.qf[:, CONTROLLED]
 
 
@@ -53,12 +57,16 @@ def final_error(result: Result, window: float = 1.0) -> float:
     ----------
     {result}
     window : float
-        Length of the final window [s].
+        Length of the final window [s], >= 0.
 
     Returns
     -------
     float
     """
+    from .simulate import check_result
+
+    check_result(result)
+    window = number("window", window, minimum=0.0, strict=False)
     last = result.t >= result.t[-1] - window - 1e-12
     return float(error_envelope(result)[last].max())
 
@@ -71,7 +79,7 @@ def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
     ----------
     {result}
     tolerance : float
-        Threshold [rad].
+        Threshold [rad], > 0.
 
     Returns
     -------
@@ -79,6 +87,7 @@ def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
         Seconds since the impact (``t[0]`` if the error never exceeds it); NaN if the
         error is above `tolerance` at the end of the run.
     """
+    tolerance = number("tolerance", tolerance, minimum=0.0)
     above = np.flatnonzero(error_envelope(result) >= tolerance)
     if above.size == 0:
         return float(result.t[0])
@@ -94,4 +103,6 @@ def peak_torque(result: Result) -> float:
     {params_result_returns}
     float
     """
-    return float(np.abs(result.tau).max())
+    from .simulate import check_result
+
+    return float(np.abs(check_result(result).tau).max())

@@ -46,9 +46,9 @@ import numpy as np
 
 from .._docs import shared_docs
 from ..model.model import Model, load_model
-from ..validate import number, show
+from ..validate import choice, flag, instance, number, show, whole
 from .impact import CaptureResult, capture
-from .scenario import Scenario
+from .scenario import MAX_SEED, Scenario
 
 #: The objectives, with what they measure and their unit.
 OBJECTIVES: dict[str, tuple[str, str]] = {
@@ -62,6 +62,10 @@ JOINTS = ("th1", "th2", "th3", "th4", "th5", "th6")
 N_SAMPLES = 4096
 #: Local searches (SLSQP) per left-elbow branch.
 N_STARTS = 10
+#: Most base poses :func:`plan_capture` samples per branch (24 MB of poses per branch).
+MAX_SAMPLES = 2**20
+#: Most local searches per branch.
+MAX_STARTS = 1024
 #: Local optima simulated at most (best first) to find one whose scenario runs through.
 N_VERIFY = 8
 #: ``elbow_margin = 0`` is taken as this: an elbow exactly straight or folded makes the
@@ -450,15 +454,6 @@ class CapturePlan:
 
 
 # ----------------------------------------------------------------------------- inputs
-def _check_objective(objective: Any) -> str:
-    if not isinstance(objective, str) or objective not in OBJECTIVES:
-        raise ValueError(
-            f"objective: unknown objective {show(objective)}; choose one of "
-            f"{', '.join(OBJECTIVES)}"
-        )
-    return objective
-
-
 def _check_margin(elbow_margin: Any) -> float:
     m = number("elbow_margin", elbow_margin)
     if not 0.0 <= m < 1.0:
@@ -488,12 +483,6 @@ def _check_limits(joint_limits: Any) -> dict[str, tuple[float, float]]:
                              f"are wrapped into [-pi, pi)), got ({lo!r}, {hi!r})")  # fmt: skip
         out[name] = (lo, hi)
     return out
-
-
-def _count(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-        raise ValueError(f"{name}: expected a whole number >= 1, got {show(value)}")
-    return int(value)
 
 
 # ----------------------------------------------------------------------------- problem
@@ -800,11 +789,13 @@ def plan_capture(
         ``{"th1": (lower, upper), ...}`` [rad], within [-pi, pi] (joint angles are
         wrapped into [-pi, pi)).
     samples : int
-        Base poses sampled per left-elbow branch (rounded up to a power of two).
+        Base poses sampled per left-elbow branch, 1 to :data:`MAX_SAMPLES` (rounded up
+        to a power of two).
     starts : int
-        Local searches per left-elbow branch.
+        Local searches per left-elbow branch, 1 to :data:`MAX_STARTS`.
     seed : int
-        Seed of the Sobol sampling (the plan is deterministic for a seed).
+        Seed of the Sobol sampling, 0 to 2**63 - 1 (the plan is deterministic for a
+        seed).
     verify : bool
         Simulate the planned scenario (:func:`dualarm.simulate`, as ``dualarm run``
         does); if it diverges (an elbow that the post-impact drift takes through a
@@ -819,26 +810,25 @@ def plan_capture(
 
     Raises
     ------
+    TypeError
+        An argument of the wrong type (also a ``ValueError``), naming it.
     ValueError
-        An unknown objective, ``elbow_margin`` outside [0, 1), bad joint limits, a
-        moving robot, or no feasible pose (the target out of reach under the margin and
-        the limits): the message names the field.
+        An unknown objective, ``elbow_margin`` outside [0, 1), bad joint limits,
+        ``samples``, ``starts`` or ``seed`` out of range, a moving robot, or no feasible
+        pose (the target out of reach under the margin and the limits): the message
+        names the field.
     """
     t0 = time.perf_counter()
-    if not isinstance(scenario, Scenario):
-        raise ValueError(f"scenario: expected dualarm.Scenario, got {type(scenario).__name__}")
-    objective = _check_objective(objective)
-    if not isinstance(zero_base_rotation, (bool, np.bool_)):
-        raise ValueError(f"zero_base_rotation: expected true or false, got "
-                         f"{show(zero_base_rotation)}")  # fmt: skip
-    zero_rate = bool(zero_base_rotation)
+    instance("scenario", scenario, Scenario, "dualarm.Scenario")
+    objective = choice("objective", objective, tuple(OBJECTIVES))
+    zero_rate = flag("zero_base_rotation", zero_base_rotation)
     margin = _check_margin(elbow_margin)
     limits = _check_limits(joint_limits)
-    samples, starts = _count("samples", samples), _count("starts", starts)
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed: expected a whole number >= 0, got {show(seed)}")
-    if not isinstance(verify, (bool, np.bool_)):
-        raise ValueError(f"verify: expected true or false, got {show(verify)}")
+    samples = whole("samples", samples, 1, MAX_SAMPLES)
+    starts = whole("starts", starts, 1, MAX_STARTS)
+    seed = whole("seed", seed, 0, MAX_SEED)
+    flag("verify", verify)
+    instance("model", model, Model, "dualarm.Model", optional=True)
     if np.any(scenario.dq_robot != 0):
         raise ValueError(
             f"dq_robot: the planner plans for a robot at rest before the contact, got "

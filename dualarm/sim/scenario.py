@@ -36,7 +36,7 @@ import numpy as np
 import tomli_w
 
 from ..model.params import Params, read_toml
-from ..validate import array, number, show, table
+from ..validate import array, instance, number, show, table, whole
 from .control import ControllerConfig, FuzzyBasis
 
 DEG = math.pi / 180.0
@@ -178,17 +178,7 @@ class Disturbance:
             )
         noise.setflags(write=False)
         set_(self, "sensor_noise", noise)
-        seed = self.seed
-        if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-            raise ValueError(
-                f"disturbance.seed: expected a whole number >= 0 (numpy PCG64 seed), got "
-                f"{show(seed)} ({type(seed).__name__})"
-            )
-        if not 0 <= seed <= MAX_SEED:
-            raise ValueError(
-                f"disturbance.seed: expected a whole number from 0 to 2^63 - 1, got {show(seed)}"
-            )
-        set_(self, "seed", int(seed))
+        set_(self, "seed", whole("disturbance.seed", self.seed, 0, MAX_SEED))
 
     @property
     def noisy(self) -> bool:
@@ -317,24 +307,16 @@ class Scenario:
     disturbance: Disturbance | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.params, Params):
-            raise ValueError(f"params: expected dualarm.Params, got {type(self.params).__name__}")
+        instance("params", self.params, Params, "dualarm.Params")
         for key in ("q_capture", "dq_robot", "dq_target"):
             object.__setattr__(self, key, _vector(key, getattr(self, key), SIZES[key]))
         if self.qf_desired is not None:
             object.__setattr__(self, "qf_desired", _vector("qf_desired", self.qf_desired, 6))
-        if self.controller is not None and not isinstance(self.controller, ControllerConfig):
-            raise ValueError(
-                "controller: expected ControllerConfig or None, got "
-                f"{type(self.controller).__name__}"
-            )
-        if not isinstance(self.name, str):
-            raise ValueError(f"name: expected a string, got {show(self.name)}")
-        if self.disturbance is not None and not isinstance(self.disturbance, Disturbance):
-            raise ValueError(
-                "disturbance: expected dualarm.Disturbance or None, got "
-                f"{type(self.disturbance).__name__}"
-            )
+        instance("controller", self.controller, ControllerConfig, "dualarm.ControllerConfig",
+                 optional=True)  # fmt: skip
+        instance("name", self.name, str, "a string")
+        instance("disturbance", self.disturbance, Disturbance, "dualarm.Disturbance",
+                 optional=True)  # fmt: skip
         self._check_times()
         self._check_period()
         self._check_capture_pose()

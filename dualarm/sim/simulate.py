@@ -192,14 +192,6 @@ class Result:
         return out
 
 
-def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
-    """The controller the scenario asks for (never given the plant's parameters).
-
-    Parameters
-    ----------
-    scenario : Scenario
-
-    Returns
 def check_result(result: Any, name: str = "result") -> Result:
     """``result`` if it is a :class:`Result`, else an
     :class:`~dualarm.validate.ArgumentTypeError` naming ``name``: the check of every
@@ -218,6 +210,14 @@ def check_result(result: Any, name: str = "result") -> Result:
     return instance(name, result, Result, "dualarm.Result (dualarm.simulate, dualarm.load_result)")
 
 
+def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
+    """The controller the scenario asks for (never given the plant's parameters).
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Returns
     -------
     FuzzyHinfController or None
         ``None`` when ``scenario.controller`` is ``None`` (zero torques); its sample
@@ -234,6 +234,8 @@ ENGINES = ("auto", "compiled", "numpy")
 CLOSURE_TOL = 1e-8
 #: Steps between two calls of a ``progress`` callback (and the compiled engine's chunk).
 PROGRESS_STEPS = 1000
+#: Most worker processes :func:`simulate_many` starts.
+MAX_PROCESSES = 256
 
 
 def simulate(
@@ -242,8 +244,6 @@ def simulate(
     engine: str = "auto",
     progress: Callable[[int, int], None] | None = None,
 ) -> Result:
-#: Most worker processes :func:`simulate_many` starts.
-MAX_PROCESSES = 256
     """Run a scenario: the impact map at ``t = 0``, then RK4 on the closed chain.
 
     The controller runs at its sample instants (every ``controller.period``, default
@@ -269,14 +269,6 @@ MAX_PROCESSES = 256
     Returns
     -------
     Result
-    """
-    compilable = _compilable(scenario, engine)
-    function("progress", progress)
-    instance("model", model, Model, "dualarm.Model", optional=True)
-    plant = load_model(scenario.params) if model is None else model
-    cap = _capture_state(scenario, plant)
-    controller = make_controller(scenario)
-    if engine != "numpy" and compilable:
 
     Raises
     ------
@@ -285,6 +277,14 @@ MAX_PROCESSES = 256
         :class:`dualarm.validate.ArgumentTypeError`), before any work.
     ValueError
         An unknown engine; the scenario does not run (the message says why and when).
+    """
+    compilable = _compilable(scenario, engine)
+    function("progress", progress)
+    instance("model", model, Model, "dualarm.Model", optional=True)
+    plant = load_model(scenario.params) if model is None else model
+    cap = _capture_state(scenario, plant)
+    controller = make_controller(scenario)
+    if engine != "numpy" and compilable:
         return _simulate_compiled(scenario, plant, cap, controller, progress)
     return _simulate_numpy(scenario, plant, cap, controller, progress)
 
@@ -1009,6 +1009,10 @@ def simulate_many(
     import os
     import secrets
 
+    instance("scenarios", scenarios, Iterable, "an iterable of dualarm.Scenario")
+    if isinstance(scenarios, Scenario):
+        raise ArgumentTypeError("scenarios: expected an iterable of dualarm.Scenario, got one "
+                                "Scenario (use dualarm.simulate, or a list of one)")  # fmt: skip
     scenarios = list(scenarios)
     for k, sc in enumerate(scenarios):
         instance(f"scenarios[{k}]", sc, Scenario, "dualarm.Scenario")
@@ -1020,10 +1024,6 @@ def simulate_many(
     n = min(n, len(scenarios)) or 1
     if n == 1:
         outcomes = [_Job(reduce, False, "")(item) for item in enumerate(scenarios)]
-    instance("scenarios", scenarios, Iterable, "an iterable of dualarm.Scenario")
-    if isinstance(scenarios, Scenario):
-        raise ArgumentTypeError("scenarios: expected an iterable of dualarm.Scenario, got one "
-                                "Scenario (use dualarm.simulate, or a list of one)")  # fmt: skip
         return _collect(outcomes, scenarios, False, errors)
     # Blocks named after this call: whatever happens, the finally frees what is left.
     prefix = f"dualarm_{os.getpid()}_{secrets.token_hex(4)}_"

@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from ..model.params import PARAM_NAMES, UNITS, read_bounded
-from ..validate import show
+from ..validate import file_path, instance, show, whole
 from .control import ControllerConfig
 from .scenario import ANGULAR, DEG, SIZES, Scenario
 
@@ -66,12 +66,23 @@ CONTROLLER_UNITS = {
     "lam": "1", "rho": "1", "eta": "1", "Q": "1", "centres": "1", "widths": "1",
     "Z": "1", "torque_limit": "N m", "blend_time": "s",
 }  # fmt: skip
-_PART = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)((?:\[[0-9]+\])*)$")
+_PART = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)((?:\[[0-9]+\])*)")  # re.fullmatch: "$" lets "\n" by
 _TIMES = ("t_control", "t_end", "dt")
 
 
 def _where(section: str, key: str) -> str:
-    return f'{section}."{key}"'
+    """``vary."params.mm"``: the key quoted as TOML writes it (control characters escaped)."""
+    return f"{section}.{json.dumps(key, ensure_ascii=False)}"
+
+
+def _check_key(where: str, key: str) -> None:
+    """Refuse a key with control characters or path separators (each varied key names a
+    variable of the store, a directory, and appears in the report)."""
+    if not key.isprintable() or "/" in key or "\\" in key:
+        raise ValueError(
+            f"{where}: a key may not hold control characters or path separators (it names "
+            "a variable of the store and of the report)"
+        )
 
 
 # --------------------------------------------------------------------------- distributions
@@ -261,7 +272,7 @@ def parse_key(where: str, key: str) -> list[tuple[str, tuple[int, ...]]]:
     """
     parts = []
     for part in key.split("."):
-        m = _PART.match(part)
+        m = _PART.fullmatch(part)
         if m is None:
             raise ValueError(
                 f"{where}: not a key of the scenario file (expected dotted names with "
@@ -518,7 +529,7 @@ class StudySpec:
         ValueError
             Naming the field, the value and why, for anything that does not validate.
         """
-        path = Path(path)
+        path = file_path("path", path)
         what = f"study spec {path}"
         data = read_bounded(path, what, MAX_SPEC_BYTES, "a spec")
         try:
@@ -544,7 +555,15 @@ class StudySpec:
         Returns
         -------
         StudySpec
+
+        Raises
+        ------
+        ValueError
+            Naming the field, the value and why, for anything that does not validate (a
+            ``TypeError`` too for a ``text`` or ``base_dir`` of the wrong type).
         """
+        instance("text", text, str, "the spec's TOML text (str)")
+        base_dir = file_path("base_dir", base_dir)
         try:
             data = tomllib.loads(text)
         except (tomllib.TOMLDecodeError, RecursionError, ValueError) as exc:
@@ -698,8 +717,7 @@ def scenario_for(document: dict, targets: tuple[Target, ...], values: np.ndarray
 def _whole(name: str, value: Any, minimum: int) -> int:
     if value is None:
         raise ValueError(f"{name}: missing (a whole number >= {minimum})")
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"{name}: expected a whole number >= {minimum}, got {show(value)}")
+    value = whole(name, value, minimum)
     if value >= 2**63:
         raise ValueError(f"{name}: must be < 2**63, got {show(value)}")
     return value
@@ -728,6 +746,9 @@ def _tables(data: dict) -> tuple[dict, dict]:
         )
     fixed = _flatten(fixed)
     flat = _flatten(vary, leaf=_is_distribution)
+    for section, keys in (("fixed", fixed), ("vary", flat)):
+        for key in keys:
+            _check_key(_where(section, key), key)
     dists = {k: Distribution.parse(_where("vary", k), v) for k, v in flat.items()}
     return fixed, dists
 

@@ -36,7 +36,7 @@ from matplotlib.font_manager import FontProperties
 from matplotlib.transforms import ScaledTranslation
 
 from ..io.fsio import atomic_path
-from ..validate import number
+from ..validate import ArgumentTypeError, file_path, flag, instance, number, show, whole
 from .plots import (
     _bounds,
     _draw_ghost,
@@ -58,8 +58,9 @@ __all__ = ["FORMATS", "Animation", "animate", "check_output", "frame_times"]
 FORMATS = {".mp4": "mp4", ".gif": "gif"}
 #: Default frame width [px] per format (the height is 9/16 of it, rounded to even).
 DEFAULT_WIDTH = {"mp4": 960, "gif": 640}
-#: Narrowest frame [px].
+#: Narrowest and widest frame [px] (8K UHD: 7680 x 4320).
 MIN_WIDTH = 480
+MAX_WIDTH = 7680
 #: Most frames one video may have (an hour at 30 frames/s).
 MAX_FRAMES = 108_000
 #: Highest frame rate of a GIF (its frame delays are in 1/100 s, and players clamp
@@ -138,7 +139,7 @@ def check_output(path: str | Path, what: str = "--out") -> str:
     """
     from ..io.rundir import MANIFEST
 
-    path = Path(path)
+    path = file_path(what, path)
     fmt = FORMATS.get(path.suffix.lower())
     if fmt is None:
         raise ValueError(
@@ -181,16 +182,17 @@ def frame_times(t0: float, t1: float, speed: float = 1.0, fps: float = 30.0) -> 
         ``speed`` or ``fps`` not a finite number > 0, or more than :data:`MAX_FRAMES`
         frames.
     """
+    t0, t1 = number("t0", t0), number("t1", t1)
     speed = number("speed", speed, minimum=0.0)
     fps = number("fps", fps, minimum=0.0)
-    span = max(float(t1) - float(t0), 0.0)
+    span = max(t1 - t0, 0.0)
     n = math.floor(span * fps / speed * (1 + 1e-12)) + 1
     if n > MAX_FRAMES:
         raise ValueError(
             f"speed {speed:g}, fps {fps:g}: {n} frames for {span:g} s of run (at most "
             f"{MAX_FRAMES}); raise the speed or lower the frame rate"
         )
-    return float(t0) + np.arange(n) * (speed / fps)
+    return t0 + np.arange(n) * (speed / fps)
 
 
 def _unwrapped(result: Result) -> tuple[np.ndarray, np.ndarray]:
@@ -229,12 +231,8 @@ def _even(x: float) -> int:
 
 
 def _frame_size(width: int | None, fmt: str) -> tuple[int, int]:
-    width = DEFAULT_WIDTH[fmt] if width is None else width
-    if isinstance(width, bool) or not isinstance(width, (int, np.integer)):
-        raise ValueError(f"width: expected a whole number of pixels, got {width!r}")
-    if width < MIN_WIDTH:
-        raise ValueError(f"width: at least {MIN_WIDTH} px, got {width}")
-    width = _even(int(width))
+    width = DEFAULT_WIDTH[fmt] if width is None else whole("width", width, MIN_WIDTH, MAX_WIDTH)
+    width = _even(width)
     return width, _even(width * 9 / 16)
 
 
@@ -468,8 +466,8 @@ def animate(
     fps : float
         Frames per second of video (> 0; at most :data:`GIF_MAX_FPS` for a GIF).
     width : int, optional
-        Frame width [px], at least :data:`MIN_WIDTH`, made even; the height is 9/16 of
-        it (even). Default :data:`DEFAULT_WIDTH` of the format.
+        Frame width [px], :data:`MIN_WIDTH` (480) to :data:`MAX_WIDTH` (7680), made even;
+        the height is 9/16 of it (even). Default :data:`DEFAULT_WIDTH` of the format.
     progress : bool
         Show a progress bar on stderr (tqdm; :func:`dualarm.progress.enabled` says when
         a user can see one).
@@ -483,14 +481,27 @@ def animate(
 
     Raises
     ------
+    TypeError
+        An argument of the wrong type (also a ``ValueError``), naming it.
     ValueError
         Unknown suffix, missing directory, bad ``speed``, ``fps`` or ``width``, too
         many frames.
     OSError
         When ffmpeg cannot write the file; nothing is left behind.
     """
-    path = Path(path)
+    from ..model.model import Model
+    from ..sim.simulate import check_result
+
+    check_result(result)
+    instance("model", model, Model, "dualarm.Model", optional=True)
+    flag("progress", progress)
+    instance("metadata", metadata, Mapping, "a mapping of str to str", optional=True)
+    for key, value in (metadata or {}).items():
+        if not (isinstance(key, str) and isinstance(value, str)):
+            raise ArgumentTypeError(f"metadata: expected a mapping of str to str, got the "
+                                    f"entry {show(key)}: {show(value)}")  # fmt: skip
     fmt = check_output(path, "path")
+    path = Path(path)
     times = frame_times(float(result.t[0]), float(result.t[-1]), speed, fps)
     fps = float(fps)
     if fmt == "gif" and fps > GIF_MAX_FPS:

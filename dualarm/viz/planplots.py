@@ -20,6 +20,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from .._docs import shared_docs
+from ..validate import file_path, instance
 from .plots import _bounds, _draw_robot, _geometry, _legend_below, _plane_axes, _save
 
 if TYPE_CHECKING:
@@ -27,6 +28,16 @@ if TYPE_CHECKING:
     from ..sim.plan import CapturePlan
 
 _DEG = 180.0 / np.pi
+
+
+def _check_plan(plan: object, model: object = None) -> None:
+    """``plan`` a :class:`dualarm.CapturePlan`, ``model`` a :class:`dualarm.Model` or
+    ``None``; else an ``ArgumentTypeError`` naming the argument."""
+    from ..model.model import Model
+    from ..sim.plan import CapturePlan
+
+    instance("plan", plan, CapturePlan, "dualarm.CapturePlan (dualarm.plan_capture)")
+    instance("model", model, Model, "dualarm.Model", optional=True)
 
 
 def _pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -56,6 +67,8 @@ def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
 
     {returns_axes}
     """
+    _check_plan(plan)
+    instance("ax", ax, Axes, "a matplotlib Axes", optional=True)
     if ax is None:
         fig = Figure(figsize=(8.0, 6.0), layout="constrained")
         ax = fig.subplots()
@@ -127,6 +140,7 @@ def plot_plan_geometry(
     """
     from ..sim.impact import capture
 
+    _check_plan(plan, model)
     if model is None:
         from ..model.model import load_model
 
@@ -181,7 +195,8 @@ def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = N
     -------
     list of pathlib.Path
     """
-    out_dir = Path(out_dir)
+    _check_plan(plan, model)
+    out_dir = file_path("out_dir", out_dir)
     pareto = _save(plot_pareto(plan).figure, out_dir / "pareto.png")
     geometry = _save(plot_plan_geometry(plan, model=model)[0].figure, out_dir / "geometry.png")
     return [pareto, geometry]

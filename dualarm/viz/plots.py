@@ -39,6 +39,8 @@ from matplotlib.ticker import MaxNLocator
 from .._docs import shared_docs
 from ..io.fsio import atomic_path
 from ..progress import bar
+from ..sim.simulate import check_result
+from ..validate import file_path, flag, instance, whole
 
 if TYPE_CHECKING:
     from ..model.model import Model
@@ -48,8 +50,9 @@ if TYPE_CHECKING:
 DPI = 150
 #: Floor for quantities drawn on a log scale (exact zeros would vanish).
 LOG_FLOOR = 1e-17
-#: Number of instants drawn in ``capture_geometry.png``.
+#: Number of instants drawn in ``capture_geometry.png``, and the most one figure draws.
 N_SNAPSHOTS = 6
+MAX_SNAPSHOTS = 60
 #: Panels per row of the capture-geometry figure.
 GEOMETRY_COLUMNS = 3
 
@@ -178,6 +181,7 @@ def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (3,)
     """
+    check_result(result)
     panels = (
         ([(np.unwrap(result.qf[:, 2]) * _DEG, "C0", r"$\theta_0$")],
          r"$\theta_0$ [deg]", "Base attitude"),
@@ -208,6 +212,7 @@ def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2,)
     """
+    check_result(result)
     q = np.unwrap(result.q[:, 3:9], axis=0) * _DEG
     panels = [
         ([(q[:, j], f"C{j % 3}", rf"$\theta_{j + 1}$") for j in joints],
@@ -239,6 +244,7 @@ def plot_target_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarr
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2,)
     """
+    check_result(result)
     thm = np.unwrap(result.qm[:, 2])
     panels = (
         ([(thm * _DEG, "C0", r"$\theta_m$")], r"$\theta_m$ [deg]", "Target attitude"),
@@ -276,6 +282,7 @@ def plot_attitude_errors(result: Result, ax: Axes | None = None) -> Axes:
 
     {error_plot_params}
     """
+    check_result(result)
     series = (
         ((result.qf_desired[:, 2] - result.qf[:, 2]) * _DEG, "C0", r"$e_{\theta_0}$ (base)"),
         ((result.qm[0, 2] - np.unwrap(result.qm[:, 2])) * _DEG, "C3",
@@ -300,6 +307,7 @@ def plot_left_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
 
     {error_plot_params}
     """
+    check_result(result)
     errors = (result.qf_desired[:, 3:6] - result.qf[:, 3:6]) * _DEG
     return _error_panel(
         result, ax, _joint_series(errors, 1), "plot_left_arm_errors", "Fig. 4",
@@ -317,6 +325,7 @@ def plot_right_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
 
     {error_plot_params}
     """
+    check_result(result)
     errors = (result.q[0, 6:9] - result.q[:, 6:9]) * _DEG
     return _error_panel(
         result, ax, _joint_series(errors, 4), "plot_right_arm_errors", "Fig. 5",
@@ -371,6 +380,7 @@ def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (3, 2)
     """
+    check_result(result)
     t, tau = result.t, result.tau
     tc = float(result.scenario.t_control)
     groups = (
@@ -499,6 +509,7 @@ def plot_checks(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2, 3)
     """
+    check_result(result)
     if ax is None:
         axes = _new_axes(result, "Conservation and consistency checks", (2, 3), (15, 8))
     else:
@@ -707,8 +718,8 @@ def plot_capture_geometry(
     model : dualarm.Model, optional
         The plant model; default ``dualarm.load_model(result.scenario.params)``.
     instants : int, optional
-        How many instants to draw, from ``t[0]`` to ``t[-1]`` (default
-        :data:`N_SNAPSHOTS`; fewer if two fall on the same sample).
+        How many instants to draw, 1 to :data:`MAX_SNAPSHOTS`, from ``t[0]`` to
+        ``t[-1]`` (default :data:`N_SNAPSHOTS`; fewer if two fall on the same sample).
 
     Returns
     -------
@@ -717,11 +728,18 @@ def plot_capture_geometry(
 
     Raises
     ------
+    TypeError
+        An argument of the wrong type (also a ``ValueError`` for ``result``, ``model``
+        and ``instants``).
     ValueError
-        ``ax`` holds fewer Axes than there are instants to draw, or ``instants < 1``.
+        ``ax`` holds fewer Axes than there are instants to draw, or ``instants`` out of
+        range.
     """
-    if instants < 1:
-        raise ValueError(f"plot_capture_geometry: instants = {instants}, needs >= 1")
+    from ..model.model import Model
+
+    check_result(result)
+    instance("model", model, Model, "dualarm.Model", optional=True)
+    instants = whole("instants", instants, 1, MAX_SNAPSHOTS)
     if model is None:
         from ..model.model import load_model
 
@@ -836,11 +854,11 @@ def write_figures(
     Parameters
     ----------
     {run}
-    model : dualarm.Model
-        The plant model, ``dualarm.load_model(result.scenario.params)``; used to draw the
-        robot and the target.
-    out_dir : pathlib.Path
-        Output directory; created if missing.
+    model : dualarm.Model or None
+        The plant model, ``dualarm.load_model(result.scenario.params)`` (``None``: that);
+        used to draw the robot and the target.
+    out_dir : str or pathlib.Path
+        Output directory; created if missing (once the arguments are checked).
     progress : bool
         Show a progress bar on stderr (:mod:`dualarm.progress`).
 
@@ -849,7 +867,12 @@ def write_figures(
     list of pathlib.Path
         The written files, in the order above.
     """
-    out_dir = Path(out_dir)
+    from ..model.model import Model
+
+    check_result(result)
+    instance("model", model, Model, "dualarm.Model", optional=True)
+    out_dir = file_path("out_dir", out_dir)
+    flag("progress", progress)
     out_dir.mkdir(parents=True, exist_ok=True)
     ctrl = _has_controller(result)
     todo = [(name, plot) for name, plot, needs in _figures(model) if ctrl or not needs]

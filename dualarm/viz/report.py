@@ -23,6 +23,7 @@ from matplotlib.figure import Figure
 
 from .._docs import shared_docs
 from ..io.fsio import atomic_path, atomic_write_text, staged_directory
+from ..validate import file_path, instance
 
 DPI = 110
 #: Inputs shown pairwise in the failure envelope at most (the first ones).
@@ -287,7 +288,10 @@ def write_report(ds, directory: str | Path) -> Path:
     Path
         ``directory``.
     """
-    directory = Path(directory)
+    import xarray as xr
+
+    instance("ds", ds, xr.Dataset, "the xarray.Dataset of a sweep (dualarm.open_sweep)")
+    directory = file_path("directory", directory)
     inputs = json.loads(ds.attrs["inputs"])
     metrics = json.loads(ds.attrs["metrics"])
     indices, skipped = ({}, {})
