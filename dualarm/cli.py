@@ -4,11 +4,12 @@ model.xml``, ``dualarm plan [SCENARIO.toml] --objective impulse --out DIR``, ``d
 inspect``, ``dualarm --version``.
 
 Every failure ends with one line ``dualarm: error: <what>`` on stderr and exit status 2,
-without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130. A run
-writes its files into a staging directory moved into place at the end
-(:func:`dualarm.io.fsio.staged_directory`) and published whole, with a
-``manifest.json`` of every file (:mod:`dualarm.io.rundir`): a failed run leaves
-``--out`` as it was, and two runs into one directory never mix.
+without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130, and
+SIGTERM (``timeout``, systemd, batch schedulers) cleans up as an interrupt does and exits
+with 143 (``dualarm: error: terminated``). A run writes its files into a staging
+directory moved into place at the end (:func:`dualarm.io.fsio.staged_directory`) and
+published whole, with a ``manifest.json`` of every file (:mod:`dualarm.io.rundir`): a
+failed run leaves ``--out`` as it was, and two runs into one directory never mix.
 """
 
 from __future__ import annotations
@@ -30,9 +31,10 @@ if TYPE_CHECKING:
     from .sim.scenario import Scenario
     from .sim.simulate import Result
 
-#: Exit status of a refused input or a failed run, and of an interrupt.
+#: Exit status of a refused input or a failed run, of an interrupt, and of SIGTERM.
 EXIT_ERROR = 2
 EXIT_INTERRUPT = 130
+EXIT_TERMINATED = 143
 #: Longest default output directory name taken from a scenario name.
 MAX_NAME = 100
 #: File name of the video that ``dualarm run --animate`` writes beside the figures.
@@ -633,19 +635,25 @@ def main(argv: list[str] | None = None) -> int:
     -------
     int
         Exit status: 0, 2 (bad usage, refused input or failed run: one line
-        ``dualarm: error: ...`` on stderr), 130 (interrupted).
+        ``dualarm: error: ...`` on stderr), 130 (interrupted), 143 (SIGTERM; what was
+        being written is cleaned up as for an interrupt).
     """
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # --help, --version, bad usage (argparse printed it)
         return _exit_status(exc)
+    from .lifetime import Terminated, sigterm_raises
+
     try:
-        return args.func(args)
-    except KeyboardInterrupt:
+        with sigterm_raises():
+            return args.func(args)
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (Terminated)
         if args.debug:
             raise
-        print("dualarm: error: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPT
+        terminated = isinstance(exc, Terminated)
+        print(f"dualarm: error: {'terminated' if terminated else 'interrupted'}",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_TERMINATED if terminated else EXIT_INTERRUPT
     except BrokenPipeError:  # `dualarm inspect | head`: the reader left, nothing to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

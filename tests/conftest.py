@@ -155,3 +155,57 @@ def random_closed_state(
         except dualarm.ClosureError:
             continue
         return qf, rng.uniform(-0.5, 0.5, 6)
+
+
+def _processes() -> dict[int, tuple[int, str, int]]:
+    """Every process: pid -> (parent pid, state, start time), from /proc (Linux)."""
+    table = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended meanwhile
+            continue
+        table[int(entry.name)] = (int(fields[1]), fields[0], int(fields[19]))
+    return table
+
+
+def descendants(pid: int) -> set[tuple[int, int]]:
+    """The live processes below ``pid`` (its children, theirs, ...) as ``(pid, start
+    time)``: a pid the system hands out again later is not taken for the same process."""
+    table = _processes()
+    found: set[int] = set()
+    front = {pid}
+    while front:
+        front = {p for p, (ppid, state, _) in table.items()
+                 if ppid in front and state != "Z"} - found  # fmt: skip
+        found |= front
+    return {(p, table[p][2]) for p in found}
+
+
+def still_running(procs: set[tuple[int, int]], timeout: float = 10.0) -> set[tuple[int, int]]:
+    """Those of ``procs`` (from :func:`descendants`) still running after up to
+    ``timeout`` s (a zombie has ended)."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while True:
+        table = _processes()
+        alive = {(p, t) for p, t in procs
+                 if p in table and table[p][2] == t and table[p][1] != "Z"}  # fmt: skip
+        if not alive or time.monotonic() > deadline:
+            return alive
+        time.sleep(0.05)
+
+
+def kill_all(procs: set[tuple[int, int]]) -> None:
+    """SIGKILL those of ``procs`` still running (a test's clean-up)."""
+    import os
+    import signal
+
+    for pid, _ in still_running(procs, timeout=0.0):
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass

@@ -10,13 +10,16 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import imageio_ffmpeg
 import numpy as np
 import pytest
+from conftest import descendants, kill_all, still_running
 
 import dualarm
 from dualarm.cli import main as cli_main
@@ -223,3 +226,27 @@ def test_rendering_picks_no_backend_and_no_pyplot(run_dir: Path, tmp_path: Path)
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=300, env=env)  # fmt: skip
     assert run.returncode == 0, run.stderr
+
+
+@pytest.mark.slow
+def test_a_killed_animation_takes_its_ffmpeg_with_it(run_dir: Path, tmp_path: Path) -> None:
+    """kill -9 of ``dualarm animate`` while it encodes: its ffmpeg ends too (it reads
+    the frames from a pipe that only the killed process held)."""
+    cmd = [sys.executable, "-m", "dualarm", "animate", str(run_dir), "--out",
+           str(tmp_path / "long.mp4"), "--fps", "120", "--speed", "0.05", "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # fmt: skip
+    ffmpeg: set[tuple[int, int]] = set()
+    try:
+        deadline = time.monotonic() + 60
+        while not ffmpeg and time.monotonic() < deadline and proc.poll() is None:
+            ffmpeg = descendants(proc.pid)
+            time.sleep(0.01)
+        assert ffmpeg, f"no ffmpeg seen (status {proc.poll()})"
+        time.sleep(0.5)  # frames are being encoded
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        assert still_running(ffmpeg, timeout=10) == set()
+    finally:
+        proc.kill()
+        kill_all(ffmpeg)

@@ -13,8 +13,10 @@ import errno
 import importlib.metadata
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 import tracemalloc
 from pathlib import Path
 
@@ -604,6 +606,117 @@ def test_interrupt_exits_130_and_leaves_nothing(tmp_path, capsys, monkeypatch):
     _refused(tmp_path, capsys, _scenario_file(tmp_path, GOOD), "interrupted", status=130)
 
 
+#: The SIGTERM handler of the test process (the CLI must put its own in while it works).
+_TEST_SIGTERM = signal.getsignal(signal.SIGTERM)
+
+
+def _sigterm_here(*args, **kwargs):
+    """A stand-in that gets this process a SIGTERM (as ``kill`` sends), then waits."""
+    if signal.getsignal(signal.SIGTERM) == _TEST_SIGTERM:  # it would end the test run
+        raise AssertionError("the command handles no SIGTERM")
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(30)  # the handler's exception ends the wait
+    raise AssertionError("SIGTERM did not interrupt")
+
+
+def _sigterm_mid_write(fd: int, data) -> None:
+    """``dualarm.io.fsio._write_all`` that writes half of ``data``, then gets SIGTERM."""
+    os.write(fd, bytes(data[: len(data) // 2]))
+    _sigterm_here()
+
+
+SWEEP_SPEC = """\
+scenario = "paper"
+samples = 4
+method = "random"
+[vary]
+"params.mm" = { uniform = [40.0, 60.0] }
+"""
+
+#: Command -> (its arguments after the command, the module and function SIGTERM hits).
+SIGTERM_AT = {
+    "run": ([], "dualarm.io.rundir", "write_manifest"),  # result, summary, figures staged
+    "plan": ([], "dualarm.sim.plan", "plan_capture"),
+    "sweep": ([], "dualarm.sim.sweep", "worker_identity"),
+    "animate": (["--quiet"], "dualarm.viz.animate", "_check_written"),  # ffmpeg has written
+    "export-mjcf": ([], "dualarm.io.fsio", "_write_all"),  # half of model.xml written
+}
+
+
+@pytest.mark.parametrize("command", list(SIGTERM_AT))
+def test_sigterm_exits_143_and_leaves_nothing(tmp_path, capsys, monkeypatch, command):
+    """SIGTERM (``timeout``, systemd, a batch scheduler) is cleaned up as Ctrl-C is, by
+    every command that writes: status 143, one line, nothing written or left behind."""
+    import importlib
+
+    extra, module, name = SIGTERM_AT[command]
+    scenario = str(_write(tmp_path, GOOD))
+    if command == "animate":
+        source = tmp_path / "run"
+        assert cli_main(["run", scenario, "--out", str(source), "--no-figures"]) == 0
+        capsys.readouterr()
+        args = ["animate", str(source), "--out", str(tmp_path / "out.mp4")]
+    elif command == "sweep":
+        args = ["sweep", str(_write(tmp_path, SWEEP_SPEC, "spec.toml")),
+                "--out", str(tmp_path / "out.zarr")]  # fmt: skip
+    elif command == "export-mjcf":
+        args = ["export-mjcf", scenario, "--out", str(tmp_path / "out.xml")]
+    else:
+        args = [command, scenario, "--out", str(tmp_path / "out")]
+    before = _tree(tmp_path)
+    stand_in = _sigterm_mid_write if name == "_write_all" else _sigterm_here
+    monkeypatch.setattr(importlib.import_module(module), name, stand_in)
+    assert cli_main([*args, *extra]) == 143
+    monkeypatch.undo()
+    assert capsys.readouterr().err == "dualarm: error: terminated\n"
+    assert _tree(tmp_path) == before  # no stage, no temporary file, no output
+    assert signal.getsignal(signal.SIGTERM) == _TEST_SIGTERM  # put back
+
+
+class _SigtermWhenCollected:
+    """Gets this process a SIGTERM in ``__del__``, where Python only prints an exception."""
+
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):  # the handler runs here, its exception swallowed
+            pass
+
+
+def test_a_swallowed_sigterm_still_stops_the_publish(tmp_path, monkeypatch):
+    """The handler's exception raised inside ``__del__`` (or a fork hook) is lost; the
+    output directory is still not published, and the block still ends in Terminated."""
+    from dualarm.io.fsio import staged_directory
+    from dualarm.lifetime import Terminated, sigterm_raises
+
+    swallowed = []
+    monkeypatch.setattr(sys, "unraisablehook", swallowed.append)
+    out = tmp_path / "out"
+    with pytest.raises(Terminated), sigterm_raises(), staged_directory(out) as stage:
+        (stage / "result.nc").write_bytes(b"data")
+        _SigtermWhenCollected()  # collected at once
+        assert [type(u.exc_value) for u in swallowed] == [Terminated]
+    assert list(tmp_path.iterdir()) == []  # not published, no stage left
+    with pytest.raises(Terminated), sigterm_raises():
+        _SigtermWhenCollected()
+    assert signal.getsignal(signal.SIGTERM) == _TEST_SIGTERM
+
+
+@pytest.mark.parametrize(("args", "error", "fragment"), [
+    (("1",), TypeError, "parent: expected a whole number >= 1"),
+    ((True,), TypeError, "parent: expected a whole number >= 1"),
+    ((0,), ValueError, "parent: expected a whole number >= 1, got 0"),
+    ((1, 0), ValueError, "sig: expected a whole number from 1"),
+    ((1, 9.0), TypeError, "sig: expected a whole number"),
+])  # fmt: skip
+def test_die_with_parent_refuses_bad_arguments(args, error, fragment):
+    from dualarm.lifetime import die_with_parent
+
+    handler = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(error, match=fragment):
+        die_with_parent(*args)
+    assert signal.getsignal(signal.SIGTERM) == handler  # refused before any change
+
+
 # ----------------------------------------------------------------------------- --out
 def test_out_is_a_regular_file(tmp_path, capsys):
     blocker = _write(tmp_path, "precious", "file")
@@ -623,12 +736,19 @@ def test_out_under_a_regular_file(tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file", "s.toml"]
 
 
-def _disk_full_after(budget: int):
-    """An ``os.write`` that writes ``budget`` bytes, then fails with ENOSPC."""
+def _disk_full_for(name: str, budget: int = 100):
+    """An ``os.write`` that writes ``budget`` bytes into files whose name holds ``name``
+    (their temporary names do), then fails with ENOSPC; other files are written."""
     real = os.write
     left = [budget]
 
     def write(fd: int, data) -> int:
+        try:
+            target = os.readlink(f"/proc/self/fd/{fd}")
+        except OSError:
+            target = ""
+        if name not in Path(target).name:
+            return real(fd, data)
         if left[0] <= 0:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         n = real(fd, bytes(data[: left[0]]))
@@ -638,21 +758,16 @@ def _disk_full_after(budget: int):
     return write
 
 
-def _netcdf_fills_disk(self, path, **kwargs) -> None:
-    Path(path).write_bytes(b"\x89HDF\r\n\x1a\n half a file")
-    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
-
-
 def _png_fills_disk(self, fname, **kwargs) -> None:
     Path(fname).write_bytes(b"\x89PNG half")
     raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
 
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="names of open files: Linux")
 @pytest.mark.parametrize("existing", [False, True])
 @pytest.mark.parametrize("writer", ["result.nc", "summary.json", "the figures"])
 def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, existing):
     import matplotlib.figure
-    import xarray
 
     scen = _write(tmp_path, GOOD)
     out = tmp_path / "deep" / "out" if not existing else tmp_path / "out"
@@ -660,10 +775,8 @@ def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, e
         assert cli_main(["run", str(scen), "--out", str(out), "--no-figures"]) == 0
         capsys.readouterr()
     before, before_out = _tree(tmp_path), _tree(out)
-    if writer == "result.nc":
-        monkeypatch.setattr(xarray.Dataset, "to_netcdf", _netcdf_fills_disk)
-    elif writer == "summary.json":
-        monkeypatch.setattr(os, "write", _disk_full_after(100))
+    if writer in ("result.nc", "summary.json"):
+        monkeypatch.setattr(os, "write", _disk_full_for(writer))
     else:
         monkeypatch.setattr(matplotlib.figure.Figure, "savefig", _png_fills_disk)
     status = cli_main(["run", str(scen), "--out", str(out)])
@@ -673,6 +786,32 @@ def test_disk_full_leaves_out_as_it_was(tmp_path, capsys, monkeypatch, writer, e
                     "No space left on device")
     assert _tree(out) == before_out  # None: still missing (the parent "deep" too)
     assert _tree(tmp_path) == before
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux") or os.geteuid() != 0,
+                    reason="mounting a small tmpfs: Linux, as root")  # fmt: skip
+@pytest.mark.parametrize(("size", "writer"), [("64k", "result.nc"), ("400k", "the figures")])
+def test_a_full_file_system_is_one_error_line(tmp_path, size, writer):
+    """A real full disk (a small tmpfs), whatever writes result.nc: HDF5 used to crash
+    (SIGSEGV) closing the file it could not write. Status 2, one line, nothing left."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mount = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(disk)],
+                           capture_output=True, text=True)  # fmt: skip
+    if mount.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs ({mount.stderr.strip()})")
+    out = disk / "out"
+    try:
+        run = subprocess.run([sys.executable, "-m", "dualarm", "run", str(_write(tmp_path, GOOD)),
+                              "--out", str(out), "--quiet"], capture_output=True, text=True,
+                             cwd=REPO, timeout=300)  # fmt: skip
+        left = sorted(p.name for p in disk.iterdir())
+    finally:
+        subprocess.run(["umount", "--lazy", str(disk)], check=True)
+    assert run.returncode == 2, run.stderr[-3000:]
+    _one_error_line(run.stderr, f"--out {out}: cannot write {writer}", "No space left on device")
+    assert left == []  # no stage, no temporary file
 
 
 def test_existing_run_directory_is_replaced_whole(tmp_path, capsys):

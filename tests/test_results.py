@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import descendants, kill_all, still_running
 
 import dualarm
 from dualarm.cli import main as cli_main
@@ -231,6 +232,68 @@ def test_two_runs_into_one_directory_one_wins_whole(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert result.scenario.name == summary["scenario"] in ("r0", "r1")
     assert not list(tmp_path.glob(".out.dualarm-stage-*"))
+
+
+def _figure_workers(proc: subprocess.Popen, beside: Path, timeout: float = 60
+                    ) -> set[tuple[int, int]]:  # fmt: skip
+    """The forked figure workers of the ``dualarm run`` ``proc``, once both exist and a
+    figure is being written into the run's stage in ``beside``."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one usable core: the figures are drawn in the run's own process")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        workers = descendants(proc.pid)
+        if len(workers) >= 2 and list(beside.glob(".*dualarm-stage-*/*.png*")):
+            return workers
+        time.sleep(0.01)
+    raise AssertionError(f"no figure workers seen (status {proc.poll()})")
+
+
+@pytest.mark.slow
+def test_a_killed_run_takes_its_figure_workers_with_it(tmp_path):
+    """kill -9 of a run drawing its figures: its forked workers end too (they used to
+    wait on their pipes for ever, ~350 MB each)."""
+    proc = subprocess.Popen(_dualarm("run", str(_short(tmp_path)), "--out", str(tmp_path / "out"),
+                                     "--quiet"), cwd=REPO, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)  # fmt: skip
+    workers: set[tuple[int, int]] = set()
+    try:
+        workers = _figure_workers(proc, tmp_path)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        assert still_running(workers, timeout=10) == set()
+    finally:
+        proc.kill()
+        kill_all(workers)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("whom", ["the run", "its process group"])
+def test_sigterm_cleans_up_as_ctrl_c_does(tmp_path, whom):
+    """SIGTERM while the figures are drawn, to the run (``kill``) or to its whole group
+    (``timeout``, systemd): status 143, one line, no stage left, --out untouched."""
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_short(tmp_path)), "--out", str(out), "--no-figures"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    proc = subprocess.Popen(_dualarm("run", str(_short(tmp_path)), "--out", str(out), "--quiet"),
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)  # fmt: skip
+    workers: set[tuple[int, int]] = set()
+    try:
+        workers = _figure_workers(proc, tmp_path)
+        if whom == "the run":
+            os.kill(proc.pid, signal.SIGTERM)
+        else:
+            os.killpg(proc.pid, signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+        kill_all(workers)
+    assert proc.returncode == 143, err
+    assert err == "dualarm: error: terminated\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "short.toml"]  # no stage
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert still_running(workers, timeout=10) == set()
 
 
 def _stderr_on_a_terminal(tmp_path: Path, monkeypatch, delay: float, *args: str) -> str:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import zarr
+from conftest import descendants, kill_all, still_running
 
 import dualarm
 from dualarm.cli import main
@@ -348,8 +349,11 @@ def test_killed_sweep_resumes_with_only_the_missing_samples(tmp_path, cluster, c
                     break
             time.sleep(0.1)
         t_kill = time.monotonic() - deadline + 240
+        helpers = descendants(proc.pid)  # the cluster's worker, the resource tracker
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(30)
+        # Dask's workers exit when their parent's end of a pipe closes: none is left.
+        assert len(helpers) >= 2 and still_running(helpers, timeout=10) == set()
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)
@@ -504,6 +508,40 @@ def test_simulate_many_interrupted_leaves_no_shared_memory(tmp_path):
     assert "KeyboardInterrupt" in proc.stderr.read()
     _assert_no_new_blocks(before)
     assert not [n for n in _shm() if n.startswith(f"dualarm_{proc.pid}_")]
+
+
+@pytest.mark.slow
+def test_simulate_many_workers_end_with_a_killed_parent(tmp_path):
+    """kill -9 of a process in simulate_many: its pool workers (and the resource
+    tracker) end at once, not after their run (here a minute: grid rules, the NumPy
+    engine), and the shared memory goes with them."""
+    script = tmp_path / "many.py"
+    script.write_text(textwrap.dedent("""\
+        import dualarm
+        sc = dualarm.Scenario.paper().replace(t_end=30.0)
+        sc = sc.replace(controller=sc.controller.replace(rules="grid"))
+        print("start", flush=True)
+        dualarm.simulate_many([sc.replace(dq_target=[0, 0, 0.1 + 0.01 * k]) for k in range(4)],
+                              processes=2)
+        """))  # fmt: skip
+    before = _shm()
+    proc = subprocess.Popen([sys.executable, str(script)], cwd=REPO, stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    helpers: set[tuple[int, int]] = set()
+    try:
+        assert proc.stdout.readline().strip() == "start"
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and len(helpers) < 3:  # 2 workers, the tracker
+            helpers = descendants(proc.pid)
+            time.sleep(0.02)
+        assert len(helpers) >= 3, helpers
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+        assert still_running(helpers, timeout=5) == set()
+    finally:
+        proc.kill()
+        kill_all(helpers)
+    _assert_no_new_blocks(before)
 
 
 def test_store_is_described_in_its_attributes(random_sweep):

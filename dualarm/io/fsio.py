@@ -1,8 +1,10 @@
 """Atomic file output: a reader, or a crash, never sees a half-written file or directory.
 
 - :func:`atomic_path`: a temporary name beside the file, renamed over it on success and
-  removed on any failure (for writers that want a path, such as HDF5 or PNG);
+  removed on any failure (for writers that want a path, such as PNG or ffmpeg);
 - :func:`atomic_write_bytes`, :func:`atomic_write_text`: the same for data in memory;
+- :func:`atomic_buffer`: a file in memory that becomes the file on success, for writers
+  that must never meet a full disk themselves (HDF5);
 - :func:`staged_directory`: a whole output directory, written into a hidden staging
   directory beside it and published in one step (:func:`publish`: a rename, or an
   atomic swap with the old directory), so a failed run leaves the target exactly as it
@@ -12,6 +14,7 @@
 from __future__ import annotations
 
 import errno
+import io
 import os
 import secrets
 import shutil
@@ -20,6 +23,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from .._docs import shared_docs
+from ..lifetime import raise_if_terminated
 
 
 def _temp_name(path: Path, suffix: str = ".tmp") -> Path:
@@ -106,6 +110,39 @@ def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> P
     {returns_given_path}
     """
     return atomic_write_bytes(path, text.encode(encoding))
+
+
+@contextmanager
+def atomic_buffer(path: str | Path) -> Iterator[io.BytesIO]:
+    """A file in memory that becomes ``path`` (:func:`atomic_write_bytes`) when the
+    block succeeds.
+
+    For writers that must not meet a full disk or a failing device themselves: HDF5
+    (h5py, h5netcdf) cannot close a file after a failed write, and the process ends in
+    a segmentation fault as it tries (h5py issue 914). Written in memory, the file
+    reaches the disk in one :func:`atomic_write_bytes`, where ``ENOSPC`` is an ordinary
+    ``OSError`` and nothing is left behind.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file to write (replaced if it exists); its directory must exist.
+
+    Yields
+    ------
+    io.BytesIO
+        Where to write (h5py and h5netcdf take a file object for a path).
+
+    Raises
+    ------
+    OSError
+        When the file cannot be written (e.g. ``ENOSPC``); ``path`` is then unchanged
+        and no temporary file is left.
+    """
+    path = Path(path)
+    with io.BytesIO() as buffer:
+        yield buffer
+        atomic_write_bytes(path, buffer.getvalue())
 
 
 def _existing_ancestor(target: Path) -> tuple[Path, Path | None]:
@@ -282,6 +319,7 @@ def staged_directory(
         raise ValueError(f"{what} {target}: cannot write there ({exc.strerror})") from None
     try:
         yield files
+        raise_if_terminated()  # a SIGTERM whose exception was swallowed: do not publish
         try:
             publish(stage, anchor)
         except OSError as exc:

@@ -5,8 +5,9 @@ xarray and h5netcdf: every variable compressed (zlib level 4 with the shuffle fi
 and with a Fletcher-32 checksum per chunk, so a flipped bit in the data is an error on
 reading, not a wrong number. Global attributes: ``Conventions``, ``run_id``, the
 scenario as TOML, the package version, the git revision, the SHA-256 of the kernel
-manifest and the creation time. The file is written to a temporary name and renamed
-into place (:func:`dualarm.io.fsio.atomic_path`).
+manifest and the creation time. The file is built in memory and written to a temporary
+name renamed into place (:func:`dualarm.io.fsio.atomic_buffer`): HDF5 never meets a full
+disk itself (it cannot close a file after a failed write, and crashes trying).
 
 :func:`load_result` reads a file, or a run directory after checking its
 ``manifest.json`` (:mod:`dualarm.io.rundir`); any damage is a :class:`ResultError`
@@ -23,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 from .._docs import shared_docs
 from .dataset import from_dataset, to_dataset
-from .fsio import atomic_path
+from .fsio import atomic_buffer
 from .rundir import MANIFEST, ResultError, read_manifest
 
 if TYPE_CHECKING:
@@ -120,8 +121,8 @@ def save_result(result: Result, path: str | Path, run_id: str | None = None) -> 
     """
     path = Path(path)
     ds = to_dataset(result, provenance_attrs(run_id))
-    with atomic_path(path) as tmp:
-        ds.to_netcdf(tmp, engine="h5netcdf", encoding=_encoding(ds))
+    with atomic_buffer(path) as file:
+        ds.to_netcdf(file, engine="h5netcdf", encoding=_encoding(ds))
     return path
 
 

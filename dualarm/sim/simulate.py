@@ -922,13 +922,19 @@ def _release_blocks(prefix: str) -> None:
             pass
 
 
-def _init_worker() -> None:
+def _init_worker(parent: int) -> None:
     # One BLAS thread per worker: the workers already fill every core, and idle OpenBLAS
     # threads spinning beside them cost throughput.
     import signal
     from multiprocessing import resource_tracker
 
     from threadpoolctl import threadpool_limits
+
+    from ..lifetime import die_with_parent
+
+    # A worker ends with the parent, however the parent ends (kill -9): it would wait
+    # on the task queue for ever.
+    die_with_parent(parent)
 
     # One resource tracker for parent and workers: the blocks a worker creates are the
     # parent's to free, not the worker's tracker's when the worker exits.
@@ -1040,8 +1046,8 @@ def simulate_many(
     try:
         # Limit BLAS threads before the fork too, so the workers start with one. Leaving
         # the pool terminates (and joins) the workers, so no block is made after it.
-        with threadpool_limits(1), mp.get_context(method).Pool(n, initializer=_init_worker
-                                                               ) as pool:  # fmt: skip
+        with threadpool_limits(1), mp.get_context(method).Pool(
+                n, initializer=_init_worker, initargs=(os.getpid(),)) as pool:  # fmt: skip
             outcomes = pool.map(job, list(enumerate(scenarios)), chunksize=1)
         return _collect(outcomes, scenarios, job.shared, errors)
     finally:

@@ -38,6 +38,7 @@ from matplotlib.ticker import MaxNLocator
 
 from .._docs import shared_docs
 from ..io.fsio import atomic_path
+from ..lifetime import die_with_parent
 from ..progress import bar
 from ..sim.simulate import check_result
 from ..validate import file_path, flag, instance, whole
@@ -890,12 +891,14 @@ def write_figures(
 def _render_in_processes(result, todo, out_dir: Path, jobs: int, shown) -> list[Path]:
     """:func:`_render` of every ``(name, plot)`` in ``todo`` in `jobs` forked processes."""
     # Matplotlib's text and tick layout is single-threaded Python: render the figures
-    # in forked processes, one per core (fork: the result is shared, not pickled).
+    # in forked processes, one per core (fork: the result is shared, not pickled). They
+    # end with this process, however it ends (they would wait on their pipes for ever).
     global _SHARED
     _SHARED = (result, dict(todo), out_dir)
     ctx = multiprocessing.get_context("fork")
     try:
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:  # fmt: skip
             written = []
             for path in pool.map(_render_shared, [name for name, _ in todo]):
                 written.append(path)
