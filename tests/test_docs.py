@@ -21,6 +21,7 @@ MODULES = (
     "dualarm.model.params",
     "dualarm.model.kernels",
     "dualarm.model.model",
+    "dualarm.model.robot",
     "dualarm.sim.law",
     "dualarm.sim.control",
     "dualarm.sim.scenario",

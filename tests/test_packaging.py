@@ -133,6 +133,25 @@ def test_installed_wheel_runs_from_anywhere_without_a_compiler(installed, tmp_pa
     assert not list(tmp_path.glob(".cache*")) and not (tmp_path / ".cache").exists()
 
 
+def test_installed_wheel_carries_the_packaged_robots(installed, tmp_path):
+    code = (
+        "from dualarm.model import robot as r\n"
+        "print(*r.packaged_robots()); print(r.packaged_robot_path('paper'))\n"
+        "print(r.read_robot('paper').topology.key, r.read_robot('four_three').topology.key)\n"
+    )
+    py = subprocess.run(
+        [str(installed / "bin" / "python"), "-c", code],
+        cwd=tmp_path, env=_hidden_compiler_env(tmp_path, installed),
+        capture_output=True, text=True,
+    )  # fmt: skip
+    assert py.returncode == 0, py.stderr
+    names, path, keys = py.stdout.splitlines()
+    assert names.split() == sorted(p.stem for p in (REPO / "robots").glob("*.toml"))
+    assert Path(path).is_relative_to(installed) and Path(path).name == "paper.toml"
+    assert Path(path).read_bytes() == (REPO / "robots" / "paper.toml").read_bytes()
+    assert keys == "3+3-positive 4+3-positive"
+
+
 def test_damaged_installed_kernels_are_refused_cleanly(installed, tmp_path):
     (ext,) = installed.glob("lib/python*/site-packages/dualarm/_kernels.*.so")
     original = ext.read_bytes()

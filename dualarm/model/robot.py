@@ -1,0 +1,673 @@
+"""The robot file: a planar dual-arm free-floating robot and its target, described in TOML.
+
+A robot file (``robots/paper.toml`` is the paper's robot, every line commented) names the
+base, two arms and the target; MODEL.md ("Any robot of a robot file") fixes what every
+number means. This module reads and checks it into a :class:`RobotDescription`, whose
+:meth:`~RobotDescription.parameters` are the values of the kernels' parameter vector in the
+order :attr:`RobotTopology.param_names`. The packaged robots (``robots/*.toml``, package
+data ``dualarm.robots``) are found by name: :func:`packaged_robots`,
+:func:`packaged_robot_path`.
+
+The file::
+
+    name = "paper"
+    [base]
+    mass = 200.0                    # kg
+    inertia = 50.0                  # kg m^2 about the base mass centre O0
+    [[arm]]                         # the first arm carries the target's pose
+    name = "left"
+    shoulder = [-1.0, 0.3575527933047092]   # its first joint in the base frame [m]
+    links = [                       # from the shoulder out; optional com [m], the
+      { length = 2.0, mass = 20.0, inertia = 10.0 },   # distance of the link's mass
+      ...                                              # centre from its joint
+    ]
+    [[arm]]                         # the second arm: its last three joints close the chain
+    name = "right"
+    shoulder = [1.0, 0.3575527933047092]
+    elbow = "positive"              # optional: the angle solver's branch
+    links = [...]
+    [target]
+    mass = 50.0
+    inertia = 10.0
+    grasp = { left = [-0.5, 0.0, 0.0], right = [0.5, 0.0, 3.141592653589793] }
+
+Two arms; the first has 1 to 7 links, the second 3 to 7. Unknown keys are refused. Every
+check names the field as the file spells it, arms and links counted from 1
+(``arm[2].links[1].mass``).
+"""
+
+from __future__ import annotations
+
+import importlib.resources
+import os
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import tomli_w
+
+from ..validate import ArgumentTypeError, array, choice, instance, number, show, whole
+from .params import PARAM_RANGES, read_toml
+
+#: Branches of the closed-form angle solver: the sign of the second arm's joint ``N - 1``
+#: (the paper's ``th5 > 0`` is ``"positive"``).
+ELBOWS: tuple[str, ...] = ("positive", "negative")
+#: Links of the first arm (inclusive).
+N_LEFT_RANGE: tuple[int, int] = (1, 7)
+#: Links of the second arm (inclusive): the angle solver needs its last three.
+N_RIGHT_RANGE: tuple[int, int] = (3, 7)
+#: An arm name: a simple ASCII identifier of at most 32 characters.
+ARM_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,31}")
+#: Longest robot name [characters].
+NAME_MAX = 100
+#: Largest ``|coordinate|`` of a point given in a frame (shoulder, grasp point, mass
+#: centre along a link) [m]: the largest length of :data:`~dualarm.model.params.PARAM_RANGES`.
+POSITION_MAX = PARAM_RANGES["m"][1]
+
+_UNITS = {"length": "m", "mass": "kg", "inertia": "kg m^2"}
+
+
+# --------------------------------------------------------------------------------------
+# The topology
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RobotTopology:
+    """The shape of a planar dual-arm robot: links per arm and the solver's branch.
+
+    The runtime's twin of ``derive.topology.Topology`` (build time, SymPy): the names of
+    the coordinates, torques and parameters are the contract between the two, and a test
+    keeps them equal.
+
+    Parameters
+    ----------
+    n_left : int
+        Links (revolute joints) of the first arm, 1 to 7: joints ``1..n_left``.
+    n_right : int
+        Links of the second arm, 3 to 7: joints ``n_left + 1..N``; its last three are the
+        dependent joints after capture.
+    elbow : {"positive", "negative"}
+        Branch of the angle solver: the second arm's joint ``N - 1`` in ``[0, pi]`` (the
+        paper's ``th5 > 0``) or in ``[-pi, 0]``.
+
+    Raises
+    ------
+    TypeError
+        A count that is not an integer, an ``elbow`` that is not a string
+        (:class:`~dualarm.validate.ArgumentTypeError`).
+    ValueError
+        A count out of its range, an unknown ``elbow``.
+    """
+
+    n_left: int
+    n_right: int
+    elbow: str = "positive"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "n_left", whole("n_left", self.n_left, *N_LEFT_RANGE))
+        object.__setattr__(self, "n_right", whole("n_right", self.n_right, *N_RIGHT_RANGE))
+        object.__setattr__(self, "elbow", choice("elbow", self.elbow, ELBOWS))
+
+    @property
+    def n(self) -> int:
+        """Number of joints ``N = n_left + n_right``."""
+        return self.n_left + self.n_right
+
+    @property
+    def nq(self) -> int:
+        """Number of robot coordinates ``q = [x0, y0, th0, th1..thN]``: ``3 + N``."""
+        return 3 + self.n
+
+    @property
+    def nqf(self) -> int:
+        """Number of independent coordinates after capture (:attr:`qf_names`): ``N``."""
+        return self.n
+
+    @property
+    def n_actuators(self) -> int:
+        """Number of torques ``tau = [tau0, tau1..tauN]`` (base and joints): ``N + 1``."""
+        return self.n + 1
+
+    @property
+    def arms(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
+        """Joint (= link) numbers of the first and the second arm."""
+        return tuple(range(1, self.n_left + 1)), tuple(range(self.n_left + 1, self.n + 1))
+
+    @property
+    def independent_joints(self) -> tuple[int, ...]:
+        """Joints kept after capture: the first arm's, then the second arm's first
+        ``n_right - 3``."""
+        first, second = self.arms
+        return first + second[:-3]
+
+    @property
+    def dependent_joints(self) -> tuple[int, ...]:
+        """The second arm's last three joints, given by the angle solver after capture."""
+        return self.arms[1][-3:]
+
+    @property
+    def q_names(self) -> tuple[str, ...]:
+        """``x0, y0, th0, th1..thN`` [m, m, rad...]."""
+        return ("x0", "y0", "th0", *(f"th{k}" for k in range(1, self.n + 1)))
+
+    @property
+    def qf_names(self) -> tuple[str, ...]:
+        """``x0, y0, th0`` and the independent joints' angles (:attr:`independent_joints`)."""
+        return ("x0", "y0", "th0", *(f"th{k}" for k in self.independent_joints))
+
+    @property
+    def actuator_names(self) -> tuple[str, ...]:
+        """``tau0`` (base torque) and ``tau1..tauN`` (joint torques) [N m]."""
+        return tuple(f"tau{k}" for k in range(self.n + 1))
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        """Names of the kernels' parameter vector, in order (``14 + 4 N`` entries).
+
+        ``m0, I0`` (base), ``sx1, sy1, sx2, sy2`` (shoulders in the base frame),
+        ``l1..lN``, ``c1..cN`` (mass centre from the joint along the link), ``m1..mN``,
+        ``I1..IN``, ``mm, Im`` (target), ``gx1, gy1, ga1, gx2, gy2, ga2`` (grasp frames in
+        the target's body frame).
+        """
+        ks = range(1, self.n + 1)
+        return (
+            "m0", "I0", "sx1", "sy1", "sx2", "sy2",
+            *(f"{kind}{k}" for kind in ("l", "c", "m", "I") for k in ks),
+            "mm", "Im", *(f"g{axis}{hand}" for hand in (1, 2) for axis in ("x", "y", "a")),
+        )  # fmt: skip
+
+    @property
+    def key(self) -> str:
+        """A short stable name of the topology, ``"<n_left>+<n_right>-<elbow>"`` (the
+        paper's: ``"3+3-positive"``)."""
+        return f"{self.n_left}+{self.n_right}-{self.elbow}"
+
+
+# --------------------------------------------------------------------------------------
+# The description
+# --------------------------------------------------------------------------------------
+
+
+def _quantity(name: str, value: Any, kind: str) -> float:
+    """A length, mass or inertia: a number > 0 within :data:`PARAM_RANGES` of its unit."""
+    value = number(name, value, minimum=0.0)
+    unit = _UNITS[kind]
+    lo, hi = PARAM_RANGES[unit]
+    if not lo <= value <= hi:
+        raise ValueError(f"{name}: must be from {lo:g} to {hi:g} {unit} "
+                         f"(dualarm.model.params.PARAM_RANGES), got {value!r}")  # fmt: skip
+    return value
+
+
+def _point(name: str, value: Any, size: int) -> tuple[float, ...]:
+    """``size`` finite numbers whose first two (a position [m]) are within
+    :data:`POSITION_MAX` in magnitude."""
+    arr = array(name, value, (size,))
+    big = np.flatnonzero(np.abs(arr[:2]) > POSITION_MAX)
+    if big.size:
+        raise ValueError(f"{name}: element {int(big[0])} must be within +-{POSITION_MAX:g} m, "
+                         f"got {float(arr[big[0]])!r}")  # fmt: skip
+    return tuple(float(v) for v in arr)
+
+
+def _robot_name(value: Any) -> str:
+    """A robot name: a non-empty printable string of at most :data:`NAME_MAX` characters."""
+    if not isinstance(value, str):
+        raise ArgumentTypeError(f"name: expected a printable string, got {show(value)} "
+                                f"({type(value).__name__})")  # fmt: skip
+    if not value or not value.isprintable() or len(value) > NAME_MAX:
+        raise ValueError(f"name: expected a printable string of 1 to {NAME_MAX} characters, "
+                         f"got {show(value)}")  # fmt: skip
+    return value
+
+
+def _arm_name(name: str, value: Any) -> str:
+    """An arm name matching :data:`ARM_NAME`."""
+    if not isinstance(value, str):
+        raise ArgumentTypeError(f"{name}: expected an identifier, got {show(value)} "
+                                f"({type(value).__name__})")  # fmt: skip
+    if not ARM_NAME.fullmatch(value):
+        raise ValueError(f"{name}: expected an identifier (letters, digits, _; not starting "
+                         f"with a digit; at most 32), got {show(value)}")  # fmt: skip
+    return value
+
+
+def _link_count(arm: int, n: int) -> None:
+    """Refuse ``n`` links on arm ``arm`` (1 or 2) outside its range."""
+    lo, hi = N_LEFT_RANGE if arm == 1 else N_RIGHT_RANGE
+    if not lo <= n <= hi:
+        why = "" if arm == 1 else " (the angle solver closes the chain with its last three)"
+        raise ValueError(f"arm[{arm}].links: expected {lo} to {hi} links{why}, got {n}")
+
+
+def _distinct_arm_names(names: Sequence[str]) -> None:
+    """Refuse a second arm named as the first."""
+    if names[0] == names[1]:
+        raise ValueError(f"arm[2].name: must differ from arm[1]'s, got {show(names[1])} twice")
+
+
+@dataclass(frozen=True)
+class Body:
+    """A rigid body given by its mass and inertia (the base).
+
+    Parameters
+    ----------
+    mass : float
+        [kg], > 0 (within :data:`~dualarm.model.params.PARAM_RANGES`).
+    inertia : float
+        About its mass centre [kg m^2], > 0.
+    """
+
+    mass: float
+    inertia: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mass", _quantity("mass", self.mass, "mass"))
+        object.__setattr__(self, "inertia", _quantity("inertia", self.inertia, "inertia"))
+
+
+@dataclass(frozen=True)
+class Link:
+    """One link of an arm: it starts at its joint and points along its own angle.
+
+    Parameters
+    ----------
+    length : float
+        From its joint to the next joint (or the hand) [m], > 0.
+    mass : float
+        [kg], > 0.
+    inertia : float
+        About its mass centre [kg m^2], > 0.
+    com : float, optional
+        Distance of the mass centre from the joint along the link [m] (may be negative or
+        beyond the link: a counterweight); default ``length / 2``.
+    """
+
+    length: float
+    mass: float
+    inertia: float
+    com: float | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "length", _quantity("length", self.length, "length"))
+        object.__setattr__(self, "mass", _quantity("mass", self.mass, "mass"))
+        object.__setattr__(self, "inertia", _quantity("inertia", self.inertia, "inertia"))
+        com = self.length / 2 if self.com is None else self.com
+        object.__setattr__(self, "com",
+                           number("com", com, -POSITION_MAX, False, POSITION_MAX))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm: where its shoulder sits on the base and its links from the shoulder out.
+
+    Parameters
+    ----------
+    name : str
+        A simple identifier (:data:`ARM_NAME`); the target's grasp frames are keyed by it.
+    shoulder : sequence of 2 floats
+        The arm's first joint in the base frame, from the base mass centre ``O0`` [m].
+    links : sequence of Link
+        From the shoulder to the hand (the tip of the last link).
+    """
+
+    name: str
+    shoulder: tuple[float, float]
+    links: tuple[Link, ...]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", _arm_name("name", self.name))
+        object.__setattr__(self, "shoulder", _point("shoulder", self.shoulder, 2))
+        links = instance("links", self.links, (list, tuple), "a sequence of Link")
+        for j, link in enumerate(links, 1):
+            instance(f"links[{j}]", link, Link, "a dualarm.model.robot.Link")
+        object.__setattr__(self, "links", tuple(links))
+
+
+@dataclass(frozen=True)
+class Target:
+    """The target: a rigid body with one grasp frame per hand.
+
+    Parameters
+    ----------
+    mass : float
+        [kg], > 0.
+    inertia : float
+        About its mass centre ``Om`` [kg m^2], > 0.
+    grasps : sequence of two sequences of 3 floats
+        Per arm, in arm order: where its hand holds the target, in the target's body frame
+        ``[x m, y m, hand angle relative to the target rad]``.
+    """
+
+    mass: float
+    inertia: float
+    grasps: tuple[tuple[float, float, float], tuple[float, float, float]]
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "mass", _quantity("mass", self.mass, "mass"))
+        object.__setattr__(self, "inertia", _quantity("inertia", self.inertia, "inertia"))
+        grasps = instance("grasps", self.grasps, (list, tuple), "two grasp frames")
+        if len(grasps) != 2:
+            raise ValueError(f"grasps: expected one grasp frame per arm (2), got {len(grasps)}")
+        object.__setattr__(self, "grasps",
+                           tuple(_point(f"grasps[{i}]", g, 3) for i, g in enumerate(grasps, 1)))
+
+
+@dataclass(frozen=True)
+class RobotDescription:
+    """A planar dual-arm robot and its target: every number of a robot file, checked.
+
+    Parameters
+    ----------
+    name : str
+        Printable, 1 to :data:`NAME_MAX` characters.
+    base : Body
+        The base; its mass centre ``O0`` is the origin of the base frame.
+    arms : sequence of two Arm
+        The first (1 to 7 links; its hand gives the target's pose after capture) and the
+        second (3 to 7 links; its last three joints close the chain), named differently.
+    target : Target
+        The target and its grasp frames, in the order of ``arms``.
+    elbow : {"positive", "negative"}
+        The angle solver's branch (:class:`RobotTopology`).
+
+    Raises
+    ------
+    TypeError
+        A part of the wrong type (:class:`~dualarm.validate.ArgumentTypeError`).
+    ValueError
+        Naming the field as a robot file spells it (``arm[2].links``, ``arm[2].elbow``).
+    """
+
+    name: str
+    base: Body
+    arms: tuple[Arm, Arm]
+    target: Target
+    elbow: str = "positive"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "name", _robot_name(self.name))
+        instance("base", self.base, Body, "a dualarm.model.robot.Body")
+        arms = instance("arms", self.arms, (list, tuple), "two dualarm.model.robot.Arm")
+        if len(arms) != 2:
+            raise ValueError(f"arm: expected exactly two arms, got {len(arms)}")
+        for i, arm in enumerate(arms, 1):
+            instance(f"arm[{i}]", arm, Arm, "a dualarm.model.robot.Arm")
+            _link_count(i, len(arm.links))
+        _distinct_arm_names([arm.name for arm in arms])
+        object.__setattr__(self, "arms", tuple(arms))
+        instance("target", self.target, Target, "a dualarm.model.robot.Target")
+        object.__setattr__(self, "elbow", choice("arm[2].elbow", self.elbow, ELBOWS))
+
+    @property
+    def topology(self) -> RobotTopology:
+        """Links per arm and the solver's branch."""
+        return RobotTopology(len(self.arms[0].links), len(self.arms[1].links), self.elbow)
+
+    @property
+    def arm_names(self) -> tuple[str, str]:
+        """The names of the first and the second arm."""
+        return self.arms[0].name, self.arms[1].name
+
+    @property
+    def links(self) -> tuple[Link, ...]:
+        """Links ``1..N``: the first arm's from its shoulder out, then the second arm's."""
+        return self.arms[0].links + self.arms[1].links
+
+    def parameters(self) -> dict[str, float]:
+        """The kernels' parameter vector by name, in the order of
+        :attr:`RobotTopology.param_names` [kg, kg m^2, m, rad].
+
+        Returns
+        -------
+        dict[str, float]
+            ``m0, I0, sx1, sy1, sx2, sy2, l1..lN, c1..cN, m1..mN, I1..IN, mm, Im, gx1,
+            gy1, ga1, gx2, gy2, ga2``.
+        """
+        (sx1, sy1), (sx2, sy2) = (arm.shoulder for arm in self.arms)
+        out = {"m0": self.base.mass, "I0": self.base.inertia,
+               "sx1": sx1, "sy1": sy1, "sx2": sx2, "sy2": sy2}  # fmt: skip
+        for kind, attr in (("l", "length"), ("c", "com"), ("m", "mass"), ("I", "inertia")):
+            out |= {f"{kind}{k}": getattr(link, attr) for k, link in enumerate(self.links, 1)}
+        out |= {"mm": self.target.mass, "Im": self.target.inertia}
+        for hand, grasp in enumerate(self.target.grasps, 1):
+            out |= dict(zip((f"gx{hand}", f"gy{hand}", f"ga{hand}"), grasp, strict=True))
+        assert tuple(out) == self.topology.param_names
+        return out
+
+    def parameter_vector(self) -> np.ndarray:
+        """:meth:`parameters` as a float array (``14 + 4 N``,)."""
+        return np.fromiter(self.parameters().values(), dtype=float)
+
+    def to_mapping(self) -> dict[str, Any]:
+        """The robot file's document: what :func:`read_robot` reads back to an equal
+        description (every link's ``com`` and the ``elbow`` written out).
+
+        Returns
+        -------
+        dict
+            ``name``, ``base``, ``arm`` (a list of two tables), ``target``.
+        """
+        arms = []
+        for i, arm in enumerate(self.arms, 1):
+            table: dict[str, Any] = {"name": arm.name, "shoulder": list(arm.shoulder)}
+            if i == 2:
+                table["elbow"] = self.elbow
+            table["links"] = [{"length": link.length, "mass": link.mass,
+                               "inertia": link.inertia, "com": link.com}
+                              for link in arm.links]  # fmt: skip
+            arms.append(table)
+        grasp = {arm.name: list(g) for arm, g in zip(self.arms, self.target.grasps, strict=True)}
+        return {
+            "name": self.name,
+            "base": {"mass": self.base.mass, "inertia": self.base.inertia},
+            "arm": arms,
+            "target": {"mass": self.target.mass, "inertia": self.target.inertia,
+                       "grasp": grasp},
+        }  # fmt: skip
+
+    def to_toml(self) -> str:
+        """:meth:`to_mapping` as a robot file's text (every float written exactly).
+
+        Returns
+        -------
+        str
+        """
+        return tomli_w.dumps(self.to_mapping())
+
+
+# --------------------------------------------------------------------------------------
+# Reading
+# --------------------------------------------------------------------------------------
+
+
+@contextmanager
+def _within(prefix: str) -> Iterator[None]:
+    """Prefix the message of a check that fails inside (its class kept)."""
+    try:
+        yield
+    except ValueError as exc:  # ArgumentTypeError is one too
+        raise type(exc)(f"{prefix}{exc}") from None
+
+
+def _table(where: str, data: Any, known: tuple[str, ...], required: tuple[str, ...]) -> dict:
+    """A table of a robot file holding every ``required`` key and only ``known`` ones."""
+    label = where or "robot"
+    if not isinstance(data, Mapping):
+        raise ValueError(f"{label}: expected a table, got {show(data)}")
+    field = f"{where}." if where else ""
+    unknown = sorted(str(k) for k in data if k not in known)
+    if unknown:
+        raise ValueError(f"{field}{unknown[0]}: unknown key (known: {', '.join(known)})")
+    missing = [k for k in required if k not in data]
+    if missing:
+        raise ValueError(f"{field}{missing[0]}: missing (required: {', '.join(required)})")
+    return dict(data)
+
+
+def _tables(where: str, data: Any, what: str) -> list[Mapping[str, Any]]:
+    """An array of tables (``where[j]`` the one that is not a table, counted from 1)."""
+    if not isinstance(data, (list, tuple)):
+        raise ValueError(f"{where}: expected an array of tables ({what}), got {show(data)}")
+    for j, item in enumerate(data, 1):
+        if not isinstance(item, Mapping):
+            raise ValueError(f"{where}[{j}]: expected a table ({what}), got {show(item)}")
+    return list(data)
+
+
+def _parse(data: Any) -> RobotDescription:
+    """A robot file's document (see the module docstring) as a :class:`RobotDescription`."""
+    top = _table("", data, ("name", "base", "arm", "target"), ("name", "base", "arm", "target"))
+    name = _robot_name(top["name"])
+    base_table = _table("base", top["base"], ("mass", "inertia"), ("mass", "inertia"))
+    with _within("base."):
+        base = Body(**base_table)
+    raw_arms = _tables("arm", top["arm"], "[[arm]]")
+    if len(raw_arms) != 2:
+        raise ValueError(f"arm: expected exactly two arms ([[arm]] tables), got {len(raw_arms)}")
+    arms, elbow = [], "positive"
+    for i, raw in enumerate(raw_arms, 1):
+        where = f"arm[{i}]"
+        if i == 1 and "elbow" in raw:
+            raise ValueError(f"{where}.elbow: unknown key (the second arm names the angle "
+                             "solver's branch)")  # fmt: skip
+        known = ("name", "shoulder", "links", "elbow") if i == 2 else ("name", "shoulder", "links")
+        arm = _table(where, raw, known, ("name", "shoulder", "links"))
+        raw_links = _tables(f"{where}.links", arm["links"],
+                            "{ length = ..., mass = ..., inertia = ... }")  # fmt: skip
+        _link_count(i, len(raw_links))
+        links = []
+        for j, raw_link in enumerate(raw_links, 1):
+            link = _table(f"{where}.links[{j}]", raw_link, ("length", "mass", "inertia", "com"),
+                          ("length", "mass", "inertia"))  # fmt: skip
+            with _within(f"{where}.links[{j}]."):
+                links.append(Link(**link))
+        with _within(f"{where}."):
+            arms.append(Arm(arm["name"], arm["shoulder"], tuple(links)))
+        if "elbow" in arm:
+            elbow = choice(f"{where}.elbow", arm["elbow"], ELBOWS)
+    names = [arm.name for arm in arms]
+    _distinct_arm_names(names)
+    target = _table("target", top["target"], ("mass", "inertia", "grasp"),
+                    ("mass", "inertia", "grasp"))  # fmt: skip
+    grasp = _table("target.grasp", target["grasp"], tuple(names), tuple(names))
+    grasps = tuple(_point(f"target.grasp.{n}", grasp[n], 3) for n in names)
+    with _within("target."):
+        target = Target(target["mass"], target["inertia"], grasps)
+    return RobotDescription(name=name, base=base, arms=tuple(arms), target=target, elbow=elbow)
+
+
+#: A source string read as a packaged robot's name rather than a path.
+_PACKAGED_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+
+
+def robots_dir() -> Path:
+    """The directory of the packaged robot files (package data ``dualarm.robots``).
+
+    Returns
+    -------
+    Path
+        ``dualarm/robots/`` of an installed package, ``robots/`` of a source checkout.
+
+    Raises
+    ------
+    ValueError
+        The package data is missing or not a directory.
+    """
+    try:
+        root = importlib.resources.files("dualarm.robots")
+    except ModuleNotFoundError:
+        # An editable install made before pyproject.toml declared dualarm.robots maps only
+        # the packages it knew: the checkout's robots/ beside the dualarm package.
+        root = Path(__file__).resolve().parents[2] / "robots"
+        if not (root.parent / "pyproject.toml").is_file() or not root.is_dir():
+            raise ValueError("robot: the package data dualarm.robots is missing; reinstall "
+                             "dualarm") from None  # fmt: skip
+    if not isinstance(root, Path):  # a zip import: not how this package is installed
+        raise ValueError(f"robot: dualarm.robots is not a directory ({root!r})")
+    return root
+
+
+def packaged_robots() -> tuple[str, ...]:
+    """Names of the packaged robots (``robots/<name>.toml``), sorted.
+
+    Returns
+    -------
+    tuple of str
+        e.g. ``("four_three", "paper")``.
+    """
+    return tuple(sorted(p.stem for p in robots_dir().glob("*.toml") if p.is_file()))
+
+
+def packaged_robot_path(name: str) -> Path:
+    """The file of the packaged robot ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :func:`packaged_robots`.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    TypeError
+        ``name`` is not a string.
+    ValueError
+        No packaged robot has that name.
+    """
+    if not isinstance(name, str):
+        raise ArgumentTypeError(f"name: expected a packaged robot's name, got {show(name)} "
+                                f"({type(name).__name__})")  # fmt: skip
+    known = packaged_robots()
+    if name not in known:
+        raise ValueError(f"robot: no packaged robot named {show(name)} (packaged: "
+                         f"{', '.join(known)}); a robot file is given by its path")  # fmt: skip
+    return robots_dir() / f"{name}.toml"
+
+
+def read_robot(source: str | os.PathLike[str] | Mapping[str, Any],
+               where: str = "robot") -> RobotDescription:  # fmt: skip
+    """Read and check a robot description.
+
+    Parameters
+    ----------
+    source : str, os.PathLike or Mapping
+        A robot file's path; the name of a packaged robot (a string that is a plain
+        identifier, such as ``"paper"`` or ``"four_three"``: :func:`packaged_robots`; a
+        file of the working directory is given as ``"./name"``); or the parsed document
+        itself (e.g. a scenario's inline ``[robot]`` table).
+    where : str
+        For a mapping: its name in the error messages (``robot.arm[2].links[1].mass``).
+
+    Returns
+    -------
+    RobotDescription
+
+    Raises
+    ------
+    TypeError
+        ``source`` is none of these (:class:`~dualarm.validate.ArgumentTypeError`).
+    ValueError
+        One line naming the file (or ``where``) and the field, e.g. ``robot
+        robots/x.toml: arm[2].links[1].mass: must be a finite number > 0, got -1.0``;
+        also a file that cannot be read, is too large, not UTF-8 or not TOML.
+    """
+    instance("source", source, (str, os.PathLike, Mapping),
+             "a robot file's path, a packaged robot's name or a mapping")  # fmt: skip
+    where = instance("where", where, str, "a string")
+    if isinstance(source, Mapping):
+        with _within(f"{where}."):
+            return _parse(source)
+    if isinstance(source, str) and _PACKAGED_NAME.fullmatch(source):
+        source = packaged_robot_path(source)
+    data = read_toml(source, "robot")
+    with _within(f"robot {Path(source)}: "):
+        return _parse(data)
