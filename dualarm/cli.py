@@ -91,13 +91,19 @@ def default_out(scenario: Scenario) -> Path:
 
 
 def format_summary(summary: dict) -> str:
-    """Human-readable lines of :meth:`Result.summary`."""
+    """Human-readable lines of :meth:`Result.summary` (with ``summary.json``'s
+    ``"error"`` of a partial run)."""
     il, ir = summary["impulse_left_hand"], summary["impulse_right_hand"]
     st = summary["state_at_t_control"]
     fin = summary["final_state"]
     name = summary["scenario"]
+    when = ("controller start" if st.get("reached", True)
+            else "the last sample: the run stopped before the controller start")  # fmt: skip
     lines = [
         f"scenario: {name if name.isprintable() else repr(name)}",
+        *([f"PARTIAL run: it stopped at t = {fin['t_s']:.6g} s: "
+           + one_line(str(summary.get("error", "(no error recorded)")))]
+          if summary.get("partial") else []),  # fmt: skip
         "impact (target on hands, inertial frame):",
         f"  left  hand  Px = {il['Px_Ns']:+.4f} N s  Py = {il['Py_Ns']:+.4f} N s  "
         f"Mz = {il['Mz_Nms']:+.4f} N m s  |P| = {il['norm_Ns']:.4f} N s",
@@ -107,7 +113,7 @@ def format_summary(summary: dict) -> str:
         f"({100 * summary['energy_lost_fraction']:.1f} %)",
         f"  base rate jump {summary['base_rate_jump_rad_s']:+.6f} rad/s "
         f"({np.degrees(summary['base_rate_jump_rad_s']):+.4f} deg/s)",
-        f"at t = {st['t_s']:.3f} s (controller start): th0 = {st['th0_deg']:+.4f} deg, "
+        f"at t = {st['t_s']:.3f} s ({when}): th0 = {st['th0_deg']:+.4f} deg, "
         f"thm = {st['thm_deg']:+.4f} deg",
         "  qf  = " + np.array2string(np.array(st["qf"]), precision=5),
         "  dqf = " + np.array2string(np.array(st["dqf"]), precision=5),
@@ -194,7 +200,8 @@ def _write_outputs(
         from .viz.plots import write_figures
 
         model = load_model(result.scenario.params)
-        pngs = _write(out, "the figures", lambda: write_figures(result, model, stage, progress))
+        pngs = _write(out, "the figures",
+                      lambda: write_figures(result, model, stage, progress, run_id=run_id))
         names += [png.name for png in pngs]
     if animate:
         from .viz.animate import animate as write_video
@@ -208,11 +215,10 @@ def _write_outputs(
 
 
 def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
-    """:meth:`Result.summary` with the wall time and the ``partial`` marker (and, for a
-    partial run, the ``error``)."""
+    """:meth:`Result.summary` (which says ``partial``) with the wall time and, for a
+    partial run, the ``error``."""
     summary = result.summary()
     summary["wall_time_s"] = elapsed
-    summary["partial"] = failure is not None
     if failure is not None:
         summary["error"] = failure
     return summary
@@ -247,19 +253,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_summary(args: argparse.Namespace) -> int:
-    """``dualarm summary DIR``: the summary of a saved run, after checking every file."""
+    """``dualarm summary DIR``: the summary of a saved run, after checking every file and
+    that ``summary.json`` says what ``result.nc`` gives."""
+    from .io.results import read_summary
     from .io.rundir import read_manifest
 
     manifest = read_manifest(args.run)
-    path = Path(args.run) / "summary.json"
-    try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: unreadable ({exc})") from None
-    if summary.get("run_id") != manifest["run_id"]:
-        raise ValueError(f"{path}: run id {summary.get('run_id')!r} is not the directory's "
-                         f"{manifest['run_id']!r} (a file from another run)")  # fmt: skip
-    print(f"run {manifest['run_id']} ({len(manifest['files'])} files verified)")
+    summary = read_summary(args.run)
+    print(f"run {manifest['run_id']} ({len(manifest['files'])} files verified; the summary "
+          "recomputed from the result agrees)")  # fmt: skip
     print(format_summary(summary))
     return 0
 
@@ -387,7 +389,7 @@ def _write_plan(plan: Any, stage: Path, out: Path, run_id: str) -> list[Path]:
     doc = {"run_id": run_id, "scenario_file": "scenario.toml", **plan.as_dict()}
     text = json.dumps(doc, indent=2, ensure_ascii=False) + "\n"
     _write(out, "plan.json", lambda: atomic_write_text(stage / "plan.json", text))
-    _write(out, "the figures", lambda: write_plan_figures(plan, stage))
+    _write(out, "the figures", lambda: write_plan_figures(plan, stage, run_id=run_id))
     _write(out, MANIFEST, lambda: write_manifest(stage, run_id))
     return [out / name for name in (*PLAN_FILES, MANIFEST)]
 

@@ -577,6 +577,21 @@ def test_keep_partial_writes_the_run_up_to_the_failure(tmp_path, capsys):
         np.testing.assert_array_equal(getattr(back, name), getattr(full, name), name)
 
 
+def test_summary_of_a_partial_run_says_partial_and_where_and_why_it_stopped(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert cli_main(["run", str(_write(tmp_path, _leaves_reach().to_toml())), "--out", str(out),
+                     "--keep-partial"]) == 2  # fmt: skip
+    capsys.readouterr()
+    assert cli_main(["summary", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "PARTIAL run: it stopped at t = 1.807 s: state: " in text and "reach" in text
+    # It stopped before t_control = 2 s: its last sample is not the controller start.
+    assert "(controller start)" not in text
+    assert "at t = 1.807 s (the last sample: the run stopped before the controller start)" in text
+    summary = dualarm.load_result(out).summary()
+    assert summary["partial"] is True and summary["state_at_t_control"]["reached"] is False
+
+
 def test_complete_run_is_marked_not_partial(tmp_path, capsys):
     out = tmp_path / "out"
     assert cli_main(["run", str(_write(tmp_path, GOOD)), "--out", str(out), "--no-figures",
@@ -832,6 +847,28 @@ def test_existing_foreign_out_is_refused_before_the_run(tmp_path, capsys):
     _one_error_line(capsys.readouterr().err, f"--out {out}: will not replace it",
                     "no dualarm manifest.json")
     assert [p.name for p in out.iterdir()] == ["notes.txt"]
+
+
+@pytest.mark.parametrize("extra, named", [("notes", "notes.txt"), ("folder", "drafts/"),
+                                          ("link", "latest")])
+def test_run_directory_holding_a_users_file_is_never_replaced(tmp_path, capsys, extra, named):
+    scen = _write(tmp_path, GOOD)
+    out = tmp_path / "out"
+    assert cli_main(["run", str(scen), "--out", str(out), "--no-figures"]) == 0
+    capsys.readouterr()
+    if extra == "notes":
+        (out / "notes.txt").write_text("keep me")
+    elif extra == "folder":
+        (out / "drafts").mkdir()
+        (out / "drafts" / "draft.txt").write_text("keep me")
+    else:
+        (out / "latest").symlink_to(scen)
+    before = _tree(tmp_path)
+    for command in (["run", str(scen)], ["plan"]):
+        assert cli_main([*command, "--out", str(out)]) == 2
+        _one_error_line(capsys.readouterr().err, f"--out {out}: will not replace it",
+                        f"holds files that are not part of the run: {named})")
+    assert _tree(tmp_path) == before
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root writes anywhere")

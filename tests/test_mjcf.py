@@ -211,6 +211,22 @@ def test_bad_output_is_one_line_and_status_2(tmp_path: Path, capsys, monkeypatch
     assert list(tmp_path.iterdir()) in ([], [dot_xml])
 
 
+def test_export_into_a_run_directory_is_refused(tmp_path: Path, capsys) -> None:
+    """The run directory's manifest would not list the model: the run would fail its own
+    check (as `dualarm animate` refuses it)."""
+    scen = tmp_path / "s.toml"
+    scen.write_text(dualarm.Scenario.paper().replace(t_control=0.05, t_end=0.1).to_toml())
+    run = tmp_path / "run"
+    assert cli_main(["run", str(scen), "--out", str(run), "--no-figures", "--quiet"]) == 0
+    capsys.readouterr()
+    assert cli_main(["export-mjcf", "--out", str(run / "model.xml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("dualarm: error: ") and (
+        f"{run} is a run directory" in err[0]), err  # fmt: skip
+    assert not (run / "model.xml").exists()
+    dualarm.load_result(run)
+
+
 def test_bad_scenario_is_one_line_and_status_2(tmp_path: Path, capsys) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text("dt = 0\n")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -189,6 +190,226 @@ def test_a_later_run_replaces_a_run_directory_whole_but_never_a_foreign_one(tmp_
     assert cli_main(["run", str(_short(tmp_path)), "--out", str(foreign)]) == 2
     assert "will not replace it" in capsys.readouterr().err
     assert [p.name for p in foreign.iterdir()] == ["thesis.tex"]
+
+
+# ----------------------------------------------------------------------------- forgeries
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory) -> tuple[Path, Path]:
+    """Two short runs of one scenario, with figures: each file of one is a forgery in
+    the other."""
+    base = tmp_path_factory.mktemp("two")
+    runs = base / "a", base / "b"
+    for out in runs:
+        assert cli_main(["run", str(_short(base)), "--out", str(out), "--quiet"]) == 0
+    return runs
+
+
+def _rehash(run: Path) -> None:
+    """What a forger does after changing a file: the manifest made to match it."""
+    from dualarm.io.rundir import write_manifest
+
+    write_manifest(run, json.loads((run / "manifest.json").read_text())["run_id"])
+
+
+def _same_result(a: dualarm.Result, b: dualarm.Result) -> bool:
+    arrays = all(np.array_equal(getattr(a, n), getattr(b, n)) for n in a.ARRAYS)
+    cap = all(np.array_equal(getattr(a.capture, n), getattr(b.capture, n))
+              for n in ("impulse", "dq", "dq_before", "dqm", "dqm_before", "momentum_before",
+                        "momentum_after", "energy_before", "energy_after", "energy_loss"))
+    return arrays and cap and a.scenario.to_toml() == b.scenario.to_toml()  # fmt: skip
+
+
+def _flip_offsets(path: Path) -> list[int]:
+    """Byte offsets of a result file to flip: the superblock, the global attributes (the
+    scenario, the run id, the digest), the first chunk of every other chunked variable,
+    every other contiguous variable (the capture numbers), and an even spread over the
+    file."""
+    import h5py
+
+    data = path.read_bytes()
+    offsets = {0, 8, 9, 12, 20, 28, 40, 44, 47}
+    for needle in (b"scenario_toml", b"t_end", b"run_id", b"content_sha256", b"format_version",
+                   b"units", b"joint_angle"):  # fmt: skip
+        at = data.find(needle)
+        offsets |= {at, at + len(needle) + 9} if at >= 0 else set()
+    with h5py.File(path, "r") as f:
+        variables = [v for v in f.values() if isinstance(v, h5py.Dataset) and v.size]
+        for var in [v for v in variables if v.chunks is not None][::2]:
+            offsets.add(var.id.get_chunk_info(0).byte_offset + 3)
+        for var in [v for v in variables if v.chunks is None and v.id.get_offset()][::2]:
+            offsets.add(var.id.get_offset() + var.id.get_storage_size() // 2)
+    offsets |= set(np.linspace(0, len(data) - 1, 12).astype(int).tolist())
+    return sorted(o for o in offsets if 0 <= o < len(data))
+
+
+def test_a_bit_flipped_anywhere_in_a_result_file_is_an_error_or_changes_nothing(
+    two_runs, tmp_path, monkeypatch
+):
+    import gc
+
+    run = two_runs[0]
+    original = dualarm.load_result(run)
+    data = (run / RESULT_NAME).read_bytes()
+    alone = tmp_path / "alone" / RESULT_NAME  # loaded directly: no manifest to check
+    alone.parent.mkdir()
+    forged = shutil.copytree(run, tmp_path / "forged")  # its manifest rehashed
+    leaked: list = []  # a half-made reader that complains when collected
+    monkeypatch.setattr(sys, "unraisablehook", leaked.append)
+    outcomes = {"error": 0, "same": 0}
+    for i, offset in enumerate(_flip_offsets(run / RESULT_NAME)):
+        flipped = bytearray(data)
+        flipped[offset] ^= 1 << (offset % 8)
+        targets = [alone]
+        if i % 8 == 0:
+            targets.append(forged / RESULT_NAME)
+        for target in targets:
+            target.write_bytes(bytes(flipped))
+            if target.parent == forged:
+                with pytest.raises(dualarm.ResultError, match="SHA-256 differs"):
+                    dualarm.load_result(forged)
+                _rehash(forged)
+            try:
+                back = dualarm.load_result(target.parent if target.parent == forged else target)
+            except dualarm.ResultError as exc:
+                assert RESULT_NAME in str(exc), (offset, str(exc))
+                outcomes["error"] += 1
+            else:
+                assert _same_result(back, original), f"flip at byte {offset}: other numbers"
+                outcomes["same"] += 1
+    gc.collect()
+    assert leaked == []
+    assert outcomes["error"] >= 20, outcomes
+
+
+@pytest.mark.parametrize("name", [RESULT_NAME, "summary.json", "checks.png"])
+def test_a_file_from_another_run_is_refused_even_with_a_rehashed_manifest(
+    two_runs, tmp_path, capsys, name
+):
+    a, b = two_runs
+    run = shutil.copytree(a, tmp_path / "run")
+    shutil.copy(b / name, run / name)
+    _rehash(run)
+    with pytest.raises(dualarm.ResultError, match=f"{name}: run id .* is not the directory's"):
+        dualarm.load_result(run)
+    assert cli_main(["summary", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dualarm: error: ") and err.count("\n") == 1
+    assert "a file from another run" in err and name in err
+
+
+@pytest.mark.parametrize("edit", ["number", "tiny", "missing", "added", "type", "wall_time"])
+def test_summary_is_recomputed_from_the_result_and_must_agree(two_runs, tmp_path, capsys, edit):
+    run = shutil.copytree(two_runs[0], tmp_path / "run")
+    summary = json.loads((run / "summary.json").read_text())
+    if edit == "number":
+        summary["impulse_left_hand"]["Px_Ns"] = 0.0
+    elif edit == "tiny":  # within any print precision, still another number
+        summary["final_state"]["qf_error"][2] *= 1 + 1e-9
+    elif edit == "missing":
+        del summary["energy_lost_J"]
+    elif edit == "added":
+        summary["peak_torque_Nm"].append(0.0)
+    elif edit == "type":
+        summary["partial"] = 0
+    else:  # not a property of the result
+        summary["wall_time_s"] = 12345.0
+    (run / "summary.json").write_text(json.dumps(summary))
+    _rehash(run)
+    status = cli_main(["summary", str(run)])
+    out, err = capsys.readouterr()
+    if edit == "wall_time":
+        assert status == 0 and "recomputed from the result agrees" in out
+        return
+    assert status == 2 and err.count("\n") == 1 and "summary.json: " in err, err
+    assert "is not what result.nc gives" in err
+    where = {"number": "impulse_left_hand.Px_Ns", "tiny": "final_state.qf_error[2]",
+             "missing": "energy_lost_J", "added": "peak_torque_Nm", "type": "partial"}[edit]
+    assert where in err, err
+
+
+def _deep(run: Path, name: str) -> None:
+    (run / name).write_text('{"run_id": "x", "files": ' + "[" * 100_000 + "]" * 100_000 + "}")
+
+
+def _edit_manifest(run: Path, change) -> None:
+    manifest = json.loads((run / "manifest.json").read_text())
+    change(manifest["files"])
+    (run / "manifest.json").write_text(json.dumps(manifest))
+
+
+def _swap_for_a_link(run: Path, name: str, target: Path) -> None:
+    shutil.copy(run / name, target)
+    (run / name).unlink()
+    (run / name).symlink_to(target)
+
+
+def _strip_png_text(path: Path) -> None:
+    from PIL import Image
+
+    with Image.open(path) as image:
+        image.load()
+        image.save(path, format="PNG")  # without pnginfo: no text chunks
+
+
+ENTRY = {"sha256": "0" * 64, "bytes": 1}
+#: A forged or damaged run directory: what is done to it, the file the error names.
+FORGERIES = {
+    "parent entry": (lambda r, t: _edit_manifest(r, lambda f: f.update({"../x": ENTRY})),
+                     "lists '../x', not a file name"),
+    "absolute entry": (lambda r, t: _edit_manifest(r, lambda f: f.update({"/etc/passwd": ENTRY})),
+                       "lists '/etc/passwd', not a file name"),
+    "size as text": (lambda r, t: _edit_manifest(
+        r, lambda f: f[RESULT_NAME].update(bytes=str(f[RESULT_NAME]["bytes"]))),
+        "manifest.json: bad entry for result.nc"),
+    "size a float": (lambda r, t: _edit_manifest(
+        r, lambda f: f[RESULT_NAME].update(bytes=f[RESULT_NAME]["bytes"] + 0.5)),
+        "manifest.json: bad entry for result.nc"),
+    "hash not hex": (lambda r, t: _edit_manifest(
+        r, lambda f: f["summary.json"].update(sha256=["a"])), "bad entry for summary.json"),
+    "link out, unlisted": (lambda r, t: (r / "notes").symlink_to("/etc/passwd"),
+                           "notes: not listed in manifest.json"),
+    "link out, listed": (lambda r, t: (_swap_for_a_link(r, RESULT_NAME, t / "elsewhere.nc"),
+                                       _rehash(r)), "result.nc: a symbolic link"),
+    "result a directory": (lambda r, t: ((r / RESULT_NAME).unlink(), (r / RESULT_NAME).mkdir()),
+                           "result.nc: not a regular file"),
+    "empty result": (lambda r, t: ((r / RESULT_NAME).write_bytes(b""), _rehash(r)),
+                     "result.nc: unreadable, or damaged"),
+    "empty summary": (lambda r, t: ((r / "summary.json").write_bytes(b""), _rehash(r)),
+                      "summary.json: unreadable"),
+    "empty manifest": (lambda r, t: (r / "manifest.json").write_bytes(b""),
+                       "manifest.json: unreadable"),
+    "deep manifest": (lambda r, t: _deep(r, "manifest.json"),
+                      "manifest.json: unreadable (nested 100001 deep"),
+    "deep summary": (lambda r, t: (_deep(r, "summary.json"), _rehash(r)),
+                     "summary.json: unreadable (nested 100001 deep"),
+    "huge manifest": (lambda r, t: (r / "manifest.json").write_bytes(b" " * (17 << 20)),
+                      "manifest.json: unreadable (the file: larger than 16 MiB"),
+    "manifest a FIFO": (lambda r, t: ((r / "manifest.json").unlink(),
+                                      os.mkfifo(r / "manifest.json")),
+                        "manifest.json: unreadable (not a regular file)"),
+    "a subdirectory": (lambda r, t: (r / "mine").mkdir(), "mine: not listed in manifest.json"),
+    "a hidden file": (lambda r, t: (r / ".notes").write_text("x"), ".notes: not listed"),
+    "png without id": (lambda r, t: (_strip_png_text(r / "checks.png"), _rehash(r)),
+                       "checks.png: carries no run id"),
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("forgery", sorted(FORGERIES))
+def test_forged_or_damaged_run_directory_is_a_result_error_and_one_line(
+    two_runs, tmp_path, capsys, forgery
+):
+    make, fragment = FORGERIES[forgery]
+    run = shutil.copytree(two_runs[0], tmp_path / "run")
+    make(run, tmp_path)
+    with pytest.raises(dualarm.ResultError) as info:
+        dualarm.load_result(run)
+    assert fragment in str(info.value), str(info.value)
+    assert cli_main(["summary", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dualarm: error: ") and err.count("\n") == 1 and fragment in err, err
+    assert "Traceback" not in err and "RecursionError" not in err
 
 
 def _dualarm(*args: str) -> list[str]:

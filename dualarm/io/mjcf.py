@@ -295,8 +295,11 @@ def check_mjcf_path(path: str | Path, what: str = "--out") -> Path:
     Raises
     ------
     ValueError
-        Unknown suffix, a directory, or a missing parent directory.
+        Unknown suffix, a directory, a missing parent directory, or a run directory
+        (whose ``manifest.json`` lists its files: :func:`dualarm.io.rundir.refuse_inside_run`).
     """
+    from .rundir import refuse_inside_run
+
     path = file_path(what, path)
     if path.suffix.lower() not in SUFFIXES:
         raise ValueError(
@@ -308,6 +311,7 @@ def check_mjcf_path(path: str | Path, what: str = "--out") -> Path:
     parent = path.parent
     if not parent.is_dir():
         raise ValueError(f"{what} {path}: directory {parent} does not exist")
+    refuse_inside_run(path, what, "write the model elsewhere")
     return path
 
 

@@ -5,25 +5,36 @@ xarray and h5netcdf: every variable compressed (zlib level 4 with the shuffle fi
 and with a Fletcher-32 checksum per chunk, so a flipped bit in the data is an error on
 reading, not a wrong number. Global attributes: ``Conventions``, ``run_id``, the
 scenario as TOML, the package version, the git revision, the SHA-256 of the kernel
-manifest and the creation time. The file is built in memory and written to a temporary
-name renamed into place (:func:`dualarm.io.fsio.atomic_buffer`): HDF5 never meets a full
-disk itself (it cannot close a file after a failed write, and crashes trying).
+manifest, the creation time, and :data:`DIGEST`, the SHA-256 of all the rest as read
+back (:func:`content_sha256`: what the chunk checksums do not cover, the attributes and
+the small contiguous variables, is covered by it). The file is built in memory and
+written to a temporary name renamed into place (:func:`dualarm.io.fsio.atomic_buffer`):
+HDF5 never meets a full disk itself (it cannot close a file after a failed write, and
+crashes trying).
 
 :func:`load_result` reads a file, or a run directory after checking its
 ``manifest.json`` (:mod:`dualarm.io.rundir`); any damage is a :class:`ResultError`
-naming the file.
+naming the file. :func:`read_summary` checks a run's ``summary.json`` against the
+summary recomputed from its result.
 """
 
 from __future__ import annotations
 
 import hashlib
+import json
+import math
+import os
 import subprocess
+from collections.abc import Iterable
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from .._docs import shared_docs
-from .dataset import from_dataset, to_dataset
+from ..model._buildrecord import read_json
+from .dataset import check_format, from_dataset, to_dataset
 from .fsio import atomic_buffer
 from .rundir import MANIFEST, ResultError, read_manifest
 
@@ -32,13 +43,16 @@ if TYPE_CHECKING:
 
     from ..sim.simulate import Result
 
-__all__ = ["RESULT_NAME", "ResultError", "load_result", "provenance", "save_result"]
+__all__ = ["RESULT_NAME", "ResultError", "load_result", "provenance", "read_summary",
+           "save_result"]
 
 #: Name of the result file in an output directory of ``dualarm run``.
 RESULT_NAME = "result.nc"
 #: zlib + shuffle + Fletcher-32 on every variable of more than this many values.
 _COMPRESS_FROM = 16
 _CHUNK_ROWS = 4096
+#: Global attribute: the SHA-256 of everything else the file holds (:func:`content_sha256`).
+DIGEST = "content_sha256"
 
 
 def git_revision() -> str:
@@ -121,9 +135,80 @@ def save_result(result: Result, path: str | Path, run_id: str | None = None) -> 
     """
     path = Path(path)
     ds = to_dataset(result, provenance_attrs(run_id))
+    ds.attrs[DIGEST] = content_sha256(
+        ((str(n), v.dims, v.values, v.attrs) for n, v in ds.variables.items()), ds.attrs)
     with atomic_buffer(path) as file:
         ds.to_netcdf(file, engine="h5netcdf", encoding=_encoding(ds))
     return path
+
+
+def _plain(value: Any) -> Any:
+    """A NumPy scalar or array as the Python value JSON writes."""
+    if isinstance(value, np.generic | np.ndarray):
+        return value.tolist()
+    raise TypeError(f"{type(value).__name__} is not an attribute value of a result file")
+
+
+def content_sha256(
+    variables: Iterable[tuple[str, tuple[str, ...], np.ndarray, dict[str, Any]]],
+    attrs: dict[str, Any],
+) -> str:
+    """SHA-256 of what a result file holds, as it is written and as xarray reads it back.
+
+    Covers every variable (name, dimensions, shape, type, attributes, values) and every
+    global attribute but :data:`DIGEST`: a flipped bit that HDF5's checksums do not see
+    (a contiguous variable, the time coordinate, an attribute) changes it.
+
+    Parameters
+    ----------
+    variables : iterable of (name, dims, values, attrs)
+        Every variable of the file, coordinates too, in any order.
+    attrs : dict
+        The global attributes.
+
+    Returns
+    -------
+    str
+        64 hex digits.
+    """
+    digest = hashlib.sha256()
+
+    def put(obj: Any) -> None:
+        digest.update(json.dumps(obj, sort_keys=True, default=_plain).encode() + b"\n")
+
+    put({k: v for k, v in attrs.items() if k != DIGEST})
+    for name, dims, values, var_attrs in sorted(variables, key=lambda v: v[0]):
+        values = np.asarray(values)
+        text = values.dtype.kind in "OUS"
+        put([name, list(dims), list(values.shape), "str" if text else values.dtype.str,
+             var_attrs])  # fmt: skip
+        if text:
+            put(values.astype(str).tolist())
+        else:
+            digest.update(np.ascontiguousarray(values).tobytes())
+    return digest.hexdigest()
+
+
+def check_content(ds: xr.Dataset) -> None:
+    """Check a result read back against its :data:`DIGEST`.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        As read from a file.
+
+    Raises
+    ------
+    ValueError
+        The attribute is missing, or the content's SHA-256 differs from it.
+    """
+    stored = ds.attrs.get(DIGEST)
+    if not isinstance(stored, str):
+        raise ValueError(f"no global attribute {DIGEST!r} (damaged, or not a dualarm result)")
+    variables = ((str(n), v.dims, v.values, v.attrs) for n, v in ds.variables.items())
+    if content_sha256(variables, ds.attrs) != stored:
+        raise ValueError(f"its content differs from its SHA-256 (global attribute {DIGEST}): "
+                         "damaged or edited")  # fmt: skip
 
 
 def _result_file(path: Path) -> Path:
@@ -136,7 +221,9 @@ def _result_file(path: Path) -> Path:
         return path / RESULT_NAME
     if not path.exists():
         raise ResultError(f"result {path}: no such file or directory")
-    if (path.parent / MANIFEST).is_file():
+    if not path.is_file():  # a FIFO would block HDF5, a device never end
+        raise ResultError(f"result {path}: not a regular file")
+    if os.path.lexists(path.parent / MANIFEST):
         read_manifest(path.parent)
     return path
 
@@ -158,15 +245,27 @@ def open_result(path: str | Path) -> xr.Dataset:
     ResultError
         As :func:`load_result`.
     """
+    import h5py
     import xarray as xr
 
     file = _result_file(Path(path))
     try:
+        # h5py first: h5netcdf, given a file whose root h5py cannot open or whose global
+        # attributes it cannot read, leaves a half-made object that prints a traceback
+        # when it is collected.
+        with h5py.File(file, "r") as f:
+            dict(f.attrs)
         with xr.open_dataset(file, engine="h5netcdf") as ds:
-            return ds.load()
-    except (OSError, ValueError, KeyError, TypeError) as exc:
+            loaded = ds.load()
+    except Exception as exc:  # a damaged file fails in any way (HDF5: RuntimeError)
         raise ResultError(f"result file {file}: not a NetCDF4 result, or damaged "
                           f"({type(exc).__name__}: {exc})") from None  # fmt: skip
+    try:
+        check_format(loaded)
+        check_content(loaded)
+    except ValueError as exc:
+        raise ResultError(f"result {file}: {exc}") from None
+    return loaded
 
 
 def load_result(path: str | Path) -> Result:
@@ -195,6 +294,84 @@ def load_result(path: str | Path) -> Result:
         return from_dataset(ds)
     except (ValueError, KeyError, TypeError) as exc:
         raise ResultError(f"result {path}: {exc}") from None
+
+
+#: Name of the summary in an output directory of ``dualarm run``.
+SUMMARY_NAME = "summary.json"
+#: Keys of ``summary.json`` that the result file does not give back: the run id (checked
+#: with the manifest), the wall time and a partial run's error.
+SUMMARY_ONLY = ("run_id", "wall_time_s", "error")
+#: Relative tolerance between a stored summary number and the one recomputed.
+SUMMARY_RTOL = 1e-12
+
+
+def _difference(stored: Any, computed: Any, where: str) -> str | None:
+    """Where the JSON values ``stored`` and ``computed`` differ (numbers within
+    :data:`SUMMARY_RTOL`), or ``None``."""
+    if isinstance(computed, dict):
+        if not isinstance(stored, dict) or stored.keys() != computed.keys():
+            keys = sorted(set(stored) ^ set(computed)) if isinstance(stored, dict) else []
+            return f"{where}{keys[0] if keys else ''}"
+        found = (_difference(stored[k], computed[k], f"{where}{k}.") for k in computed)
+        return next((d for d in found if d is not None), None)
+    if isinstance(computed, list | tuple):
+        if not isinstance(stored, list) or len(stored) != len(computed):
+            return where.rstrip(".")
+        found = (_difference(a, b, f"{where.rstrip('.')}[{i}].")
+                 for i, (a, b) in enumerate(zip(stored, computed, strict=True)))  # fmt: skip
+        return next((d for d in found if d is not None), None)
+    number = isinstance(computed, int | float) and not isinstance(computed, bool)
+    if number and isinstance(stored, int | float) and not isinstance(stored, bool):
+        same = stored == computed or math.isclose(stored, computed, rel_tol=SUMMARY_RTOL) or (
+            math.isnan(stored) and math.isnan(computed))  # fmt: skip
+    else:
+        same = type(stored) is type(computed) and stored == computed
+    return None if same else where.rstrip(".")
+
+
+def read_summary(directory: str | Path) -> dict[str, Any]:
+    """The ``summary.json`` of a run directory, checked against its ``result.nc``.
+
+    The directory is checked first (:func:`load_result`: the manifest, the hashes, the
+    run ids); then every number of the summary must be what
+    :meth:`~dualarm.sim.simulate.Result.summary` of the result gives (to a relative
+    :data:`SUMMARY_RTOL`), but the keys :data:`SUMMARY_ONLY`.
+
+    Parameters
+    ----------
+    directory : str or Path
+        A run directory of ``dualarm run``.
+
+    Returns
+    -------
+    dict
+        The stored summary (with the run id, the wall time and, for a partial run, the
+        error).
+
+    Raises
+    ------
+    ResultError
+        As :func:`load_result`, or naming ``summary.json`` and the first entry that
+        differs from the result, or when it is not a JSON object with a run id.
+    """
+    directory = Path(directory)
+    result = load_result(directory)
+    path = directory / SUMMARY_NAME
+    stored = read_json(path, ResultError, f"{path}: missing",
+                       lambda exc: f"{path}: unreadable ({exc})")  # fmt: skip
+    if not isinstance(stored, dict) or not isinstance(stored.get("run_id"), str):
+        raise ResultError(f"{path}: not a dualarm run summary")
+    computed = result.summary()
+    if isinstance(stored.get("partial"), bool) and stored["partial"] != isinstance(
+            stored.get("error"), str):  # fmt: skip
+        raise ResultError(f"{path}: \"partial\" is {stored['partial']} but \"error\" is "
+                          f"{stored.get('error')!r}")  # fmt: skip
+    kept = {k: v for k, v in stored.items() if k not in SUMMARY_ONLY}
+    where = _difference(kept, computed, "")
+    if where is not None:
+        raise ResultError(f"{path}: {where or 'its keys'} is not what {RESULT_NAME} gives "
+                          "(edited, or from another run)")  # fmt: skip
+    return stored
 
 
 def provenance(path: str | Path) -> dict[str, str]:

@@ -21,12 +21,20 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
+import stat
+from array import array
 from collections.abc import Callable
+from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
 FORMAT = 1
 SUFFIX = ".build.json"
+#: Largest JSON document read [bytes]: a manifest, summary or build record is a few kB.
+MAX_JSON_BYTES = 16 * 2**20
+#: Deepest nesting of arrays and objects read in a JSON document (ours nest 3 deep).
+MAX_JSON_DEPTH = 32
 
 
 def file_sha256(path: str | os.PathLike[str]) -> str:
@@ -49,13 +57,73 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return h.hexdigest()
 
 
+def read_bounded(path: str | os.PathLike[str], label: str, limit: int, kind: str) -> bytes:
+    """The bytes of a small input file; one larger than `limit` bytes is refused.
+
+    Parameters
+    ----------
+    path : path-like
+        The file.
+    label : str
+        What the file is and where, the start of every error message (e.g.
+        ``"params file p.toml"``).
+    limit : int
+        Largest size accepted [bytes], a whole number of MiB.
+    kind : str
+        What a larger file is not, for the message (e.g. ``"a spec"``).
+
+    Returns
+    -------
+    bytes
+        The file's content, at most `limit` bytes.
+
+    Raises
+    ------
+    ValueError
+        ``"<label>: <why>"`` when the file cannot be read, ``"<label>: larger than
+        <limit> MiB, not <kind>"`` when it is larger.
+    """
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as exc:
+        raise ValueError(f"{label}: {exc.strerror or exc}") from None
+    if len(data) > limit:
+        raise ValueError(f"{label}: larger than {limit >> 20} MiB, not {kind}")
+    return data
+
+
+#: A JSON string literal (escapes included), and what is not a bracket.
+_JSON_STRING = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"', re.S)
+_NOT_BRACKET = re.compile(r"[^\[\]{}]+")
+_DEPTH_STEP = str.maketrans({"[": "\x01", "{": "\x01", "]": "\xff", "}": "\xff"})
+
+
+def json_depth(text: str) -> int:
+    """How deep the arrays and objects of the JSON text `text` nest (0: a scalar).
+
+    Parameters
+    ----------
+    text : str
+        A JSON document (brackets inside strings do not count).
+
+    Returns
+    -------
+    int
+    """
+    brackets = _NOT_BRACKET.sub("", _JSON_STRING.sub('""', text))
+    steps = array("b", brackets.translate(_DEPTH_STEP).encode("latin-1"))
+    return max(accumulate(steps), default=0)
+
+
 def read_json(
     path: str | os.PathLike[str],
     error: type[Exception],
     missing: str,
     unreadable: Callable[[Exception], str],
 ) -> Any:
-    """The JSON document in the UTF-8 file `path`.
+    """The JSON document in the UTF-8 file `path`, read within bounds: a regular file
+    of at most :data:`MAX_JSON_BYTES` bytes nesting at most :data:`MAX_JSON_DEPTH` deep.
 
     Parameters
     ----------
@@ -66,8 +134,9 @@ def read_json(
     missing : str
         The message when there is no such file.
     unreadable : callable
-        ``unreadable(exc) -> str``: the message when the file cannot be read, is not
-        UTF-8 or is not JSON, ``exc`` saying why.
+        ``unreadable(exc) -> str``: the message when the file cannot be read, is not a
+        regular file, is too large, is not UTF-8, is not JSON or nests too deeply,
+        ``exc`` saying why.
 
     Returns
     -------
@@ -80,10 +149,19 @@ def read_json(
         ``error``, with the message ``missing`` or ``unreadable(exc)``.
     """
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        if not stat.S_ISREG(os.stat(path).st_mode):  # a FIFO would block, a device never end
+            raise OSError("not a regular file")
+        data = read_bounded(path, "the file", MAX_JSON_BYTES, "a JSON document of dualarm")
+        text = data.decode("utf-8")
+        depth = json_depth(text)
+        if depth > MAX_JSON_DEPTH:
+            raise ValueError(f"nested {depth} deep, more than {MAX_JSON_DEPTH}")
+        return json.loads(text)
     except FileNotFoundError:
         raise error(missing) from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except RecursionError:
+        raise error(unreadable(ValueError("nested too deeply"))) from None
+    except (OSError, ValueError) as exc:  # UnicodeDecodeError, JSONDecodeError: ValueErrors
         raise error(unreadable(exc)) from None
 
 

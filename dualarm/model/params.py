@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..validate import file_path, number, table
+from ._buildrecord import read_bounded
 
 #: Parameter vector order; must equal ``manifest.json["parameters"]``.
 PARAM_NAMES: tuple[str, ...] = (
@@ -34,42 +35,6 @@ UNITS: dict[str, str] = {
 
 #: Largest TOML file read [bytes]: a parameter or scenario file is a few kB.
 MAX_TOML_BYTES = 16 * 2**20
-
-
-def read_bounded(path: str | Path, label: str, limit: int, kind: str) -> bytes:
-    """The bytes of a small input file; one larger than `limit` bytes is refused.
-
-    Parameters
-    ----------
-    path : str or Path
-        The file.
-    label : str
-        What the file is and where, the start of every error message (e.g.
-        ``"params file p.toml"``).
-    limit : int
-        Largest size accepted [bytes], a whole number of MiB.
-    kind : str
-        What a larger file is not, for the message (e.g. ``"a spec"``).
-
-    Returns
-    -------
-    bytes
-        The file's content, at most `limit` bytes.
-
-    Raises
-    ------
-    ValueError
-        ``"<label>: <why>"`` when the file cannot be read, ``"<label>: larger than
-        <limit> MiB, not <kind>"`` when it is larger.
-    """
-    try:
-        with open(path, "rb") as f:
-            data = f.read(limit + 1)
-    except OSError as exc:
-        raise ValueError(f"{label}: {exc.strerror or exc}") from None
-    if len(data) > limit:
-        raise ValueError(f"{label}: larger than {limit >> 20} MiB, not {kind}")
-    return data
 
 
 def _read_text(path: Path, what: str) -> str:

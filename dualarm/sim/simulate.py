@@ -156,12 +156,19 @@ class Result:
         return int(np.argmin(np.abs(self.t - number("time", time))))
 
     def summary(self) -> dict[str, object]:
-        """The numbers an engineer asks for first (JSON-ready, SI units)."""
+        """The numbers an engineer asks for first (JSON-ready, SI units).
+
+        ``"partial"``: the run ended before the scenario's ``t_end`` (it diverged or
+        left the arms' reach); ``state_at_t_control["reached"]``: it got to
+        ``t_control`` (else that state is the last sample, before the controller start).
+        """
         cap = self.capture
-        k = self.sample(self.scenario.t_control)
+        sc = self.scenario
+        k = self.sample(sc.t_control)
         pl, pr = cap.hand_impulse_norms()
         out: dict[str, object] = {
-            "scenario": self.scenario.name,
+            "scenario": sc.name,
+            "partial": self.t.size < sc.n_steps + 1,
             "impulse_left_hand": {"Px_Ns": cap.impulse[0], "Py_Ns": cap.impulse[1],
                                   "Mz_Nms": cap.impulse[2], "norm_Ns": pl},
             "impulse_right_hand": {"Px_Ns": cap.impulse[3], "Py_Ns": cap.impulse[4],
@@ -179,6 +186,7 @@ class Result:
                 "dqf": self.dqf[k].tolist(),
                 "th0_deg": float(np.degrees(self.qf[k, 2])),
                 "thm_deg": float(np.degrees(self.qm[k, 2])),
+                "reached": bool(self.t[-1] >= sc.t_control - 0.5 * sc.dt),
             },
             "final_state": {
                 "t_s": float(self.t[-1]),

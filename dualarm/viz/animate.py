@@ -137,7 +137,7 @@ def check_output(path: str | Path, what: str = "--out") -> str:
     ValueError
         Unknown suffix, a directory, a missing parent directory, or a run directory.
     """
-    from ..io.rundir import MANIFEST
+    from ..io.rundir import refuse_inside_run
 
     path = file_path(what, path)
     fmt = FORMATS.get(path.suffix.lower())
@@ -150,11 +150,7 @@ def check_output(path: str | Path, what: str = "--out") -> str:
         raise ValueError(f"{what} {path}: is a directory, expected a file name")
     if not path.parent.is_dir():
         raise ValueError(f"{what} {path}: directory {path.parent} does not exist")
-    if (path.parent / MANIFEST).is_file():
-        raise ValueError(
-            f"{what} {path}: {path.parent} is a run directory (its {MANIFEST} lists its "
-            "files); write the video elsewhere, or use `dualarm run --animate`"
-        )
+    refuse_inside_run(path, what, "write the video elsewhere, or use `dualarm run --animate`")
     return fmt
 
 

@@ -179,7 +179,8 @@ def plot_plan_geometry(
     return axes
 
 
-def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = None) -> list[Path]:
+def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = None,
+                       run_id: str | None = None) -> list[Path]:  # fmt: skip
     """Write ``pareto.png`` (:func:`plot_pareto`) and ``geometry.png``
     (:func:`plot_plan_geometry`) into ``out_dir``, each atomically, Agg canvas.
 
@@ -190,6 +191,9 @@ def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = N
         An existing directory.
     model : dualarm.Model, optional
         Default ``dualarm.load_model(plan.scenario.params)``.
+    run_id : str, optional
+        The plan's id, written into each PNG (text chunk
+        :data:`dualarm.io.rundir.PNG_RUN_ID`).
 
     Returns
     -------
@@ -197,6 +201,7 @@ def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = N
     """
     _check_plan(plan, model)
     out_dir = file_path("out_dir", out_dir)
-    pareto = _save(plot_pareto(plan).figure, out_dir / "pareto.png")
-    geometry = _save(plot_plan_geometry(plan, model=model)[0].figure, out_dir / "geometry.png")
+    pareto = _save(plot_pareto(plan).figure, out_dir / "pareto.png", run_id)
+    geometry = _save(plot_plan_geometry(plan, model=model)[0].figure, out_dir / "geometry.png",
+                     run_id)  # fmt: skip
     return [pareto, geometry]

@@ -38,6 +38,7 @@ from matplotlib.ticker import MaxNLocator
 
 from .._docs import shared_docs
 from ..io.fsio import atomic_path
+from ..io.rundir import PNG_RUN_ID
 from ..lifetime import die_with_parent
 from ..progress import bar
 from ..sim.simulate import check_result
@@ -819,8 +820,9 @@ def figure_names(with_controller: bool) -> list[str]:
     return [name for name, _, needs in _figures(None) if with_controller or not needs]
 
 
-def _save(fig: Figure, path: Path) -> Path:
-    """Render ``fig`` with the Agg canvas into ``path`` (PNG, :data:`DPI`), atomically."""
+def _save(fig: Figure, path: Path, run_id: str | None = None) -> Path:
+    """Render ``fig`` with the Agg canvas into ``path`` (PNG, :data:`DPI`), atomically;
+    ``run_id`` goes into the text chunk :data:`dualarm.io.rundir.PNG_RUN_ID`."""
     FigureCanvasAgg(fig)  # attaches itself to fig: no backend, no pyplot
     # Lay out once at the file's resolution, then draw once: savefig with a layout engine
     # would draw every artist an extra time just to run the engine.
@@ -829,15 +831,17 @@ def _save(fig: Figure, path: Path) -> Path:
     if engine is not None:
         engine.execute(fig)
         fig.set_layout_engine("none")
+    metadata = None if run_id is None else {PNG_RUN_ID: run_id}
     with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=DPI, format="png")
+        fig.savefig(tmp, dpi=DPI, format="png", metadata=metadata)
     return path
 
 
 @shared_docs
 def write_figures(
-    result: Result, model: Model, out_dir: Path, progress: bool = False
-) -> list[Path]:
+    result: Result, model: Model, out_dir: Path, progress: bool = False,
+    run_id: str | None = None,
+) -> list[Path]:  # fmt: skip
     """Write the post-run figures of ``result`` as PNG files into ``out_dir``.
 
     Always: ``base_attitude.png`` (:func:`plot_base_attitude`), ``joint_angles.png``
@@ -862,6 +866,9 @@ def write_figures(
         Output directory; created if missing (once the arguments are checked).
     progress : bool
         Show a progress bar on stderr (:mod:`dualarm.progress`).
+    run_id : str, optional
+        The run's id, written into each PNG (text chunk
+        :data:`dualarm.io.rundir.PNG_RUN_ID`) as a run directory requires.
 
     Returns
     -------
@@ -880,21 +887,22 @@ def write_figures(
     jobs = min(len(todo), _workers())
     with bar(len(todo), "figures", progress, unit="fig") as shown:
         if jobs > 1:
-            return _render_in_processes(result, todo, out_dir, jobs, shown)
+            return _render_in_processes(result, todo, out_dir, jobs, shown, run_id)
         written = []
         for name, plot in todo:
-            written.append(_render(result, plot, out_dir / name))
+            written.append(_render(result, plot, out_dir / name, run_id))
             shown.update()
         return written
 
 
-def _render_in_processes(result, todo, out_dir: Path, jobs: int, shown) -> list[Path]:
+def _render_in_processes(result, todo, out_dir: Path, jobs: int, shown,
+                         run_id: str | None = None) -> list[Path]:  # fmt: skip
     """:func:`_render` of every ``(name, plot)`` in ``todo`` in `jobs` forked processes."""
     # Matplotlib's text and tick layout is single-threaded Python: render the figures
     # in forked processes, one per core (fork: the result is shared, not pickled). They
     # end with this process, however it ends (they would wait on their pipes for ever).
     global _SHARED
-    _SHARED = (result, dict(todo), out_dir)
+    _SHARED = (result, dict(todo), out_dir, run_id)
     ctx = multiprocessing.get_context("fork")
     try:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=die_with_parent,
@@ -908,7 +916,7 @@ def _render_in_processes(result, todo, out_dir: Path, jobs: int, shown) -> list[
         _SHARED = None
 
 
-_SHARED: tuple[Result, dict, Path] | None = None
+_SHARED: tuple[Result, dict, Path, str | None] | None = None
 
 
 def _workers() -> int:
@@ -918,14 +926,15 @@ def _workers() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
-def _render(result: Result, plot: Callable[[Result], object], path: Path) -> Path:
-    """Draw one figure of ``result`` and write it to ``path``."""
-    return _save(np.ravel(np.asarray(plot(result), dtype=object))[0].figure, path)
+def _render(result: Result, plot: Callable[[Result], object], path: Path,
+            run_id: str | None = None) -> Path:  # fmt: skip
+    """Draw one figure of ``result`` and write it to ``path`` (tagged with ``run_id``)."""
+    return _save(np.ravel(np.asarray(plot(result), dtype=object))[0].figure, path, run_id)
 
 
 def _render_shared(name: str) -> Path:
     """:func:`_render` of figure ``name`` in a forked worker of :func:`write_figures`."""
     assert _SHARED is not None
-    result, plots, out_dir = _SHARED
-    return _render(result, plots[name], out_dir / name)
+    result, plots, out_dir, run_id = _SHARED
+    return _render(result, plots[name], out_dir / name, run_id)
 
