@@ -421,29 +421,45 @@ def memory(bench: Bench) -> None:
     bench.table.add("peak memory, paper run (fresh process)", mem, "MB", "", None, "< 200 MB")
 
 
-def figures_cost(bench: Bench, pairs: int = 3) -> None:
-    """``dualarm run`` wall time with the figures against ``--no-figures`` (paired runs of
-    the command itself, in fresh processes, into temporary directories)."""
+#: The yardstick of start-up: what any NumPy + HDF5 program pays before it does anything.
+YARDSTICK = "import numpy, scipy.linalg, h5py"
+
+
+def startup(bench: Bench, rounds: int = 5) -> None:
+    """``dualarm run`` of the paper, ``--no-figures`` and with figures, each against the
+    yardstick ``python -c "import numpy, scipy.linalg, h5py"``: the three commands back
+    to back in fresh processes of this process tree, ``rounds`` times; the ratios are
+    medians of the per-round ratios (the machine's speed drifts between rounds)."""
     import tempfile
 
-    def run(*extra: str) -> Callable[[], object]:
+    def command(*argv: str) -> Callable[[], object]:
         def go() -> None:
             with tempfile.TemporaryDirectory() as tmp:
-                cmd = [sys.executable, "-m", "dualarm", "run", "--quiet", "--out",
-                       f"{tmp}/run", *extra]  # fmt: skip
+                cmd = [sys.executable, *(a.format(out=f"{tmp}/run") for a in argv)]
                 subprocess.run(cmd, check=True, capture_output=True)
 
         return go
 
-    times = [paired(run(), run("--no-figures")) for _ in range(pairs)]
-    with_figs = statistics.median(a for a, _ in times)
-    without = statistics.median(b for _, b in times)
-    ratio = statistics.median(a / b for a, b in times)
-    bench.figures["run_with_figures_s"] = with_figs
-    bench.figures["run_without_figures_s"] = without
-    bench.table.add("`dualarm run`, paper, with figures", with_figs, "s",
-                    "same, `--no-figures`", without,
-                    f"<= 2.5x: {ratio:.2f}x (median of {pairs} paired)")  # fmt: skip
+    yardstick = command("-c", YARDSTICK)
+    bare = command("-m", "dualarm", "run", "--quiet", "--no-figures", "--out", "{out}")
+    full = command("-m", "dualarm", "run", "--quiet", "--out", "{out}")
+    bare()  # warm-up: the per-user derive-hash cache, the page cache
+    rounds_s = []
+    for _ in range(rounds):
+        y, b = paired(yardstick, bare)
+        t0 = time.perf_counter()
+        full()
+        rounds_s.append((y, b, time.perf_counter() - t0))
+    y, b, f = (statistics.median(col) for col in zip(*rounds_s, strict=True))
+    bare_x = statistics.median(b / y for y, b, _ in rounds_s)
+    full_x = statistics.median(f / y for y, _, f in rounds_s)
+    figs_x = statistics.median(f / b for _, b, f in rounds_s)
+    bench.figures.update(yardstick_s=y, run_without_figures_s=b, run_with_figures_s=f)
+    bench.table.add("`dualarm run --no-figures`, paper", b, "s", f"`python -c \"{YARDSTICK}\"`",
+                    y, f"<= 2.0x: {bare_x:.2f}x (median of {rounds} paired)")  # fmt: skip
+    bench.table.add("`dualarm run`, paper, with figures", f, "s", "the same yardstick", y,
+                    f"<= 6x: {full_x:.2f}x; {figs_x:.2f}x the run without figures "
+                    f"(median of {rounds} paired)")  # fmt: skip
 
 
 def print_table(bench: Bench) -> None:
@@ -562,7 +578,7 @@ def main() -> int:
 
     bench = Bench.seeded(dualarm.load_model())
     steps = (per_call_peers, per_run_peers, flight_computer_run, batch, sweep_throughput,
-             sweep_memory, memory, capture_planner, figures_cost)  # fmt: skip
+             sweep_memory, memory, capture_planner, startup)  # fmt: skip
     with bar(len(steps), "make bench", enabled(), unit="step") as done:
         for step in steps:
             done.set_postfix_str(step.__name__)

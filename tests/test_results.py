@@ -90,6 +90,45 @@ def test_result_file_is_compressed_checksummed_and_round_trips_exactly(paper_run
     assert set(ds.data_vars) == {v.name for v in (*SERIES, *CAPTURE)}
 
 
+def test_the_direct_writer_stores_what_xarray_would(paper_run, tmp_path):
+    """save_result writes with h5netcdf alone (no xarray, no Dask at run time); the
+    file must be the one xarray's own writer makes of Result.to_xarray(), with every
+    variable of 16 values or more chunked, compressed and checksummed, time included."""
+    import h5py
+    import xarray as xr
+
+    from dualarm.io.dataset import file_layout
+    from dualarm.io.results import DIGEST, provenance_attrs, storage
+
+    attrs = provenance_attrs("r-2")
+    direct = dualarm.save_result(paper_run, tmp_path / "direct.nc", run_id="r-2")
+    ds = paper_run.to_xarray(attrs)
+    encoding = {}
+    for var in (*file_layout(paper_run)[1], *file_layout(paper_run)[2]):
+        options = storage(var)
+        if "compression" in options:
+            encoding[var.name] = {"zlib": True, "complevel": options["compression_opts"],
+                                  "shuffle": True, "fletcher32": True,
+                                  "chunksizes": options["chunks"]}  # fmt: skip
+    ds.to_netcdf(tmp_path / "xarray.nc", engine="h5netcdf", encoding=encoding)
+    with (xr.open_dataset(direct, engine="h5netcdf") as a,
+          xr.open_dataset(tmp_path / "xarray.nc", engine="h5netcdf") as b):  # fmt: skip
+        a, b = a.load(), b.load()
+        for got in (a, b):  # the time of writing, and (direct) the digest of the rest
+            got.attrs.pop("created_utc")
+            got.attrs.pop(DIGEST, None)
+        xr.testing.assert_identical(a, b)
+    with h5py.File(direct, "r") as fa, h5py.File(tmp_path / "xarray.nc", "r") as fb:
+        assert set(fa) == set(fb) and set(fa.attrs) - {DIGEST} == set(fb.attrs)
+        for name in fa:
+            x, y = fa[name], fb[name]
+            assert (x.dtype, x.shape, x.chunks, x.compression, x.shuffle, x.fletcher32) == (
+                y.dtype, y.shape, y.chunks, y.compression, y.shuffle, y.fletcher32), name
+            assert set(x.attrs) == set(y.attrs), name
+            if x.size >= 16 and x.dtype.kind == "f":
+                assert x.fletcher32 and x.compression == "gzip", name
+
+
 def test_a_flipped_bit_in_a_data_chunk_is_an_error_not_a_number(paper_run, tmp_path):
     import h5py
 

@@ -1,8 +1,10 @@
 """Result files: CF-1.10 NetCDF4 (``result.nc``), written atomically, checked when read.
 
-:func:`save_result` writes the dataset of :func:`dualarm.io.dataset.to_dataset` with
-xarray and h5netcdf: every variable compressed (zlib level 4 with the shuffle filter)
-and with a Fletcher-32 checksum per chunk, so a flipped bit in the data is an error on
+:func:`save_result` writes the variables of :func:`dualarm.io.dataset.file_layout` (the
+same that :func:`~dualarm.io.dataset.to_dataset` gives xarray) with h5netcdf directly:
+xarray's writer would import Dask and probe for duck arrays, a second or more of start-up
+for a run of a tenth of that. Every variable compressed (zlib level 4 with the shuffle
+filter) and with a Fletcher-32 checksum per chunk, so a flipped bit in the data is an error on
 reading, not a wrong number. Global attributes: ``Conventions``, ``run_id``, the
 scenario as TOML, the package version, the git revision, the SHA-256 of the kernel
 manifest, the creation time, and :data:`DIGEST`, the SHA-256 of all the rest as read
@@ -28,13 +30,13 @@ import subprocess
 from collections.abc import Iterable
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 
 from .._docs import shared_docs
 from ..model._buildrecord import read_json
-from .dataset import check_format, from_dataset, to_dataset
+from .dataset import FileVariable, check_format, file_layout, from_dataset
 from .fsio import atomic_buffer
 from .rundir import MANIFEST, ResultError, read_manifest
 
@@ -101,15 +103,64 @@ def provenance_attrs(run_id: str | None = None) -> dict[str, str]:
     }
 
 
-def _encoding(ds: xr.Dataset) -> dict[str, dict[str, Any]]:
-    enc = {}
-    for name, var in ds.data_vars.items():
-        if var.size < _COMPRESS_FROM:
-            continue
-        chunks = tuple(min(n, _CHUNK_ROWS) if d == "time" else n for d, n in var.sizes.items())
-        enc[name] = {"zlib": True, "complevel": 4, "shuffle": True, "fletcher32": True,
-                     "chunksizes": chunks}  # fmt: skip
-    return enc
+def storage(var: FileVariable) -> dict[str, Any]:
+    """How ``var`` is stored (h5py's dataset options): variables of at least
+    :data:`_COMPRESS_FROM` values chunked (at most :data:`_CHUNK_ROWS` along ``time``),
+    zlib level 4 with the shuffle filter and a Fletcher-32 checksum per chunk; float
+    variables with a NaN fill value (as xarray writes them), label strings as UTF-8.
+
+    Parameters
+    ----------
+    var : FileVariable
+        One variable of :func:`dualarm.io.dataset.file_layout`.
+
+    Returns
+    -------
+    dict
+        Keyword arguments of ``h5netcdf.File.create_variable`` besides name,
+        dimensions and data.
+    """
+    import h5py
+
+    if var.values.dtype.kind == "U":
+        return {"dtype": h5py.string_dtype("utf-8")}
+    options: dict[str, Any] = {"dtype": "f8", "fillvalue": np.nan}
+    if var.values.size >= _COMPRESS_FROM:
+        chunks = tuple(min(n, _CHUNK_ROWS) if d == "time" else n
+                       for d, n in zip(var.dims, var.values.shape, strict=True))  # fmt: skip
+        options.update(compression="gzip", compression_opts=4, shuffle=True,
+                       fletcher32=True, chunks=chunks)  # fmt: skip
+    return options
+
+
+def write_netcdf(result: Result, file: Path | BinaryIO, attrs: dict[str, Any]) -> None:
+    """Write the CF-1.10 NetCDF4 file of ``result`` (not atomically; see
+    :func:`save_result`): dimensions, coordinate variables, then the data variables of
+    :func:`dualarm.io.dataset.file_layout`, each stored as :func:`storage` says, and the
+    global attributes with :data:`DIGEST`.
+
+    Parameters
+    ----------
+    result : Result
+        The run.
+    file : Path or binary file object
+        The file to create, or the buffer of :func:`dualarm.io.fsio.atomic_buffer`.
+    attrs : dict
+        More global attributes (:func:`provenance_attrs`).
+    """
+    import h5netcdf
+
+    dims, coords, data_vars, global_attrs = file_layout(result, attrs)
+    global_attrs[DIGEST] = content_sha256(
+        ((v.name, v.dims, v.values, v.attrs) for v in (*coords, *data_vars)), global_attrs)
+    with h5netcdf.File(file, "w") as nc:
+        nc.dimensions = dims
+        for var in (*coords, *data_vars):
+            options = storage(var)
+            values = var.values.astype(object) if var.values.dtype.kind == "U" else var.values
+            created = nc.create_variable(var.name, var.dims, data=values, **options)
+            created.attrs.update(var.attrs)
+        nc.attrs.update(global_attrs)
 
 
 @shared_docs
@@ -134,11 +185,9 @@ def save_result(result: Result, path: str | Path, run_id: str | None = None) -> 
         unchanged and no temporary file is left.
     """
     path = Path(path)
-    ds = to_dataset(result, provenance_attrs(run_id))
-    ds.attrs[DIGEST] = content_sha256(
-        ((str(n), v.dims, v.values, v.attrs) for n, v in ds.variables.items()), ds.attrs)
+    attrs = provenance_attrs(run_id)
     with atomic_buffer(path) as file:
-        ds.to_netcdf(file, engine="h5netcdf", encoding=_encoding(ds))
+        write_netcdf(result, file, attrs)
     return path
 
 
