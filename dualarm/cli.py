@@ -20,6 +20,8 @@ import os
 import re
 import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NoReturn
 
@@ -179,23 +181,27 @@ def _write(out: Path, name: str, write: Any) -> Any:
 
 def _write_outputs(
     result: Result, summary: dict, stage: Path, out: Path, figures: bool, run_id: str,
-    progress: bool = False, animate: bool = False,
+    progress: bool = False, animate: bool = False, figure_process: Any = None,
 ) -> list[Path]:  # fmt: skip
     """Write result.nc, summary.json, (``figures``) the PNG figures, (``animate``) the
     video :data:`ANIMATION_NAME` and manifest.json into ``stage``, each tagged with
-    ``run_id``; return their final paths in ``out``."""
+    ``run_id``; return their final paths in ``out``. With ``figure_process`` (a started
+    :class:`~dualarm.viz.figure_process.FigureProcess`) the figures are drawn there while
+    this process writes the rest."""
     from .io.fsio import atomic_write_text
     from .io.results import RESULT_NAME, save_result
     from .io.rundir import MANIFEST, write_manifest
 
+    # The figures first: a helper process draws them while this one writes the rest.
+    drawing = figures and figure_process is not None
+    pending = figure_process.write(result, stage, progress, run_id) if drawing else None
     _write(out, RESULT_NAME, lambda: save_result(result, stage / RESULT_NAME, run_id))
     text = json.dumps({"run_id": run_id, **summary}, indent=2, ensure_ascii=False) + "\n"
     _write(out, "summary.json", lambda: atomic_write_text(stage / "summary.json", text))
     names = [RESULT_NAME, "summary.json"]
-    if figures:
-        import matplotlib
-
-        matplotlib.use("Agg")  # files only: never a display (the library picks no backend)
+    if pending is not None:
+        names += [png.name for png in _write(out, "the figures", lambda: _drawn(pending))]
+    elif figures:
         from .model.model import load_model
         from .viz.plots import write_figures
 
@@ -214,6 +220,18 @@ def _write_outputs(
     return [out / name for name in [*names, MANIFEST]]
 
 
+def _drawn(pending: Any) -> list[Path]:
+    """The figures a :class:`~dualarm.viz.figure_process.FigureProcess` drew; its death
+    (the out-of-memory killer, say) is an error of the run, not a traceback."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    try:
+        return pending.result()
+    except BrokenProcessPool:
+        raise RuntimeError("the figure process died (out of memory?); --no-figures "
+                           "skips the figures") from None  # fmt: skip
+
+
 def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
     """:meth:`Result.summary` (which says ``partial``) with the wall time and, for a
     partial run, the ``error``."""
@@ -222,6 +240,19 @@ def _summary(result: Result, elapsed: float, failure: str | None) -> dict:
     if failure is not None:
         summary["error"] = failure
     return summary
+
+
+@contextmanager
+def _figure_process(wanted: bool) -> Iterator[Any]:
+    """A started :class:`~dualarm.viz.figure_process.FigureProcess` when figures are
+    ``wanted`` and a helper can overlap the run, else ``None``; stopped on leaving."""
+    from .viz.figure_process import FigureProcess
+
+    if not (wanted and FigureProcess.available()):
+        yield None
+        return
+    with FigureProcess() as process:
+        yield process
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -233,15 +264,18 @@ def cmd_run(args: argparse.Namespace) -> int:
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
     out = args.out if args.out is not None else default_out(scenario)
     run_id = new_run_id()
-    # Staged beside --out and published whole at the end; refused before the run.
-    with staged_directory(out, what="--out", replaceable=replaceable) as stage:
+    # Staged beside --out and published whole at the end; refused before the run. The
+    # figures' process starts with the run: it imports Matplotlib meanwhile.
+    with (staged_directory(out, what="--out", replaceable=replaceable) as stage,
+          _figure_process(not args.no_figures) as figure_process):  # fmt: skip
         result, elapsed, failure = _simulate(scenario, args.keep_partial,
                                              show_progress=enabled(args.quiet))
         summary = _summary(result, elapsed, failure)
         figures = failure is None and not args.no_figures
         written = _write_outputs(result, summary, stage, out, figures, run_id,
                                  progress=enabled(args.quiet),
-                                 animate=args.animate and failure is None)  # fmt: skip
+                                 animate=args.animate and failure is None,
+                                 figure_process=figure_process)  # fmt: skip
     if failure is not None:
         raise RunFailed(f"{failure}; the run up to t = {result.t[-1]:.6g} s is in {out} "
                         "(summary.json: \"partial\": true)")

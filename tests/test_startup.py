@@ -44,3 +44,33 @@ def test_a_run_without_figures_loads_none_of_them_and_still_writes_cf_netcdf(tmp
     with xr.open_dataset(out / "result.nc", engine="h5netcdf") as ds:
         assert ds.attrs["Conventions"] == "CF-1.10"
         assert ds["joint_angle"].encoding["fletcher32"]
+
+
+@pytest.mark.slow
+def test_figures_are_drawn_by_a_process_started_with_the_run(tmp_path):
+    """With figures, this process still loads no Matplotlib: the figure process that
+    started with the run imported it meanwhile and drew every figure, each carrying the
+    run id (the manifest checks it)."""
+    from dualarm.io.rundir import read_manifest
+    from dualarm.viz.plots import figure_names
+
+    out = tmp_path / "run"
+    code = ("from dualarm.cli import main\n"
+            f"assert main(['run', '--quiet', '--out', {str(out)!r}]) == 0")
+    assert _loaded_after(code, tmp_path) == []
+    manifest = read_manifest(out)
+    assert set(figure_names(True)) <= set(manifest["files"])
+
+
+def test_the_figure_process_draws_what_write_figures_draws(tmp_path):
+    import dualarm
+    from dualarm.viz.figure_process import FigureProcess
+    from dualarm.viz.plots import figure_names
+
+    result = dualarm.simulate(dualarm.Scenario.paper().replace(t_control=0.05, t_end=0.1))
+    with FigureProcess() as process:
+        pngs = process.write(result, tmp_path / "figs", run_id="r-9").result()
+    assert [p.name for p in pngs] == figure_names(True)
+    assert all(p.stat().st_size > 10_000 for p in pngs)
+    with FigureProcess() as process, pytest.raises(TypeError, match="progress"):
+        process.write(result, tmp_path, progress="yes")
