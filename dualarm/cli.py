@@ -60,6 +60,15 @@ def version() -> str:
         return __version__
 
 
+class _Version(argparse.Action):
+    """``--version``: looked up when asked for (package metadata takes ~20 ms to read,
+    a twentieth of a run)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any) -> None:
+        print(f"dualarm {version()}")  # on stdout, as argparse's own version action
+        parser.exit()
+
+
 def safe_component(name: str) -> str:
     """``name`` as one safe path component: characters outside ``[A-Za-z0-9._-]``
     become ``_``; never empty, ``.`` or ``..``; at most :data:`MAX_NAME` characters.
@@ -546,7 +555,8 @@ def build_parser() -> argparse.ArgumentParser:
         prog="dualarm",
         description="Capture dynamics and post-capture control of a dual-arm space robot.",
     )
-    parser.add_argument("--version", action="version", version=f"dualarm {version()}")
+    parser.add_argument("--version", action=_Version, nargs=0,
+                        help="show the installed version and exit")
     parser.add_argument("--debug", action="store_true",
                         help="on an error, show the traceback instead of one line")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)

@@ -45,7 +45,10 @@ def bar(total: float | None, desc: str, show: bool, unit: str = "it", **kwargs: 
     -------
     tqdm.tqdm
     """
-    from tqdm.auto import tqdm
+    if show:
+        from tqdm.auto import tqdm  # a widget in a notebook, text on a terminal
+    else:
+        from tqdm import tqdm  # disabled: the plain class (tqdm.auto probes for IPython)
 
     return tqdm(total=total, desc=desc, unit=unit, disable=not show, file=sys.stderr,
                 leave=False, dynamic_ncols=True, **kwargs)  # fmt: skip

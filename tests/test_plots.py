@@ -369,3 +369,65 @@ def test_checks_figure_draws_the_momentum_balance_with_an_external_base_torque()
     np.testing.assert_array_equal(drawn, want)
     assert drawn.max() < 1e-9  # the 0.5 N m over 3 s would be 1.5 N m s if ignored
     axes[0, 0].figure.clf()
+
+
+# ----------------------------------------------------------------------------- files
+def test_thinning_keeps_run_samples_and_every_columns_extremes() -> None:
+    """A file's long line keeps, in each run of samples spanning at most one pixel column
+    of its view, the first, lowest, highest and last sample: a subset of the samples,
+    with every run's range intact; a zoomed view or a line with a gap is left whole."""
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 15.0, 15001)
+    y = np.cumsum(rng.normal(size=t.size))
+    line = Line2D(t, y)
+    plots._thin_to_pixels(line, 400.0, (0.0, 15.0))
+    tx, ty = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+    assert 1000 < tx.size <= 4 * 400 + 8
+    idx = np.searchsorted(t, tx)
+    np.testing.assert_array_equal(t[idx], tx)
+    np.testing.assert_array_equal(y[idx], ty)
+    assert idx[0] == 0 and idx[-1] == t.size - 1
+    per = int(15.0 / 400.0 / np.diff(t).max())
+    assert per * np.diff(t).max() <= 15.0 / 400.0  # a run spans at most one column
+    for start in range(0, t.size, per):
+        run = slice(start, start + per)
+        kept = (idx >= start) & (idx < start + per)
+        assert ty[kept].max() == y[run].max() and ty[kept].min() == y[run].min()
+    for view in ((1.98, 2.2), (0.0, 1e-300)):  # zoomed (or degenerate): untouched
+        line = Line2D(t, y)
+        plots._thin_to_pixels(line, 400.0, view)
+        assert np.size(line.get_xdata()) == t.size
+    gap = y.copy()
+    gap[7] = np.nan
+    line = Line2D(t, gap)
+    plots._thin_to_pixels(line, 400.0, (0.0, 15.0))
+    assert np.size(line.get_xdata()) == t.size
+
+
+def test_a_written_figure_is_the_unthinned_figure_to_within_a_pixel(tmp_path,
+                                                                      monkeypatch) -> None:
+    """torques.png of the paper's 15 s run holds whole-run panels (thinned) and zoomed
+    ones (where thinning must not act): with and without thinning the images differ only
+    at line edges, by a pixel at most."""
+    from PIL import Image
+
+    run = dualarm.simulate(dualarm.Scenario.paper())
+    thinned_lines = []
+    thin = plots._thin_to_pixels
+
+    def written(name: str) -> np.ndarray:
+        fig = np.ravel(np.asarray(plots.plot_torques(run), dtype=object))[0].figure
+        plots._save(fig, tmp_path / name)
+        return np.asarray(Image.open(tmp_path / name).convert("L"), dtype=float)
+
+    def counting(line, columns, view):
+        before = np.size(line.get_xdata())
+        thin(line, columns, view)
+        thinned_lines.append(np.size(line.get_xdata()) < before)
+
+    monkeypatch.setattr(plots, "_thin_to_pixels", counting)
+    thinned = written("thinned.png")
+    assert any(thinned_lines) and not all(thinned_lines)  # the zoom panels stay whole
+    monkeypatch.setattr(plots, "_thin_to_pixels", lambda *args: None)
+    diff = np.abs(thinned - written("whole.png"))
+    assert diff.mean() < 0.3 and (diff > 32).mean() < 0.003, (diff.mean(), (diff > 32).mean())

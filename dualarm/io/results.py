@@ -3,7 +3,7 @@
 :func:`save_result` writes the variables of :func:`dualarm.io.dataset.file_layout` (the
 same that :func:`~dualarm.io.dataset.to_dataset` gives xarray) with h5netcdf directly:
 xarray's writer would import Dask and probe for duck arrays, a second or more of start-up
-for a run of a tenth of that. Every variable compressed (zlib level 4 with the shuffle
+for a run of a tenth of that. Every variable compressed (zlib level 1 with the shuffle
 filter) and with a Fletcher-32 checksum per chunk, so a flipped bit in the data is an error on
 reading, not a wrong number. Global attributes: ``Conventions``, ``run_id``, the
 scenario as TOML, the package version, the git revision, the SHA-256 of the kernel
@@ -53,6 +53,9 @@ RESULT_NAME = "result.nc"
 #: zlib + shuffle + Fletcher-32 on every variable of more than this many values.
 _COMPRESS_FROM = 16
 _CHUNK_ROWS = 4096
+#: zlib level of every compressed variable: after the shuffle filter, level 1 packs the
+#: paper run within 1 % of level 4's bytes in two thirds of the time.
+ZLIB_LEVEL = 1
 #: Global attribute: the SHA-256 of everything else the file holds (:func:`content_sha256`).
 DIGEST = "content_sha256"
 
@@ -106,8 +109,9 @@ def provenance_attrs(run_id: str | None = None) -> dict[str, str]:
 def storage(var: FileVariable) -> dict[str, Any]:
     """How ``var`` is stored (h5py's dataset options): variables of at least
     :data:`_COMPRESS_FROM` values chunked (at most :data:`_CHUNK_ROWS` along ``time``),
-    zlib level 4 with the shuffle filter and a Fletcher-32 checksum per chunk; float
-    variables with a NaN fill value (as xarray writes them), label strings as UTF-8.
+    zlib at :data:`ZLIB_LEVEL` with the shuffle filter and a Fletcher-32 checksum per
+    chunk; float variables with a NaN fill value (as xarray writes them), label
+    strings as UTF-8.
 
     Parameters
     ----------
@@ -128,7 +132,7 @@ def storage(var: FileVariable) -> dict[str, Any]:
     if var.values.size >= _COMPRESS_FROM:
         chunks = tuple(min(n, _CHUNK_ROWS) if d == "time" else n
                        for d, n in zip(var.dims, var.values.shape, strict=True))  # fmt: skip
-        options.update(compression="gzip", compression_opts=4, shuffle=True,
+        options.update(compression="gzip", compression_opts=ZLIB_LEVEL, shuffle=True,
                        fletcher32=True, chunks=chunks)  # fmt: skip
     return options
 
