@@ -716,6 +716,24 @@ def test_a_swallowed_sigterm_still_stops_the_publish(tmp_path, monkeypatch):
     assert signal.getsignal(signal.SIGTERM) == _TEST_SIGTERM
 
 
+def test_a_killed_writers_temporary_file_goes_with_the_next_write(tmp_path):
+    """kill -9 of `dualarm animate` or `export-mjcf` mid-write leaves the hidden
+    temporary file (nothing runs in a killed process); the next write of the same file
+    removes it, and never one of a writer still alive."""
+    from dualarm.io.fsio import atomic_write_text
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True)  # fmt: skip
+    dead = tmp_path / f".model.xml.{int(gone.stdout)}-0badf00d.tmp"
+    alive = tmp_path / f".model.xml.{os.getpid()}-0badf00d.tmp"
+    other = tmp_path / f".notes.txt.{int(gone.stdout)}-0badf00d.tmp"
+    for leftover in (dead, alive, other):
+        leftover.write_text("half a file")
+    atomic_write_text(tmp_path / "model.xml", "<mujoco/>")
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        ["model.xml", alive.name, other.name])
+
+
 @pytest.mark.parametrize(("args", "error", "fragment"), [
     (("1",), TypeError, "parent: expected a whole number >= 1"),
     ((True,), TypeError, "parent: expected a whole number >= 1"),

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import errno
+import glob
 import io
 import os
 import secrets
@@ -30,6 +31,33 @@ def _temp_name(path: Path, suffix: str = ".tmp") -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}-{secrets.token_hex(4)}{suffix}")
 
 
+def remove_stale_temporaries(path: Path) -> list[Path]:
+    """Remove the temporary files of :func:`atomic_path` that killed writers of ``path``
+    left beside it (their process, named in the file name, is gone).
+
+    Parameters
+    ----------
+    path : Path
+        A file that is about to be written.
+
+    Returns
+    -------
+    list of Path
+        What was removed.
+    """
+    removed = []
+    try:
+        leftovers = list(path.parent.glob(f".{glob.escape(path.name)}.*-*.tmp"))
+    except OSError:
+        return removed
+    for entry in leftovers:
+        pid = entry.name[len(path.name) + 2:].split("-", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)) and entry.is_file():
+            entry.unlink(missing_ok=True)
+            removed.append(entry)
+    return removed
+
+
 @contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path`` that becomes ``path`` when the block succeeds.
@@ -43,7 +71,8 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     ------
     Path
         Where to write, a hidden name in the same directory (same file system, so the
-        final ``os.replace`` is atomic).
+        final ``os.replace`` is atomic) that carries this process's id: the next write
+        of ``path`` removes what a killed writer left (:func:`remove_stale_temporaries`).
 
     Raises
     ------
@@ -51,6 +80,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         When the file cannot be written or renamed; the temporary file is removed.
     """
     path = Path(path)
+    remove_stale_temporaries(path)  # a killed earlier writer's (kill -9 cleans nothing)
     tmp = _temp_name(path)
     try:
         yield tmp
