@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._docs import shared_docs
+
 if TYPE_CHECKING:
     import xarray as xr
 
@@ -174,6 +176,7 @@ class FileVariable:
     attrs: dict[str, Any]
 
 
+@shared_docs
 def file_layout(
     result: Result, attrs: dict[str, Any] | None = None
 ) -> tuple[dict[str, int], list[FileVariable], list[FileVariable], dict[str, Any]]:
@@ -181,8 +184,7 @@ def file_layout(
 
     Parameters
     ----------
-    result : Result
-        The run.
+    {result}
     attrs : dict, optional
         More global attributes (run id, versions, hashes).
 
@@ -241,13 +243,13 @@ def _var_attrs(v: Variable) -> dict[str, str]:
     return {"units": v.units, "long_name": v.long_name}
 
 
+@shared_docs
 def to_dataset(result: Result, attrs: dict[str, Any] | None = None) -> xr.Dataset:
     """The run as a CF-1.10 :class:`xarray.Dataset`.
 
     Parameters
     ----------
-    result : Result
-        The run.
+    {result}
     attrs : dict, optional
         More global attributes (run id, versions, hashes).
 

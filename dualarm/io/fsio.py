@@ -45,27 +45,17 @@ def remove_stale_temporaries(path: Path) -> list[Path]:
     list of Path
         What was removed.
     """
-    removed = []
-    try:
-        leftovers = list(path.parent.glob(f".{glob.escape(path.name)}.*-*.tmp"))
-    except OSError:
-        return removed
-    for entry in leftovers:
-        pid = entry.name[len(path.name) + 2:].split("-", 1)[0]
-        if pid.isdigit() and not _alive(int(pid)) and entry.is_file():
-            entry.unlink(missing_ok=True)
-            removed.append(entry)
-    return removed
+    return _remove_dead_writers(path.parent, f".{path.name}.", ".tmp")
 
 
 @contextmanager
+@shared_docs
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """A temporary path beside ``path`` that becomes ``path`` when the block succeeds.
 
     Parameters
     ----------
-    path : str or Path
-        The file to write (replaced if it exists); its directory must exist.
+    {atomic_file}
 
     Yields
     ------
@@ -143,6 +133,7 @@ def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> P
 
 
 @contextmanager
+@shared_docs
 def atomic_buffer(path: str | Path) -> Iterator[io.BytesIO]:
     """A file in memory that becomes ``path`` (:func:`atomic_write_bytes`) when the
     block succeeds.
@@ -155,8 +146,7 @@ def atomic_buffer(path: str | Path) -> Iterator[io.BytesIO]:
 
     Parameters
     ----------
-    path : str or Path
-        The file to write (replaced if it exists); its directory must exist.
+    {atomic_file}
 
     Yields
     ------
@@ -206,15 +196,26 @@ def remove_stale_stages(target: Path) -> list[Path]:
     list of Path
         What was removed.
     """
+    return _remove_dead_writers(target.parent, f".{target.name}{STAGE_MARK}", "")
+
+
+def _remove_dead_writers(parent: Path, prefix: str, suffix: str) -> list[Path]:
+    """Remove the entries ``<prefix><pid>-<hex><suffix>`` of ``parent`` whose process
+    ``pid`` is gone (files, or staging directories with all they hold)."""
     removed = []
-    parent = target.parent
-    if not parent.is_dir():
+    try:
+        leftovers = list(parent.glob(f"{glob.escape(prefix)}*-*{glob.escape(suffix)}"))
+    except OSError:
         return removed
-    for entry in parent.glob(f".{target.name}{STAGE_MARK}*"):
-        pid = entry.name.rsplit(STAGE_MARK, 1)[1].split("-", 1)[0]
-        if pid.isdigit() and not _alive(int(pid)):
+    for entry in leftovers:
+        pid = entry.name[len(prefix):].split("-", 1)[0]
+        if not pid.isdigit() or _alive(int(pid)):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
             shutil.rmtree(entry, ignore_errors=True)
-            removed.append(entry)
+        else:
+            entry.unlink(missing_ok=True)
+        removed.append(entry)
     return removed
 
 
