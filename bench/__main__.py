@@ -235,19 +235,19 @@ def symbolic_baselines(bench: Bench) -> None:
         import lambdify_baseline
         import sympy as sp
 
-        from derive import symbolic as s
+        from derive.codegen import robot_topology
         from derive.kernels import build_kernels, derive_symbolic
     except ImportError as exc:
         print(f"(lambdify / CasADi baselines skipped: {exc})")
         return
     q, dq, dqf, tau = bench.q, bench.dq, bench.dqf, bench.tau
-    dv = derive_symbolic()
+    dv = derive_symbolic(robot_topology())
     fns = {k.name: k.function for k in build_kernels(dv)}
     p = bench.model.params.as_vector()
     f_D, f_h, f_fd = fns["mass_matrix"], fns["bias"], fns["forward_dynamics"]
-    args = [list(s.q), list(s.dq), [s.P[n] for n in s.PARAM_NAMES]]
-    lam_D = sp.lambdify(args, dv.D.subs(s.substitutions()), "numpy", cse=True)
-    lam_h = sp.lambdify(args, dv.h.subs(s.substitutions()), "numpy", cse=True)
+    args = [list(dv.q), list(dv.dq), dv.params]
+    lam_D = sp.lambdify(args, dv.D, "numpy", cse=True)
+    lam_h = sp.lambdify(args, dv.h, "numpy", cse=True)
     bench.lam_fd = lam_fd = lambdify_baseline.closed_chain_forward_dynamics(dv, p)
     for what, ours, peer, fn in (
         ("`mass_matrix` + `bias`", bench.ours_dyn, "SymPy lambdify (NumPy, CSE)",

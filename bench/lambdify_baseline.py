@@ -12,53 +12,53 @@ from collections.abc import Callable
 import numpy as np
 import sympy as sp
 
-from derive import symbolic as s
 from derive.kernels import Derivation
 
 
 def closed_chain_forward_dynamics(
     dv: Derivation, p: np.ndarray
 ) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
-    """``fd(qf, dqf, tau) -> ddqf`` from lambdified SymPy expressions."""
-    subs = s.substitutions()
-    params = [s.P[n] for n in s.PARAM_NAMES]
-    args = [list(s.q), list(s.dq), params]
+    """``fd(qf, dqf, tau) -> ddqf`` from lambdified SymPy expressions (``p``: the kernels'
+    parameter vector, ``dv.params``' order)."""
+    args = [list(dv.q), list(dv.dq), dv.params]
 
     def lam(expr):
-        return sp.lambdify(args, sp.Matrix(expr).subs(subs), modules="numpy", cse=True)
+        return sp.lambdify(args, sp.Matrix(expr), modules="numpy", cse=True)
 
-    dthL, dthR = sp.Matrix(s.dq[3:6]), sp.Matrix(s.dq[6:9])
-    sol = dv.solver
-    f_thR = lam([sol.th4, sol.th5, sol.th6])
+    nq, nqf = len(dv.q), len(dv.qf)
+    th, dth = sp.Matrix(dv.q[3:]), sp.Matrix(dv.dq[3:])
+    dthL, dthR = sp.Matrix(dv.dq[3:nqf]), sp.Matrix(dv.dq[nqf:])
+    f_thR = lam(dv.angle_solver().theta)
     f_D, f_h = lam(dv.D), lam(dv.h)
-    f_GL, f_GR = lam(dv.G_L), lam(dv.G_R)
-    f_gdot = lam((dv.G_L * dthL).jacobian(s.TH_L) * dthL - (dv.G_R * dthR).jacobian(s.TH_R) * dthR)
-    qf_syms = list(s.q[:6])
-    dqf_syms = sp.Matrix(s.dq[:6])
+    f_GL, f_GR = lam(dv.G_1), lam(dv.G_2)
+    f_gdot = lam((dv.G_1 * dthL - dv.G_2 * dthR).jacobian(th) * dth)
+    qf_syms = list(dv.qf)
+    dqf_syms = sp.Matrix(dv.dq[:nqf])
     Tm = dv.target_pose.jacobian(qf_syms)
     f_Tm = lam(Tm)
     f_Tmdot = lam((Tm * dqf_syms).jacobian(qf_syms) * dqf_syms)
-    Dm = np.diag([p[s.PARAM_NAMES.index("mm")]] * 2 + [p[s.PARAM_NAMES.index("Im")]])
-    zeros9 = np.zeros(9)
+    names = dv.topology.param_names
+    Dm = np.diag([p[names.index("mm")]] * 2 + [p[names.index("Im")]])
+    zeros = np.zeros(nq)
 
     def fd(qf: np.ndarray, dqf: np.ndarray, tau: np.ndarray) -> np.ndarray:
         q = np.r_[qf, 0.0, 0.0, 0.0]
-        q[6:] = np.asarray(f_thR(q, zeros9, p), float).ravel()
-        G_L, G_R = np.asarray(f_GL(q, zeros9, p), float), np.asarray(f_GR(q, zeros9, p), float)
+        q[nqf:] = np.asarray(f_thR(q, zeros, p), float).ravel()
+        G_L, G_R = np.asarray(f_GL(q, zeros, p), float), np.asarray(f_GR(q, zeros, p), float)
         S = np.linalg.solve(G_R, G_L)
-        Ut = np.zeros((9, 6))
-        Ut[:6] = np.eye(6)
-        Ut[6:, 3:] = S
+        Ut = np.zeros((nq, nqf))
+        Ut[:nqf] = np.eye(nqf)
+        Ut[nqf:, 3:] = S
         dq = Ut @ dqf
-        drift = np.zeros(9)
-        drift[6:] = np.linalg.solve(G_R, np.asarray(f_gdot(q, dq, p), float).ravel())
+        drift = np.zeros(nq)
+        drift[nqf:] = np.linalg.solve(G_R, np.asarray(f_gdot(q, dq, p), float).ravel())
         D = np.asarray(f_D(q, dq, p), float)
         h = np.asarray(f_h(q, dq, p), float).ravel()
         T = np.asarray(f_Tm(q, dq, p), float)
         Tdot = np.asarray(f_Tmdot(q, dq, p), float).ravel()
         Mbar = Ut.T @ D @ Ut + T.T @ Dm @ T
         hbar = Ut.T @ (D @ drift + h) + T.T @ Dm @ Tdot
-        taubar = np.r_[0.0, 0.0, tau[0], tau[1:4] + S.T @ tau[4:7]]
+        taubar = np.r_[0.0, 0.0, tau[0], tau[1 : nqf - 2] + S.T @ tau[nqf - 2 :]]
         return np.linalg.solve(Mbar, taubar - hbar)
 
     return fd

@@ -8,9 +8,9 @@ grasped target's pose from the left hand):
           \dot q_f^+ = \bar M^{-1}(U D\dot q^- + T_m^T D_m\dot q_m^-),\quad
           \dot q^+ = U^T\dot q_f^+,\ \dot q_m^+ = T_m\dot q_f^+
 
-with ``U^T = [I_6; 0, G_R^-1 G_L]`` at ``q`` (the right arm as given, not re-solved),
+with ``U^T = [I_N; 0, G_R^-1 G_L]`` at ``q`` (the right arm as given, not re-solved),
 ``T_m = d qm / d qf`` of the target pose ``qm(q)`` carried by the left hand, the impulse
-``P`` from the 12 equations ``D (dq+ - dq-) = J^T P``, ``D_m (dqm+ - dqm-) = -J_m^T P``
+``P`` from the ``3 + N + 3`` equations ``D (dq+ - dq-) = J^T P``, ``D_m (dqm+ - dqm-) = -J_m^T P``
 (consistent, rank 6; solved by their normal equations, the least-squares solution that
 :func:`~dualarm.sim.impact.capture` takes), the energy lost ``T(-) - T(+)`` and the base
 rate after the impact ``dth0+``.
@@ -43,15 +43,17 @@ def _impact_outputs(ks: _KernelSet, dv: Derivation) -> dict[str, ca.SX]:
     D = fns["mass_matrix"](q, p)
     J = fns["hand_jacobian"](q, p)
     G_L, G_R = fns["closure_jacobians"](q, p)
-    Ut = ca.vertcat(ca.SX.eye(6), ca.horzcat(ca.SX.zeros(3, 3), ca.solve(G_R, G_L)))  # 9x6
+    nq, nqf = ks.sizes.nq, ks.sizes.nqf
+    S = ca.solve(G_R, G_L)
+    Ut = ca.vertcat(ca.SX.eye(nqf), ca.horzcat(ca.SX.zeros(nq - nqf, 3), S))  # U^T
     qm = sym.sx.matrix(dv.target_pose)  # the target held by the left hand, qm(q)
-    T_m = ca.jacobian(qm, q)[:, :6]  # qm depends on qf = q[:6] only
+    T_m = ca.jacobian(qm, q)[:, :nqf]  # qm depends on qf = q[:nqf] only
     Dm = sym.sx.matrix(dv.D_m)
     J_m = fns["target_jacobian"](qm, p)
     Mbar = Ut.T @ D @ Ut + T_m.T @ Dm @ T_m
     dqf = ca.solve(Mbar, Ut.T @ (D @ dq) + T_m.T @ (Dm @ dqm))
     dq_plus, dqm_plus = Ut @ dqf, T_m @ dqf
-    A = ca.vertcat(J.T, -J_m.T)  # 12x6
+    A = ca.vertcat(J.T, -J_m.T)  # (3 + N + 3) x 6
     rhs = ca.vertcat(D @ (dq_plus - dq), Dm @ (dqm_plus - dqm))
     impulse = ca.solve(A.T @ A, A.T @ rhs)
 
@@ -93,5 +95,6 @@ def capture_kernels(ks: _KernelSet, dv: Derivation) -> None:
     ]
     ks.add("capture_map_jacobian",
            "capture_map and its derivatives d/dq (algorithmic differentiation): "
-           "d_impulse (6x9), d_energy_loss (9), d_base_rate (9)",
+           f"d_impulse (6x{ks.sizes.nq}), d_energy_loss ({ks.sizes.nq}), "
+           f"d_base_rate ({ks.sizes.nq})",
            ins, values + derivatives)  # fmt: skip

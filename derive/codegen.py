@@ -17,11 +17,13 @@ import casadi as ca
 import sympy as sp
 
 from dualarm.model.kernels import derive_sources_sha256
+from dualarm.model.layout import Layout
+from dualarm.model.robot import read_robot
 
-from . import symbolic as s
 from .equations import equations_markdown
 from .kernels import TRACED_MODULES, Derivation, Kernel, build_kernels, derive_symbolic
-from .layouts import LAYOUTS
+from .layouts import build_layouts
+from .topology import Topology
 
 PINNED = {"sympy": "1.14.0", "casadi": "3.8.2"}
 COMMAND = "make derive"
@@ -31,6 +33,30 @@ PACKAGE_DOC = (
     '"""What `make derive` wrote: C kernels, manifest.json, equations.md '
     '(package data of dualarm; the kernels are compiled into dualarm._kernels)."""\n'
 )
+
+
+def robot_topology(robot: str | Path = "paper") -> Topology:
+    """The topology of a robot file (:func:`dualarm.model.robot.read_robot`: a packaged
+    robot's name or a path); ``make derive`` builds ``"paper"``'s (``robots/paper.toml``).
+
+    Parameters
+    ----------
+    robot : str or Path
+        The robot file.
+
+    Returns
+    -------
+    Topology
+        Its links per arm and the angle solver's branch (only these shape the kernels;
+        the robot's numbers are the kernels' parameter vector).
+
+    Raises
+    ------
+    ValueError
+        The robot file cannot be read or does not validate.
+    """
+    topo = read_robot(robot).topology
+    return Topology(topo.n_left, topo.n_right, topo.elbow)
 
 
 def check_versions() -> None:
@@ -67,10 +93,11 @@ def _port_label(name: str, shape: tuple[int, ...]) -> str:
     return f"{name}[{'x'.join(map(str, shape))}]" if shape else name
 
 
-def _layout_lines(label: str, layout_name: str, prefix: str) -> list[str]:
+def _layout_lines(label: str, layout_name: str, prefix: str,
+                  layouts: dict[str, Layout]) -> list[str]:
     """``label = <layout> [field[n], ...]`` after ``prefix``, wrapped, then one line per
-    field that has a layout of its own (nested one level deeper)."""
-    lay = LAYOUTS[layout_name]
+    field that has a layout of its own (nested one level deeper), from ``layouts``."""
+    lay = layouts[layout_name]
     pad = " " * len(prefix)
     lines = textwrap.wrap(
         f"{label} = {lay.name} {lay.describe()}", BANNER_WIDTH,
@@ -78,11 +105,12 @@ def _layout_lines(label: str, layout_name: str, prefix: str) -> list[str]:
     )  # fmt: skip
     for f in lay.fields:
         if f.layout is not None:
-            lines += _layout_lines(_port_label(f.name, (f.size,)), f.layout, pad + "  ")
+            lines += _layout_lines(_port_label(f.name, (f.size,)), f.layout, pad + "  ",
+                                   layouts)
     return lines
 
 
-def _port_lines(k: Kernel) -> list[str]:
+def _port_lines(k: Kernel, layouts: dict[str, Layout]) -> list[str]:
     """Every port, inputs in argument order then outputs: size, and the fields of its
     layout when it has one (from the declarations of :mod:`derive.layouts`)."""
     lines = ["Ports (inputs in argument order, then outputs; a bare name is one entry):"]
@@ -93,11 +121,11 @@ def _port_lines(k: Kernel) -> list[str]:
             if lay is None:
                 lines.append(f"  {kind} {label}")
             else:
-                lines += _layout_lines(label, lay.name, f"  {kind} ")
+                lines += _layout_lines(label, lay.name, f"  {kind} ", layouts)
     return lines
 
 
-def _banner(k: Kernel, ops: int) -> str:
+def _banner(k: Kernel, ops: int, layouts: dict[str, Layout]) -> str:
     lines = [
         f"Kernel dualarm_{k.name}: {k.doc}.",
         "",
@@ -106,7 +134,7 @@ def _banner(k: Kernel, ops: int) -> str:
         f"by `{COMMAND}`.",
         "",
         f"Signature: {_signature(k)}",
-        *_port_lines(k),
+        *_port_lines(k, layouts),
         "Vectors are n x 1, matrices are dense and column-major (matrix fields of a "
         "layout are row-major).",
         f"Operations: {ops}",
@@ -139,7 +167,8 @@ def write_generated(
     out_dir : Path
         The directory to (re)write, e.g. ``generated``.
     derivation : Derivation, optional
-        The SymPy results; default :func:`derive_symbolic` (the slow part).
+        The SymPy results; default :func:`derive_symbolic` of :func:`robot_topology`
+        (``robots/paper.toml``'s; the slow part).
     kernels : list of Kernel, optional
         The kernels of `derivation`; default :func:`build_kernels`.
 
@@ -149,16 +178,17 @@ def write_generated(
         The manifest written.
     """
     check_versions()
-    dv = derive_symbolic() if derivation is None else derivation
+    dv = derive_symbolic(robot_topology()) if derivation is None else derivation
     kernels = build_kernels(dv) if kernels is None else kernels
+    layouts = build_layouts(dv.topology)
     out_dir = out_dir.resolve()
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=out_dir.parent, prefix=".derive-") as tmp:
         tmp_dir = Path(tmp)
         stage = tmp_dir / "stage"
         stage.mkdir()
-        entries = {k.name: _write_kernel(k, tmp_dir, stage) for k in kernels}
-        manifest = _manifest(entries)
+        entries = {k.name: _write_kernel(k, tmp_dir, stage, layouts) for k in kernels}
+        manifest = _manifest(entries, dv.topology, layouts)
         (stage / "manifest.json").write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
         (stage / "equations.md").write_text(equations_markdown(dv, manifest))
         (stage / "__init__.py").write_text(PACKAGE_DOC)
@@ -168,7 +198,7 @@ def write_generated(
     return manifest
 
 
-def _write_kernel(k: Kernel, tmp_dir: Path, stage: Path) -> dict:
+def _write_kernel(k: Kernel, tmp_dir: Path, stage: Path, layouts: dict[str, Layout]) -> dict:
     """Generate kernel ``k``'s C file into ``stage`` (banner + CasADi's code); return its
     manifest entry."""
     fname = f"dualarm_{k.name}.c"
@@ -177,7 +207,7 @@ def _write_kernel(k: Kernel, tmp_dir: Path, stage: Path) -> dict:
     cg.generate(str(tmp_dir) + "/")
     code = (tmp_dir / fname).read_text()
     ops = operation_count(k.function)
-    text = _banner(k, ops) + code
+    text = _banner(k, ops, layouts) + code
     (stage / fname).write_text(text)
     return {
         "symbol": f"dualarm_{k.name}",
@@ -190,9 +220,10 @@ def _write_kernel(k: Kernel, tmp_dir: Path, stage: Path) -> dict:
     }
 
 
-def _manifest(kernels: dict[str, dict]) -> dict:
-    """``manifest.json``: tools, the derive hash and what it covers, the parameter names,
-    every layout (:data:`derive.layouts.LAYOUTS`) and the kernels' entries."""
+def _manifest(kernels: dict[str, dict], topology: Topology, layouts: dict[str, Layout]) -> dict:
+    """``manifest.json``: tools, the derive hash and what it covers, the topology, the
+    parameter names, every layout (:func:`derive.layouts.build_layouts`) and the kernels'
+    entries."""
     traced = [m.__name__ for m in TRACED_MODULES]
     return {
         "format": 1,
@@ -200,7 +231,9 @@ def _manifest(kernels: dict[str, dict]) -> dict:
         "tools": dict(PINNED),
         "derive_sha256": derive_sources_sha256(DERIVE_DIR, traced),
         "traced_modules": traced,
-        "parameters": list(s.PARAM_NAMES),
-        "layouts": {name: lay.to_manifest() for name, lay in LAYOUTS.items()},
+        "topology": {"n_left": topology.n_left, "n_right": topology.n_right,
+                     "elbow": topology.elbow},
+        "parameters": list(topology.param_names),
+        "layouts": {name: lay.to_manifest() for name, lay in layouts.items()},
         "kernels": kernels,
     }

@@ -10,8 +10,6 @@ from typing import TYPE_CHECKING
 
 import sympy as sp
 
-from . import symbolic as s
-
 if TYPE_CHECKING:
     from .kernels import Derivation
 
@@ -56,14 +54,14 @@ def equations_markdown(dv: Derivation, manifest: dict) -> str:
         The Markdown text of ``equations.md``.
     """
     parts = [
-        *_header(manifest),
+        *_header(dv, manifest),
         *_robot_inertia(dv),
         *_coriolis(dv),
         *_hands(dv),
         *_target(dv),
         *_closure(dv),
         *_angle_solver(dv),
-        *_composite(),
+        *_composite(dv),
         *_momentum_energy(),
         *_kernel_table(manifest),
         *_layout_tables(manifest),
@@ -71,19 +69,27 @@ def equations_markdown(dv: Derivation, manifest: dict) -> str:
     return "\n".join(parts)
 
 
-def _header(manifest: dict) -> list[str]:
+def _header(dv: Derivation, manifest: dict) -> list[str]:
     """Title, conventions and the parameter vector."""
-    q_list = ", ".join(_tex(v) for v in s.q)
+    topo = dv.topology
+    q_list = ", ".join(_tex(v) for v in dv.q)
+    first, second = topo.arms
+    phi = ", ".join(f"$\\phi_{{{k}}} = {_tex(dv.phi[k])}$" for k in (first[0], first[-1],
+                                                                      second[0], second[-1]))
     parts: list[str] = []
     add = parts.append
     add("# Equations of the dual-arm capture model\n")
     add(
         "GENERATED FILE - DO NOT EDIT. Written by `make derive` from `derive/` "
         f"(SymPy {manifest['tools']['sympy']}, CasADi {manifest['tools']['casadi']}). "
-        "Conventions: `MODEL.md`. Indices below are 1-based over "
-        f"$q = [{q_list}]$; joint angles are relative, link angles "
-        "$\\phi_1 = \\theta_0 + \\theta_1$, ..., $\\phi_6 = \\theta_0 + \\theta_4 + "
-        "\\theta_5 + \\theta_6$. The shoulder height is $b = \\sqrt{d_0^2 - a^2}$.\n"
+        f"Conventions: `MODEL.md`. The robot: {topo.n_left} + {topo.n_right} links (joints "
+        f"{first[0]}..{first[-1]} the left arm, {second[0]}..{second[-1]} the right arm; "
+        f"angle solver branch {topo.elbow}). Indices below are 1-based over "
+        f"$q = [{q_list}]$; joint angles are relative, link angles {phi}, ... "
+        "Link $k$ has length $l_k$, its mass centre at $c_k$ from its joint along the "
+        "link, mass $m_k$ and inertia $I_k$; the shoulders sit at $(s_{x,1}, s_{y,1})$ and "
+        "$(s_{x,2}, s_{y,2})$ of the base frame; the target holds the hands at the grasp "
+        "frames $(g_{x,i}, g_{y,i}, \\gamma_i)$ of its body frame.\n"
     )
     add(
         "Parameter vector $p$ (last input of every kernel): "
@@ -99,8 +105,8 @@ def _robot_inertia(dv: Derivation) -> list[str]:
     add = parts.append
     add("## 1. Robot: kinetic energy and inertia matrix $D(q)$ (Eq. 3)\n")
     add(
-        "$$\nT = \\frac{1}{2}\\sum_{k=0}^{6} \\left(m_k |\\dot r_k|^2 + I_k \\dot\\phi_k^2"
-        "\\right) = \\frac{1}{2}\\dot q^T D(q) \\dot q,\\qquad "
+        f"$$\nT = \\frac{{1}}{{2}}\\sum_{{k=0}}^{{{dv.topology.n}}} \\left(m_k |\\dot r_k|^2 "
+        "+ I_k \\dot\\phi_k^2\\right) = \\frac{1}{2}\\dot q^T D(q) \\dot q,\\qquad "
         "D_{ij} = \\sum_k m_k\\, \\partial_i r_k \\cdot \\partial_j r_k + "
         "I_k\\, \\partial_i \\phi_k\\, \\partial_j \\phi_k\n$$\n"
     )
@@ -129,7 +135,8 @@ def _hands(dv: Derivation) -> list[str]:
     add = parts.append
     add("\n## 3. Hands: poses and Jacobian $J = \\partial x_{hand} / \\partial q$ (Eq. 1)\n")
     add(_entries("x", dv.hand_poses.T).replace("x_{1,", "x_{"))
-    add("Nonzero entries of $J$ (6x9; rows $x_L, y_L, \\phi_L, x_R, y_R, \\phi_R$):\n")
+    add(f"Nonzero entries of $J$ (6x{dv.topology.nq}; rows $x_L, y_L, \\phi_L, x_R, y_R, "
+        "\\phi_R$):\n")
     add(_entries("J", dv.J))
     return parts
 
@@ -140,7 +147,8 @@ def _target(dv: Derivation) -> list[str]:
     add = parts.append
     add("\n## 4. Target (Eqs. 2, 4)\n")
     add(_block("D_m", dv.D_m))
-    add("Grasp-point poses as the hands see them, $[g_L, \\theta_m, g_R, \\theta_m + \\pi]$:\n")
+    add("Grasp-frame poses as the hands see them, $[g_L, \\theta_m + \\gamma_1, g_R, "
+        "\\theta_m + \\gamma_2]$:\n")
     add(_block("x_m", dv.target_grasp))
     add(_block("J_m", dv.J_m))
     add(
@@ -156,70 +164,74 @@ def _closure(dv: Derivation) -> list[str]:
     parts: list[str] = []
     add = parts.append
     add("\n## 5. Closure in the base frame: $G_L \\dot\\theta_L = G_R \\dot\\theta_R$ (Eq. 10)\n")
-    c_left, c_right = s.closure_maps()
+    th_l = ", ".join(_tex(v) for v in dv.theta_indep)
+    th_r = ", ".join(_tex(v) for v in dv.theta_dep)
     add(
-        "The chain is cut at the right grasp point. Reached through the left arm and the "
+        "The chain is cut at the right grasp frame. Reached through the left arm and the "
         "rigid target, and through the right arm:\n"
     )
-    add(_block("c_L(\\theta_L)", c_left))
-    add(_block("c_R(\\theta_R)", c_right))
-    add("$c_L = c_R$ is the closure; $G_L = \\partial c_L/\\partial\\theta_L$, "
-        "$G_R = \\partial c_R/\\partial\\theta_R$:\n")
-    add(_block("G_L", dv.G_L))
-    add(_block("G_R", dv.G_R))
+    add(_block("c_L", dv.closure_1))
+    add(_block("c_R", dv.closure_2))
+    add(f"$c_L = c_R$ is the closure; with the independent joints $\\theta_L = [{th_l}]$ and "
+        f"the solver's $\\theta_R = [{th_r}]$, $G_L = \\partial (c_L - c_R)/\\partial"
+        "\\theta_L$, $G_R = \\partial c_R/\\partial\\theta_R$:\n")
+    add(_block("G_L", dv.G_1))
+    add(_block("G_R", dv.G_2))
     return parts
 
 
 def _angle_solver(dv: Derivation) -> list[str]:
     """Section 6: the closed-form angle solver."""
-    sol = dv.solver
+    sol = dv.angle_solver()
+    k1, k2, kn = dv.topology.dependent_joints
+    t1, t2, tn = (_tex(dv.q[2 + k]) for k in (k1, k2, kn))
+    la, lb = f"l_{{{k1}}}", f"l_{{{k2}}}"
+    branch = "[0, \\pi]" if dv.topology.elbow == "positive" else "[-\\pi, 0]"
     parts: list[str] = []
     add = parts.append
     add("\n## 6. Closed-form angle solver $\\theta_R(\\theta_L)$\n")
     add(
         "The paper's printed solver (Sec. 4) is garbled: its brackets do not balance and it "
-        "cannot be evaluated as printed. It works through the triangles $O_1 O_3 O_4$ and "
-        "$O_3 O_6 O_4$ with $l_{13} = |O_1 O_3|$; this derivation goes to the right wrist "
-        "directly and is the one the kernels use. The "
-        "grasped chain makes $O_3$, $O_m$, $O_6$ collinear along the left hand, so the right "
-        "wrist is $O_6 = O_3 + l_{36} e(\\sigma_L)$ with $\\sigma_L = \\theta_1 + \\theta_2 + "
-        "\\theta_3$ and $l_{36} = l_3 + d_L + d_R + l_6$. In the base frame, relative to the "
-        "right shoulder $O_4 = (a, b)$:\n"
+        "cannot be evaluated as printed. This derivation goes to the right wrist directly "
+        "and is the one the kernels use. The target pose from the left hand gives the right "
+        "grasp frame's pose $(p_2^*, \\phi_2^*)$ in the base frame; the right wrist (the "
+        f"start of link {kn}) is $W = p_2^* - l_{{{kn}}} e(\\phi_2^*)$, and "
+        f"$(\\Delta x, \\Delta y) = W - O_{{{k1}}}$ from the start of link {k1}:\n"
     )
     add(_block("\\Delta x", sol.dx))
     add(_block("\\Delta y", sol.dy))
-    add(_block("\\cos\\theta_5", "\\frac{\\Delta x^2 + \\Delta y^2 - l_{4}^2 - l_{5}^2}"
-               "{2 l_{4} l_{5}}"))
+    add(_block(f"\\cos{t2}", f"\\frac{{\\Delta x^2 + \\Delta y^2 - {la}^2 - {lb}^2}}"
+               f"{{2 {la} {lb}}}"))
     add(
-        "$$\n\\theta_5 = \\arccos(\\cos\\theta_5),\\quad "
-        "\\theta_4 = \\operatorname{atan2}(\\Delta y, \\Delta x) - "
-        "\\operatorname{atan2}(l_5 \\sin\\theta_5,\\ l_4 + l_5\\cos\\theta_5),\\quad "
-        "\\theta_6 = \\pi + \\theta_1 + \\theta_2 + \\theta_3 - \\theta_4 - \\theta_5\n$$\n"
+        f"$$\n{t2} = \\pm\\arccos(\\cos{t2}),\\quad "
+        f"\\psi = \\operatorname{{atan2}}(\\Delta y, \\Delta x) - "
+        f"\\operatorname{{atan2}}({lb} \\sin{t2},\\ {la} + {lb}\\cos{t2}),\\quad "
+        f"{t1} = \\psi - \\sum_{{\\text{{earlier right-arm joints}}}} \\theta,\\quad "
+        f"{tn} = \\phi_2^* - \\psi - {t2}\n$$\n"
     )
     add(
-        "The last one is the paper's own $\\theta_4 = \\pi + \\theta_1 + \\theta_2 + \\theta_3 "
-        "- \\theta_5 - \\theta_6$ (the right hand points back along the target axis). Branch: "
-        "$\\theta_5 \\in [0, \\pi]$ (right elbow; the paper's state has $\\theta_5 = 60°$). "
-        "Reachable if and only if "
-        "$|l_4 - l_5| \\le r = \\sqrt{\\Delta x^2 + \\Delta y^2} \\le l_4 + l_5$; otherwise "
-        "the runtime raises `ClosureError` with $r$ and the reach. At the paper's capture "
-        "state ($\\theta_L = (120°, -60°, -60°)$): $r = 2\\sqrt{3}$ m, "
+        f"Branch: ${t2} \\in {branch}$ ({dv.topology.elbow}; the paper's state has "
+        "$\\theta_5 = 60°$). Reachable if and only if "
+        f"$|{la} - {lb}| \\le r = \\sqrt{{\\Delta x^2 + \\Delta y^2}} \\le {la} + {lb}$; "
+        "otherwise the runtime raises `ClosureError` with $r$ and the reach. At the paper's "
+        "capture state ($\\theta_L = (120°, -60°, -60°)$): $r = 2\\sqrt{3}$ m, "
         "$\\cos\\theta_5 = 1/2$, $\\theta_R = (60°, 60°, 60°)$.\n"
     )
     return parts
 
 
-def _composite() -> list[str]:
+def _composite(dv: Derivation) -> list[str]:
     """Section 7: the composite closed chain (Eqs. 11-21)."""
+    qf = ", ".join(_tex(v) for v in dv.qf)
+    n_dep = len(dv.theta_dep)
     parts: list[str] = []
     add = parts.append
-    add("\n## 7. The composite closed chain in $q_f = [x_0, y_0, \\theta_0, \\theta_1, "
-        "\\theta_2, \\theta_3]$ (Eqs. 11-21)\n")
+    add(f"\n## 7. The composite closed chain in $q_f = [{qf}]$ (Eqs. 11-21)\n")
     add(
-        "$$\nU = [I_{6\\times 6}\\ \\ U_1^T],\\quad U_1 = [O_{3\\times 3}\\ \\ G_R^{-1} G_L],"
+        f"$$\nU = [I\\ \\ U_1^T],\\quad U_1 = [O_{{{n_dep}\\times 3}}\\ \\ G_R^{{-1}} G_L],"
         "\\quad \\dot q = U^T \\dot q_f,\\quad \\ddot q = U^T \\ddot q_f + \\dot U^T \\dot q_f"
         "\n$$\n"
-        "$$\n\\dot U^T \\dot q_f = \\begin{bmatrix} 0_6 \\\\ G_R^{-1}(\\dot G_L "
+        "$$\n\\dot U^T \\dot q_f = \\begin{bmatrix} 0 \\\\ G_R^{-1}(\\dot G_L "
         "\\dot\\theta_L - \\dot G_R \\dot\\theta_R)\\end{bmatrix},\\qquad "
         "\\dot q_m = T_m \\dot q_f,\\quad T_m = \\partial q_m / \\partial q_f\n$$\n"
         "The rigidly held target adds its inertia to the chain:\n"
@@ -235,8 +247,9 @@ def _composite() -> list[str]:
         "$\\bar M = \\partial^2 \\bar T / \\partial \\dot q_f^2$ and "
         "$\\bar h = \\frac{\\partial}{\\partial q_f}\\left(\\frac{\\partial \\bar T}{\\partial "
         "\\dot q_f}\\right)\\dot q_f - \\frac{\\partial \\bar T}{\\partial q_f}$. "
-        "The tests check that both agree. $G_R^{-1} G_L$ is a numeric 3x3 solve inside the "
-        "kernel, never a symbolic inverse; $\\ddot q_f$ is a 6x6 solve.\n"
+        f"The tests check that both agree. $G_R^{{-1}} G_L$ is a numeric {n_dep}x{n_dep} solve "
+        "inside the kernel, never a symbolic inverse; $\\ddot q_f$ is a "
+        f"{len(dv.qf)}x{len(dv.qf)} solve.\n"
     )
     return parts
 

@@ -1,13 +1,17 @@
-"""The kernels: SymPy expressions of ``symbolic`` handed to CasADi, and the composite
-closed-chain model built on them.
+"""The kernels: SymPy expressions of :mod:`derive.topology` handed to CasADi, and the
+composite closed-chain model built on them.
 
 Every kernel is a CasADi ``Function`` named ``dualarm_<kernel>`` whose last input is the
-parameter vector ``p`` (order :data:`derive.symbolic.PARAM_NAMES`), so that another robot
-or target needs no re-derive. Outputs are dense; matrices are column-major in C.
+parameter vector ``p`` (order :attr:`derive.topology.Topology.param_names`), so that
+another robot or target of the same topology needs no re-derive. Outputs are dense;
+matrices are column-major in C. Every size follows the topology (:class:`Sizes`): ``q``
+(``3 + N``), ``qf = q[:N]`` (the angle solver gives the second arm's last three joints,
+``q[N:]``), ``tau`` (``N + 1``).
 
 Vocabulary (the paper's): ``D`` robot inertia, ``h = H(q, dq) dq``, ``J`` hand Jacobian,
-``G_L``, ``G_R`` closure Jacobians, ``U`` projection (Eq. 11), ``Mbar``, ``hbar``,
-``taubar`` the closed chain in ``qf = [x0, y0, th0, th1, th2, th3]``.
+``G_L``, ``G_R`` closure Jacobians (:attr:`~derive.topology.SymbolicModel.G_1`,
+:attr:`~derive.topology.SymbolicModel.G_2`: ``G_L dtheta_indep = G_R dtheta_dep``), ``U``
+projection (Eq. 11), ``Mbar``, ``hbar``, ``taubar`` the closed chain in ``qf``.
 """
 
 from __future__ import annotations
@@ -22,28 +26,18 @@ from dualarm.model import layout as _layout_module
 from dualarm.model.layout import Layout
 from dualarm.sim import law
 
-from . import symbolic as s
 from .bridge import SxBridge
 from .capture_kernels import capture_kernels
-from .layouts import (
-    CLOSED_LOOP_PARAMETERS,
-    CLOSED_LOOP_STATE,
-    DISTURBANCE,
-    NP,
-    NQ,
-    NQF,
-    NQM,
-    NTAU,
-    PARAMETERS,
-    STEP_INPUT,
-    STEP_RECORD,
-    vertcat,
-)
+from .layouts import NQM, Sizes, build_layouts, check_law_sizes, vertcat
+from .topology import SymbolicModel, Topology, derive_model
 
 #: Runtime modules the derivation reads besides derive/ itself: the law it traces into
 #: the closed-loop kernel and the layouts it writes into the manifest. Their names go
 #: into ``manifest.json["traced_modules"]``; the derive hash covers their sources.
 TRACED_MODULES = (law, _layout_module)
+
+#: The SymPy results of one topology (kept for ``equations.md`` and the tests).
+Derivation = SymbolicModel
 
 
 @dataclass
@@ -59,74 +53,51 @@ class Kernel:
     layouts: dict[str, Layout] = field(default_factory=dict)
 
 
-@dataclass
-class Derivation:
-    """All SymPy results, kept for ``equations.md`` and the tests."""
+def derive_symbolic(topology: Topology) -> Derivation:
+    """Run the SymPy derivation of ``topology`` (a few seconds), after checking that the
+    compiled law can be traced for it (:func:`derive.layouts.check_law_sizes`).
 
-    D: sp.Matrix
-    h: sp.Matrix
-    C: sp.Matrix
-    hand_poses: sp.Matrix
-    J: sp.Matrix
-    Jdot_dq: sp.Matrix
-    G_L: sp.Matrix
-    G_R: sp.Matrix
-    solver: s.AngleSolver
-    D_m: sp.Matrix
-    target_grasp: sp.Matrix
-    J_m: sp.Matrix
-    target_pose: sp.Matrix
-    robot_momentum: sp.Matrix
-    target_momentum: sp.Matrix
+    Parameters
+    ----------
+    topology : Topology
+        The robot's shape.
 
+    Returns
+    -------
+    Derivation
+        :func:`derive.topology.derive_model`'s result.
 
-def derive_symbolic() -> Derivation:
-    """Run the SymPy derivation (a few seconds)."""
-    D = s.mass_matrix()
-    h, C = s.christoffel_terms(D)
-    hp = s.hand_poses()
-    J = hp.jacobian(s.q)
-    Jdot_dq = (J * s.dq).jacobian(s.q) * s.dq
-    G_L, G_R = s.closure_jacobians()
-    tg = s.target_grasp_poses()
-    return Derivation(
-        D=D,
-        h=h,
-        C=C,
-        hand_poses=hp,
-        J=J,
-        Jdot_dq=Jdot_dq,
-        G_L=G_L,
-        G_R=G_R,
-        solver=s.angle_solver(),
-        D_m=s.target_mass_matrix(),
-        target_grasp=tg,
-        J_m=tg.jacobian(s.qm),
-        target_pose=s.target_pose_from_left_hand(),
-        robot_momentum=s.robot_momentum(),
-        target_momentum=s.target_momentum(),
-    )
+    Raises
+    ------
+    TypeError
+        ``topology`` is not a :class:`~derive.topology.Topology`.
+    ValueError
+        The control law is not sized for ``topology``.
+    """
+    if not isinstance(topology, Topology):
+        raise TypeError(f"topology: expected a Topology, got {topology!r}")
+    check_law_sizes(topology)
+    return derive_model(topology)
 
 
 class _Symbols:
     """CasADi symbols and the SymPy -> CasADi bridge bound to them."""
 
-    def __init__(self) -> None:
-        self.q = ca.SX.sym("q", NQ)
-        self.dq = ca.SX.sym("dq", NQ)
+    def __init__(self, dv: Derivation, sizes: Sizes) -> None:
+        self.q = ca.SX.sym("q", sizes.nq)
+        self.dq = ca.SX.sym("dq", sizes.nq)
         self.qm = ca.SX.sym("qm", NQM)
         self.dqm = ca.SX.sym("dqm", NQM)
-        self.p = ca.SX.sym("p", NP)
+        self.p = ca.SX.sym("p", sizes.np)
         mapping: dict[sp.Symbol, ca.SX] = {}
-        for k, name in enumerate(s.PARAM_NAMES):
-            mapping[s.P[name]] = self.p[k]
-        mapping[s.b] = ca.sqrt(mapping[s.d0] ** 2 - mapping[s.a] ** 2)
-        for k in range(NQ):
-            mapping[s.q[k]] = self.q[k]
-            mapping[s.dq[k]] = self.dq[k]
+        for k, sym in enumerate(dv.params):
+            mapping[sym] = self.p[k]
+        for k in range(sizes.nq):
+            mapping[dv.q[k]] = self.q[k]
+            mapping[dv.dq[k]] = self.dq[k]
         for k in range(NQM):
-            mapping[s.qm[k]] = self.qm[k]
-            mapping[s.dqm[k]] = self.dqm[k]
+            mapping[dv.qm[k]] = self.qm[k]
+            mapping[dv.dqm[k]] = self.dqm[k]
         self.sx = SxBridge(mapping)
 
     def fn(self, name: str, ins: list[tuple[str, ca.SX]], outs: list[tuple[str, ca.SX]]):
@@ -153,11 +124,16 @@ class _KernelSet:
     """The kernels built so far, in manifest order, and what later groups reuse.
 
     ``functions`` maps a kernel name to its CasADi function; ``expr`` holds the CasADi
-    expressions that more than one group uses (so that they are built once).
+    expressions that more than one group uses (so that they are built once); ``dv`` the
+    SymPy results, ``sizes`` and ``layouts`` those of its topology.
     """
 
-    def __init__(self) -> None:
-        self.sym = _Symbols()
+    def __init__(self, dv: Derivation) -> None:
+        self.dv = dv
+        self.topology = dv.topology
+        self.sizes = Sizes.of(dv.topology)
+        self.layouts = build_layouts(dv.topology)
+        self.sym = _Symbols(dv, self.sizes)
         self.kernels: list[Kernel] = []
         self.functions: dict[str, ca.Function] = {}
         self.expr: dict[str, ca.SX] = {}
@@ -173,7 +149,7 @@ class _KernelSet:
                 doc=doc,
                 inputs=[(n, _shape(v)) for n, v in ins],
                 outputs=[(n, _shape(ca.densify(v))) for n, v in outs],
-                layouts={"p": PARAMETERS},
+                layouts={"p": self.layouts["parameters"]},
             )
         )
         self.functions[name] = f
@@ -193,37 +169,51 @@ class _ClosedChain:
     qm: ca.SX
 
 
-def build_kernels(dv: Derivation) -> list[Kernel]:
-    """All kernels, in manifest order, group by group.
+def build_kernels(dv: Derivation, closed_loop: bool = True) -> list[Kernel]:
+    """All kernels of ``dv``'s topology, in manifest order, group by group.
 
-    Robot (9 DOF), target, closure, the closed chain in ``qf`` (angle solver, target
-    pose), the composite model (Eqs. 11-21), momentum and energy, and last the
+    Robot (``3 + N`` DOF), target, closure, the closed chain in ``qf`` (angle solver,
+    target pose), the composite model (Eqs. 11-21), momentum and energy, and last the
     closed-loop RK4 step built on them.
 
     Parameters
     ----------
     dv : Derivation
         The SymPy results (:func:`derive_symbolic`).
+    closed_loop : bool
+        Build the closed-loop step (the control law traced). ``False``: the model's
+        kernels only, which any topology has (what ``make derive`` writes needs them
+        all).
 
     Returns
     -------
     list of Kernel
+
+    Raises
+    ------
+    ValueError
+        With ``closed_loop``: the control law is not sized for the topology
+        (:func:`derive.layouts.check_law_sizes`).
     """
-    ks = _KernelSet()
+    if closed_loop:
+        check_law_sizes(dv.topology)
+    ks = _KernelSet(dv)
     _robot_kernels(ks, dv)
     _target_kernels(ks, dv)
     _closure_kernels(ks, dv)
     chain = _closed_chain_kernels(ks, dv)
     _composite_kernels(ks, dv, chain)
     _momentum_energy_kernels(ks, dv)
-    ks.kernels.append(build_closed_loop(ks.kernels))
+    if closed_loop:
+        ks.kernels.append(build_closed_loop(ks.kernels, ks.layouts, ks.sizes, dv.topology))
     capture_kernels(ks, dv)  # the impact map and its derivatives (derive/capture_kernels.py)
     return ks.kernels
 
 
 def _robot_kernels(ks: _KernelSet, dv: Derivation) -> None:
-    """D, H dq, C, hand poses, J and J' dq of the open 9-DOF robot."""
+    """D, H dq, C, hand poses, J and J' dq of the open robot."""
     sx, q, dq, p = ks.sym.sx, ks.sym.q, ks.sym.dq, ks.sym.p
+    nq = ks.sizes.nq
     D = ks.expr["D"] = sx.matrix(dv.D)
     h = sx.matrix(dv.h)
     C = sx.matrix(dv.C)
@@ -237,7 +227,7 @@ def _robot_kernels(ks: _KernelSet, dv: Derivation) -> None:
            [("q", q), ("dq", dq), ("p", p)], [("C", C)])
     ks.add("hand_poses", "Hand poses [xL, yL, phiL, xR, yR, phiR] [m, rad]",
            [("q", q), ("p", p)], [("x", hp)])
-    ks.add("hand_jacobian", "Hand Jacobian J = d hand_poses / dq (6x9)",
+    ks.add("hand_jacobian", f"Hand Jacobian J = d hand_poses / dq (6x{nq})",
            [("q", q), ("p", p)], [("J", J)])
     ks.add("hand_jacobian_dot", "Hand drift dJ/dt dq (6) [m/s^2, rad/s^2]",
            [("q", q), ("dq", dq), ("p", p)], [("Jdot_dq", sx.matrix(dv.Jdot_dq))])
@@ -246,8 +236,8 @@ def _robot_kernels(ks: _KernelSet, dv: Derivation) -> None:
 def _target_kernels(ks: _KernelSet, dv: Derivation) -> None:
     """Grasp-point poses of the free target and their Jacobian J_m."""
     sx, qm, p = ks.sym.sx, ks.sym.qm, ks.sym.p
-    ks.add("target_grasp_poses", "Grasp-point poses [gL, thm, gR, thm + pi] of the target",
-           [("qm", qm), ("p", p)], [("x", sx.matrix(dv.target_grasp))])
+    ks.add("target_grasp_poses", "Grasp-point poses [gL, thm + gaL, gR, thm + gaR] of the "
+           "target", [("qm", qm), ("p", p)], [("x", sx.matrix(dv.target_grasp))])
     ks.add("target_jacobian", "Target grasp Jacobian J_m = [J_mL; J_mR] (6x3)",
            [("qm", qm), ("p", p)], [("J_m", sx.matrix(dv.J_m))])
 
@@ -255,36 +245,37 @@ def _target_kernels(ks: _KernelSet, dv: Derivation) -> None:
 def _closure_kernels(ks: _KernelSet, dv: Derivation) -> None:
     """The closure Jacobians G_L, G_R (Eq. 10) and the closure residual."""
     sx, q, p = ks.sym.sx, ks.sym.q, ks.sym.p
-    G_L = sx.matrix(dv.G_L)
-    G_R = sx.matrix(dv.G_R)
-    ks.add("closure_jacobians", "G_L, G_R of Eq. (10), base frame (3x3 each)",
-           [("q", q), ("p", p)], [("G_L", G_L), ("G_R", G_R)])
-    c_left, c_right = s.closure_maps()
-    res = sx.matrix(c_right - c_left)
-    res[2] = ca.atan2(ca.sin(res[2]), ca.cos(res[2]))
+    n_indep, n_dep = len(dv.theta_indep), len(dv.theta_dep)
+    G_L = sx.matrix(dv.G_1)
+    G_R = sx.matrix(dv.G_2)
+    ks.add("closure_jacobians",
+           f"G_L ({n_dep}x{n_indep}), G_R ({n_dep}x{n_dep}) of Eq. (10), base frame: "
+           "G_L dthL = G_R dthR",
+           [("q", q), ("p", p)], [("G_L", G_L), ("G_R", G_R)])  # fmt: skip
     ks.add("closure_residual", "Closure residual c_R(thR) - c_L(thL) [m, m, rad]",
-           [("q", q), ("p", p)], [("residual", res)])
+           [("q", q), ("p", p)], [("residual", sx.matrix(dv.closure_residual))])
 
 
 def _closed_chain_kernels(ks: _KernelSet, dv: Derivation) -> _ClosedChain:
     """The closed chain as a function of ``qf``: q(qf) by the angle solver, its Jacobian,
     and the grasped target's pose (Eq. 9)."""
     sx, q, p = ks.sym.sx, ks.sym.q, ks.sym.p
-    qf = ca.SX.sym("qf", NQF)
-    dqf = ca.SX.sym("dqf", NQF)
-    tau = ca.SX.sym("tau", NTAU)
-    sol = s.angle_solver(clip=True)
-    q_of_qf = ca.vertcat(qf, ca.SX.zeros(3))
-    f_sol = ca.Function(
-        "solver", [q, p],
-        [ca.vertcat(sx(sol.th4), sx(sol.th5), sx(sol.th6)), ca.sqrt(sx(sol.r2))],
-    )
+    nq, nqf, ntau = ks.sizes.nq, ks.sizes.nqf, ks.sizes.ntau
+    qf = ca.SX.sym("qf", nqf)
+    dqf = ca.SX.sym("dqf", nqf)
+    tau = ca.SX.sym("tau", ntau)
+    sol = dv.angle_solver(clip=True)
+    q_of_qf = ca.vertcat(qf, ca.SX.zeros(nq - nqf))
+    f_sol = ca.Function("solver", [q, p], [sx.matrix(sol.theta), ca.sqrt(sx(sol.r2))])
     thR, reach = f_sol(q_of_qf, p)
     q_closed = ca.vertcat(qf, thR)
-    ks.add("solve_closure", "Closed-chain q(qf) (9) via the angle solver, and r = |O4 O6| [m]",
-           [("qf", qf), ("p", p)], [("q", q_closed), ("r", reach)])
-    ks.add("solver_jacobian", "d thR / d thL of the closed-form solver (3x3), and r [m]",
-           [("qf", qf), ("p", p)], [("dthR_dthL", ca.jacobian(thR, qf[3:6])), ("r", reach)])
+    ks.add("solve_closure",
+           f"Closed-chain q(qf) ({nq}) via the angle solver, and r = |O4 O6| [m]",
+           [("qf", qf), ("p", p)], [("q", q_closed), ("r", reach)])  # fmt: skip
+    ks.add("solver_jacobian",
+           f"d thR / d thL of the closed-form solver ({nq - nqf}x{nqf - 3}), and r [m]",
+           [("qf", qf), ("p", p)],
+           [("dthR_dthL", ca.jacobian(thR, qf[3:])), ("r", reach)])  # fmt: skip
 
     f_tp = ca.Function("tpose", [q, p], [sx.matrix(dv.target_pose)])
     qm_closed = f_tp(q_closed, p)
@@ -295,39 +286,43 @@ def _closed_chain_kernels(ks: _KernelSet, dv: Derivation) -> _ClosedChain:
 
 
 def _projection_drift(f_G: ca.Function, GRq: ca.SX, thL: ca.SX, thR: ca.SX, dthL: ca.SX,
-                      dthR: ca.SX, p: ca.SX) -> ca.SX:
+                      dthR: ca.SX, p: ca.SX, nqf: int) -> ca.SX:
     """``dU^T/dt dqf = [0; d(G_R^-1 G_L)/dt dthL] = [0; G_R^-1 (dG_L/dt dthL - dG_R/dt
-    dthR)]`` (9), with ``GRq = G_R`` at the closed chain."""
-    thL_s, thR_s = ca.SX.sym("thL", 3), ca.SX.sym("thR", 3)
-    wL, wR = ca.SX.sym("wL", 3), ca.SX.sym("wR", 3)
+    dthR)]`` (``3 + N``), with ``GRq = G_R`` at the closed chain. ``G_L`` and ``G_R`` are
+    differentiated along both angle groups (each depends on the second arm's independent
+    joints too when it has more than three)."""
+    thL_s, thR_s = ca.SX.sym("thL", thL.numel()), ca.SX.sym("thR", thR.numel())
+    wL, wR = ca.SX.sym("wL", thL.numel()), ca.SX.sym("wR", thR.numel())
     q_s = ca.vertcat(ca.SX.zeros(3), thL_s, thR_s)
     GLs, GRs = f_G(q_s, p)
+    th_s, w = ca.vertcat(thL_s, thR_s), ca.vertcat(wL, wR)
     f_gdot = ca.Function(
-        "gdot", [thL_s, thR_s, wL, wR, p],
-        [ca.jtimes(GLs @ wL, thL_s, wL) - ca.jtimes(GRs @ wR, thR_s, wR)],
+        "gdot", [thL_s, thR_s, wL, wR, p], [ca.jtimes(GLs @ wL - GRs @ wR, th_s, w)],
     )
     drift_R = ca.solve(GRq, f_gdot(thL, thR, dthL, dthR, p))
-    return ca.vertcat(ca.SX.zeros(NQF), drift_R)
+    return ca.vertcat(ca.SX.zeros(nqf), drift_R)
 
 
 def _composite_kernels(ks: _KernelSet, dv: Derivation, chain: _ClosedChain) -> None:
     """Mbar, hbar two ways, taubar, the velocity maps, ddqf and the full closed state."""
     sx, p = ks.sym.sx, ks.sym.p
+    nq, nqf = ks.sizes.nq, ks.sizes.nqf
+    n_dep = nq - nqf
     qf, dqf, tau, thR, reach = chain.qf, chain.dqf, chain.tau, chain.thR, chain.reach
     q_closed, qm_closed = chain.q, chain.qm
     f_G = ks.functions["closure_jacobians"]
     GLq, GRq = f_G(q_closed, p)
     S_LR = ca.solve(GRq, GLq)  # G_R^-1 G_L, numerically: never an explicit inverse
-    dthL = dqf[3:6]
+    dthL = dqf[3:]
     dthR = S_LR @ dthL
     dq_closed = ca.vertcat(dqf, dthR)
-    Ut = ca.vertcat(ca.SX.eye(NQF), ca.horzcat(ca.SX.zeros(3, 3), S_LR))  # U^T (9x6)
+    Ut = ca.vertcat(ca.SX.eye(nqf), ca.horzcat(ca.SX.zeros(n_dep, 3), S_LR))  # U^T
     U = Ut.T
     T_m = ca.jacobian(qm_closed, qf)  # dqm = T_m dqf
     dqm_closed = T_m @ dqf
     Dm = ks.expr["D_m"] = sx.matrix(dv.D_m)
 
-    Udot_t_dqf = _projection_drift(f_G, GRq, qf[3:6], thR, dthL, dthR, p)
+    Udot_t_dqf = _projection_drift(f_G, GRq, qf[3:], thR, dthL, dthR, p, nqf)
     Dq = ks.functions["mass_matrix"](q_closed, p)
     hq = ks.functions["bias"](q_closed, dq_closed, p)
     Tm_dot_dqf = ca.jtimes(dqm_closed, qf, dqf)
@@ -350,26 +345,29 @@ def _composite_kernels(ks: _KernelSet, dv: Derivation, chain: _ClosedChain) -> N
            [("qf", qf), ("dqf", dqf), ("p", p)],
            [("Mbar", Mbar2), ("hbar", hbar2), ("r", reach)])
 
-    taubar = ca.vertcat(0, 0, tau[0], tau[1:4] + S_LR.T @ tau[4:7])
+    # tau = [tau0, tau of the independent joints, tau of the dependent ones].
+    taubar = ca.vertcat(0, 0, tau[0], tau[1 : nqf - 2] + S_LR.T @ tau[nqf - 2 :])
     ks.add("generalized_force",
            "taubar = U [0, 0, tau] = [0, 0, tau0, tauL + (G_R^-1 G_L)^T tauR] (Eq. 17), "
            "and r [m]",
            [("qf", qf), ("tau", tau), ("p", p)], [("taubar", taubar), ("r", reach)])
-    ks.add("velocity_maps", "U^T (9x6: dq = U^T dqf) and T_m (3x6: dqm = T_m dqf), and r [m]",
-           [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m), ("r", reach)])
+    ks.add("velocity_maps",
+           f"U^T ({nq}x{nqf}: dq = U^T dqf) and T_m (3x{nqf}: dqm = T_m dqf), and r [m]",
+           [("qf", qf), ("p", p)], [("Ut", Ut), ("T_m", T_m), ("r", reach)])  # fmt: skip
     # Mbar is symmetric positive definite (condition number ~4e2 at the paper's pose): an
     # unpivoted L D L^T solve takes a third of the operations of CasADi's general solve,
     # and the closed-loop step calls this four times per RK4 step.
     rhs = taubar - hbar
     ddqf = ca.vertcat(*law.ldl_solve(
-        CasadiOps, [[Mbar[i, j] for j in range(NQF)] for i in range(NQF)],
-        [rhs[i] for i in range(NQF)]))  # fmt: skip
+        CasadiOps, [[Mbar[i, j] for j in range(nqf)] for i in range(nqf)],
+        [rhs[i] for i in range(nqf)]))  # fmt: skip
     ks.add("forward_dynamics", "ddqf = Mbar^-1 (taubar - hbar), and r = |O4 O6| [m]",
            [("qf", qf), ("dqf", dqf), ("tau", tau), ("p", p)], [("ddqf", ddqf), ("r", reach)])
-    ks.add("closed_state", "Full state of the closed chain: q, dq (9), qm, dqm (3), r",
+    ks.add("closed_state",
+           f"Full state of the closed chain: q, dq ({nq}), qm, dqm (3), r",
            [("qf", qf), ("dqf", dqf), ("p", p)],
            [("q", q_closed), ("dq", dq_closed), ("qm", qm_closed), ("dqm", dqm_closed),
-            ("r", reach)])
+            ("r", reach)])  # fmt: skip
 
 
 def _momentum_energy_kernels(ks: _KernelSet, dv: Derivation) -> None:
@@ -383,9 +381,18 @@ def _momentum_energy_kernels(ks: _KernelSet, dv: Derivation) -> None:
     ks.add("kinetic_energy", "Kinetic energy of robot + target [J]",
            [("q", q), ("dq", dq), ("qm", qm), ("dqm", dqm), ("p", p)], [("T", ke)])
     ks.add("mass_centre", "Mass centre of robot + target [m]",
-           [("q", q), ("qm", qm), ("p", p)], [("c", sx.matrix(s.mass_centre()))])
-    ks.add("joint_positions", "Drawing points (2x9): O0, O1, O2, O3, pL, O4, O5, O6, pR [m]",
-           [("q", q), ("p", p)], [("points", sx.matrix(s.joint_positions()))])
+           [("q", q), ("qm", qm), ("p", p)], [("c", sx.matrix(dv.mass_centre))])
+    ks.add("joint_positions", f"Drawing points (2x{ks.sizes.nq}): {_point_names(dv.topology)} [m]",
+           [("q", q), ("p", p)], [("points", sx.matrix(dv.joint_positions))])
+
+
+def _point_names(topology: Topology) -> str:
+    """The columns of ``joint_positions``: ``O0``, each arm's joints ``O<k>`` and its hand
+    (the paper's: ``O0, O1, O2, O3, pL, O4, O5, O6, pR``)."""
+    names = ["O0"]
+    for arm, hand in zip(topology.arms, ("pL", "pR"), strict=True):
+        names += [f"O{k}" for k in arm] + [hand]
+    return ", ".join(names)
 
 
 class CasadiOps:
@@ -437,19 +444,20 @@ class CasadiOps:
         return law.active_set_lsq(CasadiOps, A, b, lo, hi, x0)
 
 
-def build_closed_loop(kernels: list[Kernel]) -> Kernel:
+def build_closed_loop(kernels: list[Kernel], layouts: dict[str, Layout], sizes: Sizes,
+                      topology: Topology) -> Kernel:
     """One closed-loop RK4 step: the sampled law (when ``u.sample``), then the plant with
     the torques held over the step.
 
-    Inputs: the state ``x`` (:data:`derive.layouts.CLOSED_LOOP_STATE`: ``qf``, ``dqf``,
-    the adaptive weights, ``t`` and the held torques), ``u``
-    (:data:`~derive.layouts.STEP_INPUT`: controller on/off, step [s], sample flag,
-    sensor noise) and ``p`` (:data:`~derive.layouts.CLOSED_LOOP_PARAMETERS`: plant and
+    Inputs: the state ``x`` (layout ``closed_loop_state`` of
+    :func:`derive.layouts.build_layouts`: ``qf``, ``dqf``, the adaptive weights, ``t`` and
+    the held torques), ``u`` (``step_input``: controller on/off, step [s], sample flag,
+    sensor noise) and ``p`` (``closed_loop_parameters``: plant and
     nominal parameters, the controller constants of :func:`dualarm.sim.law.pack`, the
     plant's disturbance). The plant sees only the plant parameters and the disturbance;
     the controller only its nominal parameters, its constants and the measured state
     (``qf``, ``dqf`` plus ``u.noise``). Outputs ``x_next`` and the record of the step's
-    start (:data:`~derive.layouts.STEP_RECORD`).
+    start (``step_record``).
 
     An MX function over SX pieces, so that its branches are real ``if``s in C: the law
     runs only at a sample (``casadi.Function.if_else`` on ``u.sample``), and the bounded
@@ -459,16 +467,27 @@ def build_closed_loop(kernels: list[Kernel]) -> Kernel:
     ----------
     kernels : list of Kernel
         The kernels of :func:`build_kernels` it calls (forward dynamics, closure...).
+    layouts : dict[str, Layout]
+        The topology's layouts (:func:`derive.layouts.build_layouts`).
+    sizes : Sizes
+        The topology's sizes.
+    topology : Topology
+        The robot's shape (the law must be sized for it:
+        :func:`derive.layouts.check_law_sizes`).
 
     Returns
     -------
     Kernel
     """
+    check_law_sizes(topology)
     fns = {k.name: k.function for k in kernels}
-    law_fn = _law_function(fns)
-    hold_fn = _hold_function()
+    law_fn = _law_function(fns, sizes)
+    hold_fn = _hold_function(sizes)
     sample_fn = ca.Function.if_else("dualarm_sample_or_hold", law_fn, hold_fn)
-    plant_fn = _plant_function(fns)
+    plant_fn = _plant_function(fns, layouts, sizes, topology)
+    CLOSED_LOOP_STATE, STEP_INPUT = layouts["closed_loop_state"], layouts["step_input"]
+    CLOSED_LOOP_PARAMETERS, STEP_RECORD = (layouts["closed_loop_parameters"],
+                                           layouts["step_record"])  # fmt: skip
 
     x = ca.MX.sym("x", CLOSED_LOOP_STATE.size)
     u = ca.MX.sym("u", STEP_INPUT.size)
@@ -482,7 +501,7 @@ def build_closed_loop(kernels: list[Kernel]) -> Kernel:
     tau_s, z_s = sample_fn(us["sample"], qf_meas, dqf_meas, xs["weights"], xs["t"], xs["tau"],
                            parts["nominal"], parts["controller"])  # fmt: skip
     active = us["active"]
-    tau = ca.if_else(active, tau_s, ca.MX.zeros(NTAU))
+    tau = ca.if_else(active, tau_s, ca.MX.zeros(sizes.ntau))
     z_next = ca.if_else(active, z_s, xs["weights"])
     qf_next, dqf_next, rec = plant_fn(xs["qf"], xs["dqf"], tau, us["dt"], parts["plant"],
                                       parts["disturbance"])  # fmt: skip
@@ -512,33 +531,34 @@ def _as_list(v: ca.SX) -> list[ca.SX]:
     return [v[i] for i in range(v.shape[0])]
 
 
-def _law_inputs() -> list[tuple[str, ca.SX]]:
+def _law_inputs(sizes: Sizes) -> list[tuple[str, ca.SX]]:
     """The inputs of a sample of the law (and of holding the torques instead)."""
     n_z = law.N_SUBSYSTEMS * law.N_RULES_COMPILED
-    return [("qf", ca.SX.sym("qf", NQF)), ("dqf", ca.SX.sym("dqf", NQF)),
+    return [("qf", ca.SX.sym("qf", sizes.nqf)), ("dqf", ca.SX.sym("dqf", sizes.nqf)),
             ("z", ca.SX.sym("z", n_z)), ("t", ca.SX.sym("t")),
-            ("tau_held", ca.SX.sym("tau_held", NTAU)), ("p_nom", ca.SX.sym("p_nom", NP)),
+            ("tau_held", ca.SX.sym("tau_held", sizes.ntau)),
+            ("p_nom", ca.SX.sym("p_nom", sizes.np)),
             ("c", ca.SX.sym("c", law.N_CONSTANTS))]  # fmt: skip
 
 
-def _hold_function() -> ca.Function:
+def _hold_function(sizes: Sizes) -> ca.Function:
     """The other branch of a step: the torques and weights held."""
-    ins = _law_inputs()
+    ins = _law_inputs(sizes)
     named = dict(ins)
     return ca.Function("dualarm_hold", [v for _, v in ins], [named["tau_held"], named["z"]],
                        [n for n, _ in ins], ["tau", "z_next"])  # fmt: skip
 
 
-def _law_function(fns: dict[str, ca.Function]) -> ca.Function:
+def _law_function(fns: dict[str, ca.Function], sizes: Sizes) -> ca.Function:
     """One sample of the law (:func:`dualarm.sim.law.control_terms`, its stages traced
-    one by one): the torques (7) and the next weights, from the measured state and the
+    one by one): the torques (N + 1) and the next weights, from the measured state and the
     controller's own (nominal) kinematics, ``G_R^-1 G_L`` at the nominal closed chain.
 
     :func:`~dualarm.sim.law.command_stage` and :func:`~dualarm.sim.law.finish_stage` are
     SX functions; :func:`~dualarm.sim.law.bounded_arms` runs between them only when the
     minimum-norm torques exceed a limit, as ``ops.branch`` does on the NumPy path.
     """
-    ins = _law_inputs()
+    ins = _law_inputs(sizes)
     named = dict(ins)
     qf, dqf, z, t, p_nom, c = (named[n] for n in ("qf", "dqf", "z", "t", "p_nom", "c"))
     c_list = _as_list(c)
@@ -546,12 +566,12 @@ def _law_function(fns: dict[str, ca.Function]) -> ca.Function:
     q_nom, _ = fns["solve_closure"](qf, p_nom)
     G_L, G_R = fns["closure_jacobians"](q_nom, p_nom)
     S = ca.solve(G_R, G_L)
-    S_list = [[S[i, j] for j in range(3)] for i in range(3)]
+    S_list = [[S[i, j] for j in range(_N_INDEP)] for i in range(_N_DEP)]
     z_list = _as_list(z)
     cmd = law.command_stage(CasadiOps, t, _as_list(qf), _as_list(dqf), z_list, S_list, k)
 
     # The commanded forces, the minimum-norm arms and S travel to the two branches.
-    S_flat = ca.vertcat(*[S_list[i][j] for i in range(3) for j in range(3)])
+    S_flat = ca.vertcat(*[S_list[i][j] for i in range(_N_DEP) for j in range(_N_INDEP)])
     taubar, arms_mn = ca.vertcat(*cmd["taubar"]), ca.vertcat(*cmd["arms"])
     bounded = _bounded_function()
     keep = _keep_function()
@@ -571,32 +591,43 @@ def _law_function(fns: dict[str, ca.Function]) -> ca.Function:
                        [n for n, _ in ins], ["tau", "z_next"])  # fmt: skip
 
 
+#: The law's sizes (:mod:`dualarm.sim.law`, the paper's closed chain): controlled
+#: subsystems (th0 and the independent joints), independent and dependent joints, joint
+#: torques (those of its ``limit`` constants but tau0).
+_N_SUB = law.N_SUBSYSTEMS
+_N_INDEP = _N_SUB - 1
+_N_ARMS = law.CONSTANTS.field("limit").size - 1
+_N_DEP = _N_ARMS - _N_INDEP
+
+
 def _stage_symbols() -> dict[str, ca.SX]:
     """Symbols of what the law's stages hand on (S row-major, forces, torques...)."""
     n_z = law.N_SUBSYSTEMS * law.N_RULES_COMPILED
-    return {"S": ca.SX.sym("S", 9), "taubar": ca.SX.sym("taubar", 4),
-            "arms": ca.SX.sym("arms", 6), "tau0": ca.SX.sym("tau0"),
-            "s": ca.SX.sym("s", 4), "xi": ca.SX.sym("xi", n_z), "z": ca.SX.sym("z", n_z),
+    return {"S": ca.SX.sym("S", _N_DEP * _N_INDEP), "taubar": ca.SX.sym("taubar", _N_SUB),
+            "arms": ca.SX.sym("arms", _N_ARMS), "tau0": ca.SX.sym("tau0"),
+            "s": ca.SX.sym("s", _N_SUB), "xi": ca.SX.sym("xi", n_z), "z": ca.SX.sym("z", n_z),
             "c": ca.SX.sym("c", law.N_CONSTANTS)}  # fmt: skip
 
 
 def _command(sym: dict[str, ca.SX]) -> tuple[dict, list, dict]:
     """The stage symbols as the law's own structures: ``cmd``, ``S`` and ``k``."""
     k = law.unpack(_as_list(sym["c"]))
-    S = [[sym["S"][3 * i + j] for j in range(3)] for i in range(3)]
+    S = [[sym["S"][_N_INDEP * i + j] for j in range(_N_INDEP)] for i in range(_N_DEP)]
     lim = k["limit"]
     n_rules = law.N_RULES_COMPILED
     xi = _as_list(sym["xi"])
     cmd = {"taubar": _as_list(sym["taubar"]), "arms": _as_list(sym["arms"]),
            "tau0": sym["tau0"], "s": _as_list(sym["s"]),
-           "xi": [xi[n_rules * i : n_rules * (i + 1)] for i in range(4)],
-           "lo": [-lim[1 + i] for i in range(6)], "hi": [lim[1 + i] for i in range(6)]}  # fmt: skip
+           "xi": [xi[n_rules * i : n_rules * (i + 1)] for i in range(_N_SUB)],
+           "lo": [-lim[1 + i] for i in range(_N_ARMS)],
+           "hi": [lim[1 + i] for i in range(_N_ARMS)]}  # fmt: skip
     return cmd, S, k
 
 
 #: The iterate of the active-set solve as one column, field by field (derive-internal).
-_ACTIVE_SET_FIELDS = (("H", (6, 6)), ("g", (6,)), ("lo", (6,)), ("hi", (6,)), ("tol", ()),
-                      ("x", (6,)), ("at_lo", (6,)), ("at_hi", (6,)))  # fmt: skip
+_ACTIVE_SET_FIELDS = (("H", (_N_ARMS, _N_ARMS)), ("g", (_N_ARMS,)), ("lo", (_N_ARMS,)),
+                      ("hi", (_N_ARMS,)), ("tol", ()), ("x", (_N_ARMS,)),
+                      ("at_lo", (_N_ARMS,)), ("at_hi", (_N_ARMS,)))  # fmt: skip
 
 
 def _active_set_column(st: dict) -> ca.SX:
@@ -616,7 +647,8 @@ def _active_set_dict(col: ca.SX) -> dict:
     for name, shape in _ACTIVE_SET_FIELDS:
         size = int(np.prod(shape)) if shape else 1
         v = [col[at + i] for i in range(size)]
-        st[name] = [v[6 * r : 6 * (r + 1)] for r in range(6)] if len(shape) == 2 else (
+        st[name] = [v[_N_ARMS * r : _N_ARMS * (r + 1)] for r in range(_N_ARMS)] if (
+            len(shape) == 2) else (
             v if shape else v[0])  # fmt: skip
         at += size
     return st
@@ -653,7 +685,7 @@ def _bounded_function() -> ca.Function:
     mx = [ca.MX.sym(f"a{i}", *a.shape) for i, a in enumerate(args)]
     final = loop(setup(*mx))
     x_at = sum(int(np.prod(sh)) if sh else 1 for name, sh in _ACTIVE_SET_FIELDS[:5])
-    return ca.Function("dualarm_bounded_arms", mx, [final[x_at : x_at + 6]])
+    return ca.Function("dualarm_bounded_arms", mx, [final[x_at : x_at + _N_ARMS]])
 
 
 def _keep_function() -> ca.Function:
@@ -673,21 +705,26 @@ def _finish_function() -> ca.Function:
                        [ca.vertcat(*out["tau"]), ca.vertcat(*out["z_next"])], {"cse": True})
 
 
-def _plant_function(fns: dict[str, ca.Function]) -> ca.Function:
+def _plant_function(fns: dict[str, ca.Function], layouts: dict[str, Layout], sizes: Sizes,
+                    topology: Topology) -> ca.Function:
     """One RK4 step of the plant with the motor torques ``tau`` held, plus the joint
     friction (from the joint rates ``U^T dqf`` at each stage) and the base torque;
     NaN out of the right arm's reach. Outputs ``qf``, ``dqf`` after the step and the
     record at its start."""
-    qf, dqf = ca.SX.sym("qf", NQF), ca.SX.sym("dqf", NQF)
-    tau, dt = ca.SX.sym("tau", NTAU), ca.SX.sym("dt")
-    p_plant, p_dist = ca.SX.sym("p", NP), ca.SX.sym("d", DISTURBANCE.size)
-    dist = DISTURBANCE.split(p_dist)
-    l4 = p_plant[PARAMETERS.offset("l4")]
-    l5 = p_plant[PARAMETERS.offset("l5")]
+    nqf = sizes.nqf
+    qf, dqf = ca.SX.sym("qf", nqf), ca.SX.sym("dqf", nqf)
+    tau, dt = ca.SX.sym("tau", sizes.ntau), ca.SX.sym("dt")
+    disturbance, parameters = layouts["disturbance_parameters"], layouts["parameters"]
+    p_plant, p_dist = ca.SX.sym("p", sizes.np), ca.SX.sym("d", disturbance.size)
+    dist = disturbance.split(p_dist)
+    # The solver's two-link triangle: links N - 2 and N - 1 (the paper's l4, l5).
+    k1, k2, _ = topology.dependent_joints
+    l4 = p_plant[parameters.offset(f"l{k1}")]
+    l5 = p_plant[parameters.offset(f"l{k2}")]
 
     def deriv(q_: ca.SX, dq_: ca.SX) -> tuple[ca.SX, ca.SX]:
         Ut, _, _ = fns["velocity_maps"](q_, p_plant)
-        rates = (Ut @ dq_)[3:]  # th1..th6
+        rates = (Ut @ dq_)[3:]  # th1..thN
         friction = -(dist["viscous"] * rates
                      + dist["coulomb"] * ca.tanh(rates / dist["coulomb_velocity"]))  # fmt: skip
         applied = tau + ca.vertcat(dist["base_torque"], friction)
@@ -696,7 +733,7 @@ def _plant_function(fns: dict[str, ca.Function]) -> ca.Function:
         # NaN there, so that the C loop stops at that step instead of going on unphysically.
         tol = 1e-12 * (l4 + l5)  # the runtime's tolerance (Model._check_reach)
         reachable = (l4 + l5 + tol - r) * (r + tol - ca.fabs(l4 - l5)) >= 0
-        return dq_, ca.if_else(reachable, ddqf, ca.DM.nan(NQF, 1))
+        return dq_, ca.if_else(reachable, ddqf, ca.DM.nan(nqf, 1))
 
     a1, b1 = deriv(qf, dqf)
     a2, b2 = deriv(qf + 0.5 * dt * a1, dqf + 0.5 * dt * b1)
@@ -704,19 +741,19 @@ def _plant_function(fns: dict[str, ca.Function]) -> ca.Function:
     a4, b4 = deriv(qf + dt * a3, dqf + dt * b3)
     qf_next = qf + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
     dqf_next = dqf + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-    rec = _record(fns, qf, dqf, tau, p_plant)
+    rec = _record(fns, layouts["step_record"], qf, dqf, tau, p_plant)
     return ca.Function("dualarm_plant_step", [qf, dqf, tau, dt, p_plant, p_dist],
                        [qf_next, dqf_next, rec], {"cse": True})  # fmt: skip
 
 
-def _record(fns: dict[str, ca.Function], qf: ca.SX, dqf: ca.SX, tau: ca.SX,
+def _record(fns: dict[str, ca.Function], record: Layout, qf: ca.SX, dqf: ca.SX, tau: ca.SX,
             p_plant: ca.SX) -> ca.SX:
-    """The step record at the state the step starts from (:data:`STEP_RECORD`)."""
+    """The step record at the state the step starts from (layout ``record``)."""
     q, dq, qm, dqm, _ = fns["closed_state"](qf, dqf, p_plant)
     res = fns["closure_residual"](q, p_plant)
     closure = ca.fmax(ca.fmax(ca.fabs(res[0]), ca.fabs(res[1])), ca.fabs(res[2]))
     return vertcat(
-        STEP_RECORD, tau=tau, q=q, qm=qm, momentum=fns["momentum"](q, dq, qm, dqm, p_plant),
+        record, tau=tau, q=q, qm=qm, momentum=fns["momentum"](q, dq, qm, dqm, p_plant),
         energy=fns["kinetic_energy"](q, dq, qm, dqm, p_plant), closure=closure,
         mass_centre=fns["mass_centre"](q, qm, p_plant),
     )

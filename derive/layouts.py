@@ -1,116 +1,183 @@
 """The flat vectors of the kernels, each declared once, by field name and size.
 
-``make derive`` writes every layout into ``manifest.json["layouts"]`` and names the
-layout of each kernel port that has one (``"layout"`` of the port); the C banners print
-them (:func:`derive.codegen._banner`); the runtime builds them back from the manifest
-(:class:`dualarm.model.layout.Layout`) and reads the state and the record of the
-compiled closed-loop step by name.
+The sizes follow the robot's :class:`~derive.topology.Topology`: :func:`build_layouts`
+declares every layout of one topology. ``make derive`` writes them into
+``manifest.json["layouts"]`` and names the layout of each kernel port that has one
+(``"layout"`` of the port); the C banners print them (:func:`derive.codegen._banner`);
+the runtime builds them back from the manifest (:class:`dualarm.model.layout.Layout`) and
+reads the state and the record of the compiled closed-loop step by name.
 
 The controller constants are the law's own: :data:`dualarm.sim.law.CONSTANTS`, which the
 runtime's :func:`dualarm.sim.law.pack` / :func:`~dualarm.sim.law.unpack` and the traced
-kernel both use; it is re-exported here, not declared again.
+kernel both use; it is included here, not declared again. The law is sized for the
+paper's closed chain (:data:`dualarm.sim.law.N_SUBSYSTEMS`, the torques of its
+``limit``): :func:`check_law_sizes` refuses a topology of other sizes.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import casadi as ca
 
 from dualarm.model.layout import Field, Layout
 from dualarm.sim import law
 
-from . import symbolic as s
+from .topology import Topology
 
-#: Sizes of the coordinate vectors: q (robot), qf (closed chain), qm (target), tau.
-NQ, NQF, NQM, NTAU = 9, 6, 3, 7
-#: Length of the physical parameter vector p (order :data:`derive.symbolic.PARAM_NAMES`).
-NP = len(s.PARAM_NAMES)
+#: Entries of the target's pose ``qm = [xm, ym, thm]``.
+NQM = 3
 
-PARAMETERS = Layout(
-    "parameters",
-    tuple(Field(name, (), "") for name in s.PARAM_NAMES),
-    doc="Physical parameters p of robot and target, the last input of every kernel "
-    "(SI units: m, kg, kg m^2; order manifest['parameters'])",
-)
 
-CLOSED_LOOP_STATE = Layout(
-    "closed_loop_state",
-    (
-        Field("qf", (NQF,), "closed-chain coordinates [x0, y0, th0, th1, th2, th3] [m, rad]"),
-        Field("dqf", (NQF,), "their rates [m/s, rad/s]"),
-        Field("weights", (law.N_SUBSYSTEMS * law.N_RULES_COMPILED,),
-              "adaptive fuzzy weights W of th0, th1, th2, th3, one per rule each [rad/s^2]"),
-        Field("t", (), "time since the impact (the reference may depend on it) [s]"),
-        Field("tau", (NTAU,), "torques [tau0, tau1..tau6] held since the last sample of the "
-              "law [N m]"),
-    ),
-    doc="State x of the closed-loop RK4 step",
-)  # fmt: skip
+@dataclass(frozen=True)
+class Sizes:
+    """The sizes of one topology's vectors.
 
-STEP_INPUT = Layout(
-    "step_input",
-    (
-        Field("active", (), "controller switch: 1 on, 0 off (zero torques, frozen weights)"),
-        Field("dt", (), "step [s]"),
-        Field("sample", (), "1: the law runs at the start of this step, from the measured "
-              "state; 0: the torques and weights are held"),
-        Field("noise", (law.N_MEASURED,),
-              "sensor noise of this sample, added to the measured th0..th3 [rad] and their "
-              "rates [rad/s]"),
-    ),
-    doc="Input u of the closed-loop RK4 step: held over a rollout, or one row per step",
-)  # fmt: skip
+    Attributes
+    ----------
+    nq : int
+        Robot coordinates ``q = [x0, y0, th0, th1..thN]`` (``3 + N``).
+    nqf : int
+        Closed-chain coordinates ``qf`` (``N``): ``q[:nqf]``; the angle solver gives
+        ``q[nqf:]``, the second arm's last three joints.
+    ntau : int
+        Torques ``[tau0, tau1..tauN]`` (``N + 1``).
+    np : int
+        Physical parameters ``p`` (``14 + 4 N``).
+    """
 
-DISTURBANCE = Layout(
-    "disturbance_parameters",
-    (
-        Field("viscous", (6,), "viscous friction of th1..th6 [N m s/rad]"),
-        Field("coulomb", (6,), "Coulomb friction of th1..th6 [N m]"),
-        Field("coulomb_velocity", (), "velocity scale of the smoothed Coulomb friction, "
-              "coulomb tanh(dq / coulomb_velocity) [rad/s]"),
-        Field("base_torque", (), "constant external torque on the base [N m]"),
-    ),
-    doc="What acts on the plant besides the motors (never seen by the controller)",
-)  # fmt: skip
+    nq: int
+    nqf: int
+    ntau: int
+    np: int
 
-STEP_RECORD = Layout(
-    "step_record",
-    (
-        Field("tau", (NTAU,), "torques [tau0, tau1..tau6] held over the step [N m]"),
-        Field("q", (NQ,), "robot configuration [x0, y0, th0, th1..th6] [m, rad]"),
-        Field("qm", (NQM,), "target pose [xm, ym, thm] [m, m, rad]"),
-        Field("momentum", (3,), "[px, py, Lz about O] of robot + target [N s, N m s]"),
-        Field("energy", (), "kinetic energy of robot + target [J]"),
-        Field("closure", (), "largest closure residual |c_R - c_L| [m or rad]"),
-        Field("mass_centre", (2,), "mass centre of robot + target [m]"),
-    ),
-    doc="Record of the closed-loop RK4 step, at the state the step starts from",
-)
+    @classmethod
+    def of(cls, topology: Topology) -> Sizes:
+        """The sizes of ``topology``."""
+        return cls(nq=topology.nq, nqf=len(topology.qf_names), ntau=topology.n + 1,
+                   np=len(topology.param_names))  # fmt: skip
 
-CONTROLLER_CONSTANTS = law.CONSTANTS
 
-CLOSED_LOOP_PARAMETERS = Layout(
-    "closed_loop_parameters",
-    (
-        Field("plant", (NP,), "the plant's physical parameters (what the dynamics see)",
-              layout=PARAMETERS.name),
-        Field("nominal", (NP,), "the controller's nominal parameters (its own model)",
-              layout=PARAMETERS.name),
-        Field("controller", (CONTROLLER_CONSTANTS.size,),
-              "controller constants (dualarm.sim.law.pack)", layout=CONTROLLER_CONSTANTS.name),
-        Field("disturbance", (DISTURBANCE.size,),
-              "friction and external base torque of the plant", layout=DISTURBANCE.name),
-    ),
-    doc="Parameter vector p of the closed-loop RK4 step",
-)  # fmt: skip
+def check_law_sizes(topology: Topology) -> None:
+    """Refuse a topology whose closed chain the compiled law is not sized for.
 
-#: Every layout, by name: what ``manifest.json["layouts"]`` holds.
-LAYOUTS: dict[str, Layout] = {
-    lay.name: lay
-    for lay in (
-        PARAMETERS, CLOSED_LOOP_STATE, STEP_INPUT, STEP_RECORD, CLOSED_LOOP_PARAMETERS,
-        CONTROLLER_CONSTANTS, DISTURBANCE,
+    :mod:`dualarm.sim.law` controls the subsystems ``th0`` and the independent joints
+    (:data:`~dualarm.sim.law.N_SUBSYSTEMS`) and distributes over the torques of its
+    ``limit`` constants; both are the paper's (4 and 7) until the law follows the robot.
+
+    Raises
+    ------
+    ValueError
+        Naming the topology, its sizes and the law's.
+    """
+    sizes = Sizes.of(topology)
+    n_sub, n_tau = sizes.nqf - 2, sizes.ntau
+    law_sub, law_tau = law.N_SUBSYSTEMS, law.CONSTANTS.field("limit").size
+    if (n_sub, n_tau) != (law_sub, law_tau):
+        raise ValueError(
+            f"topology: {topology.n_left}+{topology.n_right} has {n_sub} controlled "
+            f"subsystems and {n_tau} torques; the control law (dualarm/sim/law.py) is sized "
+            f"for {law_sub} and {law_tau} (the paper's 3+3 robot) and cannot be traced into "
+            "closed_loop_step for it yet"
+        )
+
+
+def build_layouts(topology: Topology) -> dict[str, Layout]:
+    """Every layout of ``topology``'s kernels, by name: what ``manifest.json["layouts"]``
+    holds.
+
+    Parameters
+    ----------
+    topology : Topology
+        The robot's shape (the sizes and names of its vectors).
+
+    Returns
+    -------
+    dict[str, Layout]
+        ``parameters``, ``closed_loop_state``, ``step_input``, ``step_record``,
+        ``closed_loop_parameters``, ``controller_constants``, ``disturbance_parameters``.
+    """
+    sz = Sizes.of(topology)
+    n = topology.n
+    qf = ", ".join(topology.qf_names)
+    subsystems = ", ".join(topology.qf_names[2:])
+    joints, torques = f"th1..th{n}", f"tau0, tau1..tau{n}"
+    q_names = f"x0, y0, th0, {joints}"
+    parameters = Layout(
+        "parameters",
+        tuple(Field(name, (), "") for name in topology.param_names),
+        doc="Physical parameters p of robot and target, the last input of every kernel "
+        "(SI units: m, kg, kg m^2, rad; order manifest['parameters'])",
     )
-}  # fmt: skip
+    state = Layout(
+        "closed_loop_state",
+        (
+            Field("qf", (sz.nqf,), f"closed-chain coordinates [{qf}] [m, rad]"),
+            Field("dqf", (sz.nqf,), "their rates [m/s, rad/s]"),
+            Field("weights", (law.N_SUBSYSTEMS * law.N_RULES_COMPILED,),
+                  f"adaptive fuzzy weights W of {subsystems}, one per rule each [rad/s^2]"),
+            Field("t", (), "time since the impact (the reference may depend on it) [s]"),
+            Field("tau", (sz.ntau,), f"torques [{torques}] held since the last sample of "
+                  "the law [N m]"),
+        ),
+        doc="State x of the closed-loop RK4 step",
+    )  # fmt: skip
+    step_input = Layout(
+        "step_input",
+        (
+            Field("active", (), "controller switch: 1 on, 0 off (zero torques, frozen weights)"),
+            Field("dt", (), "step [s]"),
+            Field("sample", (), "1: the law runs at the start of this step, from the measured "
+                  "state; 0: the torques and weights are held"),
+            Field("noise", (law.N_MEASURED,),
+                  f"sensor noise of this sample, added to the measured {subsystems} [rad] "
+                  "and their rates [rad/s]"),
+        ),
+        doc="Input u of the closed-loop RK4 step: held over a rollout, or one row per step",
+    )  # fmt: skip
+    disturbance = Layout(
+        "disturbance_parameters",
+        (
+            Field("viscous", (n,), f"viscous friction of {joints} [N m s/rad]"),
+            Field("coulomb", (n,), f"Coulomb friction of {joints} [N m]"),
+            Field("coulomb_velocity", (), "velocity scale of the smoothed Coulomb friction, "
+                  "coulomb tanh(dq / coulomb_velocity) [rad/s]"),
+            Field("base_torque", (), "constant external torque on the base [N m]"),
+        ),
+        doc="What acts on the plant besides the motors (never seen by the controller)",
+    )  # fmt: skip
+    record = Layout(
+        "step_record",
+        (
+            Field("tau", (sz.ntau,), f"torques [{torques}] held over the step [N m]"),
+            Field("q", (sz.nq,), f"robot configuration [{q_names}] [m, rad]"),
+            Field("qm", (NQM,), "target pose [xm, ym, thm] [m, m, rad]"),
+            Field("momentum", (3,), "[px, py, Lz about O] of robot + target [N s, N m s]"),
+            Field("energy", (), "kinetic energy of robot + target [J]"),
+            Field("closure", (), "largest closure residual |c_R - c_L| [m or rad]"),
+            Field("mass_centre", (2,), "mass centre of robot + target [m]"),
+        ),
+        doc="Record of the closed-loop RK4 step, at the state the step starts from",
+    )
+    constants = law.CONSTANTS
+    closed_loop = Layout(
+        "closed_loop_parameters",
+        (
+            Field("plant", (sz.np,), "the plant's physical parameters (what the dynamics see)",
+                  layout=parameters.name),
+            Field("nominal", (sz.np,), "the controller's nominal parameters (its own model)",
+                  layout=parameters.name),
+            Field("controller", (constants.size,),
+                  "controller constants (dualarm.sim.law.pack)", layout=constants.name),
+            Field("disturbance", (disturbance.size,),
+                  "friction and external base torque of the plant", layout=disturbance.name),
+        ),
+        doc="Parameter vector p of the closed-loop RK4 step",
+    )  # fmt: skip
+    return {
+        lay.name: lay
+        for lay in (parameters, state, step_input, record, closed_loop, constants, disturbance)
+    }
 
 
 def vertcat(layout: Layout, **parts: ca.SX | ca.MX | float) -> ca.SX | ca.MX:

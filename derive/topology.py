@@ -44,7 +44,8 @@ ELBOWS: tuple[str, ...] = ("positive", "negative")
 N_LEFT_RANGE: tuple[int, int] = (1, 7)
 N_RIGHT_RANGE: tuple[int, int] = (3, 7)
 
-#: The paper's 26 parameters (``derive/symbolic.py``'s order), for :func:`paper_parameters`.
+#: The paper's 26 parameters (``dualarm.PARAM_NAMES``, the fields of ``dualarm.Params``), for
+#: :func:`paper_parameters`.
 PAPER_PARAM_NAMES: tuple[str, ...] = (
     "a", "d0", "dL", "dR",
     "l1", "l2", "l3", "l4", "l5", "l6",

@@ -4,11 +4,12 @@
  * GENERATED FILE - DO NOT EDIT.
  * Generated from derive/ (SymPy 1.14.0, CasADi 3.8.2) by `make derive`.
  *
- * Signature: dualarm_hand_poses(q[9], p[26]) -> (x[6])
+ * Signature: dualarm_hand_poses(q[9], p[38]) -> (x[6])
  * Ports (inputs in argument order, then outputs; a bare name is one entry):
  *   in  q[9]
- *   in  p[26] = parameters [a, d0, dL, dR, l1, l2, l3, l4, l5, l6, m0, m1, m2, m3, m4, m5, m6,
- *           mm, I0, I1, I2, I3, I4, I5, I6, Im]
+ *   in  p[38] = parameters [m0, I0, sx1, sy1, sx2, sy2, l1, l2, l3, l4, l5, l6, c1, c2, c3,
+ *           c4, c5, c6, m1, m2, m3, m4, m5, m6, I1, I2, I3, I4, I5, I6, mm, Im, gx1, gy1, ga1,
+ *           gx2, gy2, ga2]
  *   out x[6]
  * Vectors are n x 1, matrices are dense and column-major (matrix fields of a layout are row-major).
  * Operations: 60
@@ -48,7 +49,6 @@ extern "C" {
 #define casadi_s0 CASADI_PREFIX(s0)
 #define casadi_s1 CASADI_PREFIX(s1)
 #define casadi_s2 CASADI_PREFIX(s2)
-#define casadi_sq CASADI_PREFIX(sq)
 
 /* Symbol visibility in DLLs */
 #ifndef CASADI_SYMBOL_EXPORT
@@ -65,8 +65,6 @@ extern "C" {
   #endif
 #endif
 
-casadi_real casadi_sq(casadi_real x) { return x*x;}
-
 /* Configuration this file was compiled with */
 CASADI_SYMBOL_EXPORT void dualarm_hand_poses_casadi_version(int* major, int* minor, int* patch) {
   *major = 3;
@@ -77,96 +75,98 @@ CASADI_SYMBOL_EXPORT int dualarm_hand_poses_casadi_int_size(void) { return (int)
 CASADI_SYMBOL_EXPORT int dualarm_hand_poses_casadi_real_size(void) { return (int) sizeof(casadi_real); }
 
 static const casadi_int casadi_s0[3] = {9, 1, 1};
-static const casadi_int casadi_s1[3] = {26, 1, 1};
+static const casadi_int casadi_s1[3] = {38, 1, 1};
 static const casadi_int casadi_s2[3] = {6, 1, 1};
 
-/* dualarm_hand_poses:(q[9],p[26])->(x[6]) */
+/* dualarm_hand_poses:(q[9],p[38])->(x[6]) */
 static int casadi_f0(const casadi_real** arg, casadi_real** res, casadi_int* iw, casadi_real* w, int mem) {
   casadi_real a00, a01, a02, a03, a04, a05, a06, a07, a08, a09, a10, a11;
-  casadi_real a12, a13, a14;
+  casadi_real a12, a13;
   a00=arg[0]? arg[0][0] : 0;
-  a01=arg[1]? arg[1][4] : 0;
+  a01=arg[1]? arg[1][2] : 0;
   a02=arg[0]? arg[0][2] : 0;
-  a03=arg[0]? arg[0][3] : 0;
-  a03=(a02+a03);
-  a04=cos(a03);
-  a04=(a01*a04);
+  a03=cos(a02);
+  a04=(a01*a03);
   a04=(a00+a04);
-  a05=arg[1]? arg[1][5] : 0;
-  a06=arg[0]? arg[0][4] : 0;
-  a06=(a03+a06);
+  a05=arg[1]? arg[1][6] : 0;
+  a06=arg[0]? arg[0][3] : 0;
+  a06=(a02+a06);
   a07=cos(a06);
   a07=(a05*a07);
   a04=(a04+a07);
-  a07=arg[1]? arg[1][6] : 0;
-  a08=arg[0]? arg[0][5] : 0;
+  a07=arg[1]? arg[1][7] : 0;
+  a08=arg[0]? arg[0][4] : 0;
   a08=(a06+a08);
   a09=cos(a08);
   a09=(a07*a09);
   a04=(a04+a09);
-  a09=arg[1]? arg[1][0] : 0;
-  a10=cos(a02);
-  a11=(a09*a10);
-  a04=(a04-a11);
-  a12=arg[1]? arg[1][1] : 0;
-  a12=casadi_sq(a12);
-  a13=casadi_sq(a09);
-  a12=(a12-a13);
-  a12=sqrt(a12);
-  a13=sin(a02);
-  a14=(a12*a13);
-  a04=(a04-a14);
+  a09=arg[1]? arg[1][8] : 0;
+  a10=arg[0]? arg[0][5] : 0;
+  a10=(a08+a10);
+  a11=cos(a10);
+  a11=(a09*a11);
+  a04=(a04+a11);
+  a11=arg[1]? arg[1][3] : 0;
+  a12=sin(a02);
+  a13=(a11*a12);
+  a04=(a04-a13);
   if (res[0]!=0) res[0][0]=a04;
   a04=arg[0]? arg[0][1] : 0;
-  a12=(a12*a10);
-  a10=(a04+a12);
-  a03=sin(a03);
-  a01=(a01*a03);
-  a10=(a10+a01);
+  a01=(a01*a12);
+  a01=(a04+a01);
+  a11=(a11*a03);
+  a01=(a01+a11);
   a06=sin(a06);
   a05=(a05*a06);
-  a10=(a10+a05);
-  a05=sin(a08);
-  a07=(a07*a05);
-  a10=(a10+a07);
-  a09=(a09*a13);
-  a10=(a10-a09);
-  if (res[0]!=0) res[0][1]=a10;
-  if (res[0]!=0) res[0][2]=a08;
-  a00=(a00+a11);
-  a11=arg[1]? arg[1][7] : 0;
-  a08=arg[0]? arg[0][6] : 0;
-  a02=(a02+a08);
-  a08=cos(a02);
-  a08=(a11*a08);
+  a01=(a01+a05);
+  a08=sin(a08);
+  a07=(a07*a08);
+  a01=(a01+a07);
+  a07=sin(a10);
+  a09=(a09*a07);
+  a01=(a01+a09);
+  if (res[0]!=0) res[0][1]=a01;
+  if (res[0]!=0) res[0][2]=a10;
+  a10=arg[1]? arg[1][4] : 0;
+  a01=(a10*a03);
+  a00=(a00+a01);
+  a01=arg[1]? arg[1][9] : 0;
+  a09=arg[0]? arg[0][6] : 0;
+  a02=(a02+a09);
+  a09=cos(a02);
+  a09=(a01*a09);
+  a00=(a00+a09);
+  a09=arg[1]? arg[1][10] : 0;
+  a07=arg[0]? arg[0][7] : 0;
+  a07=(a02+a07);
+  a08=cos(a07);
+  a08=(a09*a08);
   a00=(a00+a08);
-  a08=arg[1]? arg[1][8] : 0;
-  a10=arg[0]? arg[0][7] : 0;
-  a10=(a02+a10);
-  a13=cos(a10);
-  a13=(a08*a13);
-  a00=(a00+a13);
-  a13=arg[1]? arg[1][9] : 0;
-  a07=arg[0]? arg[0][8] : 0;
-  a07=(a10+a07);
-  a05=cos(a07);
-  a05=(a13*a05);
-  a00=(a00+a05);
-  a00=(a00-a14);
+  a08=arg[1]? arg[1][11] : 0;
+  a05=arg[0]? arg[0][8] : 0;
+  a05=(a07+a05);
+  a06=cos(a05);
+  a06=(a08*a06);
+  a00=(a00+a06);
+  a06=arg[1]? arg[1][5] : 0;
+  a11=(a06*a12);
+  a00=(a00-a11);
   if (res[0]!=0) res[0][3]=a00;
-  a04=(a04+a09);
-  a04=(a04+a12);
+  a10=(a10*a12);
+  a04=(a04+a10);
+  a06=(a06*a03);
+  a04=(a04+a06);
   a02=sin(a02);
-  a11=(a11*a02);
-  a04=(a04+a11);
-  a10=sin(a10);
-  a08=(a08*a10);
+  a01=(a01*a02);
+  a04=(a04+a01);
+  a07=sin(a07);
+  a09=(a09*a07);
+  a04=(a04+a09);
+  a09=sin(a05);
+  a08=(a08*a09);
   a04=(a04+a08);
-  a08=sin(a07);
-  a13=(a13*a08);
-  a04=(a04+a13);
   if (res[0]!=0) res[0][4]=a04;
-  if (res[0]!=0) res[0][5]=a07;
+  if (res[0]!=0) res[0][5]=a05;
   return 0;
 }
 

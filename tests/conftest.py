@@ -105,16 +105,18 @@ def model() -> dualarm.Model:
 
 @pytest.fixture(scope="session")
 def derivation():
-    """``derive.kernels.derive_symbolic()``, once per session (the slow part of derive).
+    """``derive.kernels.derive_symbolic`` of robots/paper.toml's topology (what `make
+    derive` builds), once per session (the slow part of derive).
 
     The tests only read it (SymPy matrices are mutable: never assign into one). Tests
     using it are in the ``derive`` xdist group, so under ``-n`` one worker derives.
     """
     pytest.importorskip("sympy")
     pytest.importorskip("casadi")
+    from derive.codegen import robot_topology
     from derive.kernels import derive_symbolic
 
-    return derive_symbolic()
+    return derive_symbolic(robot_topology())
 
 
 @pytest.fixture(scope="session")

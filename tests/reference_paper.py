@@ -1,4 +1,10 @@
-"""Symbolic model of the planar dual-arm space robot and its target (SymPy).
+"""The paper's robot derived on its own (SymPy): the tests' reference derivation.
+
+The 3+3 robot of the paper with its 26 parameters, written directly (module-level symbols,
+no topology): ``tests/test_topology.py`` checks :mod:`derive.topology` against it ("two
+derivations agreeing") and ``tests/test_paper_result.py`` the paper's run. Nothing in
+``derive/`` or ``dualarm/`` uses it (it was ``derive/symbolic.py`` before the kernels were
+built from the general model).
 
 Conventions are those of ``MODEL.md``: inertial frame O-XY, angles counter-clockwise,
 robot coordinates ``q = [x0, y0, th0, th1, ..., th6]`` with relative joint angles, link

@@ -47,29 +47,23 @@ def test_generated_is_what_derive_writes(tmp_path, derivation, derived_kernels):
 
 @pytest.fixture(scope="module")
 def sympy_functions(derivation):
+    """The derivation's SymPy pieces, lambdified over ``q, dq`` and the kernels' ``p``."""
     sp = pytest.importorskip("sympy")
-    from derive import symbolic as s
 
     dv = derivation
-    params = [s.P[n] for n in s.PARAM_NAMES]
-    subs = s.substitutions()
-    args = [list(s.q), list(s.dq), params]
+    args = [list(dv.q), list(dv.dq), dv.params]
 
     def lam(expr):
-        return sp.lambdify(args, sp.Matrix(expr).subs(subs), modules="numpy", cse=True)
+        return sp.lambdify(args, sp.Matrix(expr), modules="numpy", cse=True)
 
     return {
         "D": lam(dv.D),
         "h": lam(dv.h),
         "J": lam(dv.J),
-        "G_L": lam(dv.G_L),
-        "G_R": lam(dv.G_R),
+        "G_L": lam(dv.G_1),
+        "G_R": lam(dv.G_2),
         "hands": lam(dv.hand_poses),
-        "solver": sp.lambdify(
-            args,
-            sp.Matrix([dv.solver.th4, dv.solver.th5, dv.solver.th6]).subs(subs),
-            modules="numpy",
-        ),
+        "solver": lam(dv.angle_solver().theta),
     }
 
 

@@ -13,6 +13,7 @@ import pytest
 import dualarm
 from dualarm.model import kernels as K
 from dualarm.model.layout import Field, Layout
+from dualarm.model.params import KERNEL_PARAM_NAMES
 from dualarm.sim import law
 from dualarm.sim.simulate import make_controller
 
@@ -151,8 +152,8 @@ def test_manifest_declares_the_layouts(manifest):
     ]  # fmt: skip
     assert sizes["step_record"] == [7, 9, 3, 3, 1, 1, 2]
     assert names["closed_loop_parameters"] == ["plant", "nominal", "controller", "disturbance"]
-    assert sizes["closed_loop_parameters"] == [26, 26, law.N_CONSTANTS, 14]
-    assert names["parameters"] == manifest["parameters"] == list(dualarm.PARAM_NAMES)
+    assert sizes["closed_loop_parameters"] == [38, 38, law.N_CONSTANTS, 14]
+    assert names["parameters"] == manifest["parameters"] == list(KERNEL_PARAM_NAMES)
     # the law's own declaration, exported as is
     assert Layout.from_manifest("controller_constants", layouts["controller_constants"]) == (
         law.CONSTANTS
@@ -170,15 +171,15 @@ def test_manifest_declares_the_layouts(manifest):
 def test_banner_says_every_port_with_its_layout(manifest):
     text = (GENERATED / "dualarm_closed_loop_step.c").read_text()
     banner = text[: text.index("*/")]
-    n_p = 2 * 26 + law.N_CONSTANTS + 14
+    n_p = 2 * 38 + law.N_CONSTANTS + 14
     n_c = law.N_CONSTANTS
-    params = f"p[{n_p}] = closed_loop_parameters [plant[26], nominal[26], controller[{n_c}],"
+    params = f"p[{n_p}] = closed_loop_parameters [plant[38], nominal[38], controller[{n_c}],"
     assert params in banner
     assert "x[32] = closed_loop_state [qf[6], dqf[6], weights[12], t, tau[7]]" in banner
     assert f"controller[{n_c}] = controller_constants [gains[4x5], input_scale[4x4]" in banner
     assert "p last = [" not in banner  # the old line that said p has 26 entries
     mass = (GENERATED / "dualarm_mass_matrix.c").read_text()
-    assert "in  p[26] = parameters [a, d0, dL," in mass and "out D[9x9]" in mass
+    assert "in  p[38] = parameters [m0, I0, sx1, sy1," in mass and "out D[9x9]" in mass
 
 
 def test_library_reads_layouts_by_name(model):

@@ -119,6 +119,27 @@ def test_paper_file_gives_the_papers_parameters():
     np.testing.assert_array_equal(robot.parameter_vector(), list(got.values()))
 
 
+def test_kernel_parameters_are_the_paper_mapping_of_derive():
+    """Params.kernel_parameters (the runtime's one mapping of the paper's 26 parameters
+    onto the kernels' vector) equals derive.topology.paper_parameters (build time), names
+    and values, for the paper's values and others; as_vector is its values, and the
+    manifest's parameter names are these."""
+    pytest.importorskip("sympy")
+    from derive.topology import paper_parameters
+    from dualarm.model import model as model_module
+    from dualarm.model.params import KERNEL_PARAM_NAMES
+
+    other = Params.paper().replace(a=0.8, d0=1.3, dL=0.3, dR=0.7, l3=0.6, l5=1.5, mm=75.0)
+    for params in (Params.paper(), other):
+        got = params.kernel_parameters()
+        assert got == paper_parameters(params.as_dict())
+        assert tuple(got) == KERNEL_PARAM_NAMES == R.RobotTopology(3, 3).param_names
+        np.testing.assert_array_equal(params.as_vector(), list(got.values()))
+    assert tuple(model_module._library().manifest["parameters"]) == KERNEL_PARAM_NAMES
+    paper = R.read_robot("paper").parameters()
+    assert all(abs(paper[k] - v) <= 1e-15 for k, v in Params.paper().kernel_parameters().items())
+
+
 def test_four_three_is_the_papers_robot_with_a_split_link():
     paper, four = R.read_robot("paper"), R.read_robot("four_three")
     assert four.topology == R.RobotTopology(4, 3, "positive")

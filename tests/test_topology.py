@@ -1,5 +1,5 @@
 """derive/topology.py, the symbolic model of any planar dual-arm topology: two derivations
-agreeing (the paper's robot against derive/symbolic.py), an independent engine (Pinocchio
+agreeing (the paper's robot against tests/reference_paper.py), an independent engine (Pinocchio
 trees of tests/oracles.py for robots that are not the paper's) and physics identities."""
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from derive import topology as tp  # noqa: E402
 
 try:  # ``tests`` is a rootdir on sys.path (no __init__.py) ...
     import oracles  # noqa: E402
+    import reference_paper  # noqa: E402
 except ModuleNotFoundError:  # ... or a package.
-    from tests import oracles  # noqa: E402
+    from tests import oracles, reference_paper  # noqa: E402
 
 N_STATES = 20
 #: Robots that are not the paper's (asymmetric shoulders, c_k != l_k / 2, tilted grasps).
@@ -169,44 +170,50 @@ def test_paper_parameters_mapping():
 
 
 # --------------------------------------------------------------------------------------
-# 1. Two derivations agreeing: Topology(3, 3) with the paper's parameters vs symbolic.py
+# 1. Two derivations agreeing: Topology(3, 3) with the paper's parameters vs
+#    tests/reference_paper.py
 # --------------------------------------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
 def paper():
-    """(topology model at the paper's parameters, symbolic.py's lambdify arguments)."""
+    """The topology model at the paper's parameters, lambdified."""
     model = tp.derive_model(tp.Topology(3, 3))
     return Numeric(model, tp.paper_parameters(vars(oracles.paper_params())))
 
 
 @pytest.fixture(scope="module")
-def symbolic_paper(derivation):
-    """symbolic.py's pieces, lambdified with the paper's 26 parameters bound."""
-    from derive import symbolic as s
-
+def symbolic_paper():
+    """tests/reference_paper.py's pieces (the paper's robot derived on its own), lambdified
+    with the paper's 26 parameters bound."""
+    s = reference_paper
     args = [list(s.q), list(s.dq), list(s.qm), list(s.dqm), [s.P[n] for n in s.PARAM_NAMES]]
     subs = s.substitutions()
     p26 = np.array([getattr(oracles.paper_params(), n) for n in s.PARAM_NAMES])
     c_left, c_right = s.closure_maps()
     residual = c_right - c_left
     residual[2] = sp.atan2(sp.sin(residual[2]), sp.cos(residual[2]))
-    dv = derivation
+    D = s.mass_matrix()
+    h, C = s.christoffel_terms(D)
+    hand_poses = s.hand_poses()
+    J = hand_poses.jacobian(s.q)
+    G_L, G_R = s.closure_jacobians()
+    target_grasp = s.target_grasp_poses()
     pieces = {
-        "D": dv.D, "h": dv.h, "C": dv.C, "hand_poses": dv.hand_poses, "J": dv.J,
-        "Jdot_dq": dv.Jdot_dq, "joint_positions": s.joint_positions(),
-        "robot_momentum": dv.robot_momentum, "mass_centre": s.mass_centre(), "D_m": dv.D_m,
-        "target_grasp": dv.target_grasp, "J_m": dv.J_m, "target_momentum": dv.target_momentum,
-        "closure_1": c_left, "closure_2": c_right, "G_1": dv.G_L, "G_2": dv.G_R,
-        "closure_residual": residual, "target_pose": dv.target_pose,
+        "D": D, "h": h, "C": C, "hand_poses": hand_poses, "J": J,
+        "Jdot_dq": (J * s.dq).jacobian(s.q) * s.dq, "joint_positions": s.joint_positions(),
+        "robot_momentum": s.robot_momentum(), "mass_centre": s.mass_centre(),
+        "D_m": s.target_mass_matrix(), "target_grasp": target_grasp,
+        "J_m": target_grasp.jacobian(s.qm), "target_momentum": s.target_momentum(),
+        "closure_1": c_left, "closure_2": c_right, "G_1": G_L, "G_2": G_R,
+        "closure_residual": residual, "target_pose": s.target_pose_from_left_hand(),
     }  # fmt: skip
     for clip in (False, True):
         sol = s.angle_solver(clip=clip)
         pieces[f"solver_{clip}"] = sp.Matrix([sol.th4, sol.th5, sol.th6, sol.r2, sol.cos5,
                                               sol.dx, sol.dy])
-    pieces["solver_jacobian"] = sp.Matrix([dv.solver.th4, dv.solver.th5, dv.solver.th6]).jacobian(
-        s.TH_L
-    )
+    sol = s.angle_solver()
+    pieces["solver_jacobian"] = sp.Matrix([sol.th4, sol.th5, sol.th6]).jacobian(s.TH_L)
     out = {}
     for name, expr in pieces.items():
         f = lam(args, sp.Matrix(expr).subs(subs))
@@ -541,3 +548,53 @@ def test_pieces_convert_to_casadi(robot):
         want = num.fn(name, expr)(q, dq, qm, dqm)
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, equal_nan=False,
                                    err_msg=name)
+
+
+# --------------------------------------------------------------------------------------
+# The kernels of derive/kernels.py for any topology; the law's sizes refused
+# --------------------------------------------------------------------------------------
+
+
+def test_model_kernels_of_a_general_robot(robot):
+    """derive/kernels.py sizes every model kernel by the topology: for robots that are not
+    the paper's, D equals lambdify, the closed chain closes, projection and Lagrange give
+    the same Mbar, hbar, and forward dynamics solves them (the closed-loop step left out:
+    the law is the paper's)."""
+    pytest.importorskip("casadi")
+    from derive.kernels import build_kernels
+
+    num, topo = robot.num, robot.topology
+    fns = {k.name: k.function for k in build_kernels(num.model, closed_loop=False)}
+    assert "closed_loop_step" not in fns and "capture_map_jacobian" in fns
+    rng = np.random.default_rng(203)
+    p, nqf = num.p, len(topo.qf_names)
+    for qf in closed_states(num, rng, 5):
+        _, dqf, _, _ = random_state(rng, nqf)
+        q = np.asarray(fns["solve_closure"](qf, p)[0], dtype=float).ravel()
+        want, _ = num.solver()(qf)
+        np.testing.assert_allclose(q, want, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(fns["mass_matrix"](q, p), num.fn("D")(q), rtol=1e-12)
+        assert np.abs(np.asarray(fns["closure_residual"](q, p))).max() < 1e-12
+        Mbar, hbar, _ = (np.asarray(v, dtype=float) for v in fns["closed_chain"](qf, dqf, p))
+        M2, h2, _ = (np.asarray(v, dtype=float) for v in fns["closed_chain_lagrange"](qf, dqf, p))
+        assert rel_err(Mbar, M2) < 1e-11 and rel_err(hbar, h2) < 1e-9
+        tau = rng.uniform(-5, 5, topo.n + 1)
+        taubar = np.asarray(fns["generalized_force"](qf, tau, p)[0], dtype=float).ravel()
+        ddqf = np.asarray(fns["forward_dynamics"](qf, dqf, tau, p)[0], dtype=float).ravel()
+        np.testing.assert_allclose(Mbar @ ddqf + hbar.ravel(), taubar, atol=1e-9)
+
+
+def test_derive_refuses_a_topology_the_law_is_not_sized_for(tmp_path, capsys):
+    from derive.__main__ import main
+    from derive.kernels import derive_symbolic
+
+    with pytest.raises(ValueError, match=r"^topology: 4\+3 has 5 controlled subsystems and 8 "
+                       r"torques; the control law .* is sized for 4 and 7"):
+        derive_symbolic(tp.Topology(4, 3))
+    with pytest.raises(TypeError, match="topology"):
+        derive_symbolic((3, 3))
+    out = tmp_path / "generated"
+    assert main(["--robot", "four_three", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("python -m derive: error: topology: 4+3 ") and err.count("\n") == 1
+    assert not out.exists()

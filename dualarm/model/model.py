@@ -23,7 +23,7 @@ import numpy as np
 from .._docs import shared_docs
 from ..validate import instance
 from .kernels import KernelLibrary
-from .params import PARAM_NAMES, Params
+from .params import KERNEL_PARAM_NAMES, PARAM_NAMES, Params
 
 
 class ClosureError(ValueError):
@@ -51,12 +51,12 @@ def _library() -> KernelLibrary:
     if _LIBRARY is None:
         _LIBRARY = KernelLibrary()
         names = tuple(_LIBRARY.manifest["parameters"])
-        if names != PARAM_NAMES:
+        if names != KERNEL_PARAM_NAMES:
             from .kernels import KernelError
 
             raise KernelError(
-                f"manifest parameter order {names} differs from the runtime's {PARAM_NAMES}; "
-                "run `make derive`"
+                f"manifest parameter order {names} differs from the runtime's "
+                f"{KERNEL_PARAM_NAMES} (Params.kernel_parameters); run `make derive`"
             )
     return _LIBRARY
 
@@ -117,7 +117,7 @@ class Model:
         k = {
             name: lib.bind(name, self._p)
             for name in lib.names()
-            if lib.info(name)["inputs"][-1]["shape"] == [len(PARAM_NAMES)]
+            if lib.info(name)["inputs"][-1]["shape"] == [len(self._p)]
         }
         self._k = k
         self._reach = (abs(params.l4 - params.l5), params.l4 + params.l5)

@@ -1,7 +1,10 @@
 """Physical parameters of the robot and the target (MODEL.md's table).
 
-The kernels take these as one vector ``p`` (order :data:`PARAM_NAMES`, which the manifest
-repeats and the loader checks), so another robot or target needs no re-derive.
+:class:`Params` holds the paper's 26 parameters (:data:`PARAM_NAMES`). The kernels are
+derived for the general robot of the paper's topology and take its parameter vector ``p``
+(:data:`KERNEL_PARAM_NAMES`, which the manifest repeats and the loader checks):
+:meth:`Params.kernel_parameters` is the one mapping from the paper's parameters onto it,
+so another robot or target needs no re-derive.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 from ..validate import file_path, number, table
 from ._buildrecord import read_bounded
 
-#: Parameter vector order; must equal ``manifest.json["parameters"]``.
+#: The paper's parameters, the fields of :class:`Params` (MODEL.md's table).
 PARAM_NAMES: tuple[str, ...] = (
     "a", "d0", "dL", "dR",
     "l1", "l2", "l3", "l4", "l5", "l6",
@@ -253,9 +256,34 @@ class Params:
         """Wrist-to-wrist distance of the grasped chain ``l3 + dL + dR + l6`` [m]."""
         return self.l3 + self.dL + self.dR + self.l6
 
+    def kernel_parameters(self) -> dict[str, float]:
+        """The kernels' parameter vector by name, in the order :data:`KERNEL_PARAM_NAMES`
+        (``manifest.json["parameters"]``): the paper's robot as the general one.
+
+        Shoulders ``(sx1, sy1) = (-a, b)``, ``(sx2, sy2) = (a, b)``, ``b = sqrt(d0^2 -
+        a^2)``; mass centres ``c_k = l_k / 2``; grasp frames ``(gx1, gy1, ga1) = (-dL, 0,
+        0)`` and ``(gx2, gy2, ga2) = (dR, 0, pi)`` (MODEL.md).
+
+        Returns
+        -------
+        dict[str, float]
+            ``m0, I0, sx1, sy1, sx2, sy2, l1..l6, c1..c6, m1..m6, I1..I6, mm, Im, gx1,
+            gy1, ga1, gx2, gy2, ga2`` [kg, kg m^2, m, rad].
+        """
+        b, ks = self.b, range(1, 7)
+        out = {"m0": self.m0, "I0": self.I0, "sx1": -self.a, "sy1": b, "sx2": self.a, "sy2": b}
+        out |= {f"l{k}": getattr(self, f"l{k}") for k in ks}
+        out |= {f"c{k}": getattr(self, f"l{k}") / 2 for k in ks}
+        out |= {f"m{k}": getattr(self, f"m{k}") for k in ks}
+        out |= {f"I{k}": getattr(self, f"I{k}") for k in ks}
+        out |= {"mm": self.mm, "Im": self.Im, "gx1": -self.dL, "gy1": 0.0, "ga1": 0.0,
+                "gx2": self.dR, "gy2": 0.0, "ga2": math.pi}
+        return out
+
     def as_vector(self) -> np.ndarray:
-        """The kernels' parameter vector ``p`` (26,), order :data:`PARAM_NAMES`."""
-        return np.array([getattr(self, n) for n in PARAM_NAMES], dtype=float)
+        """The kernels' parameter vector ``p`` (38,): :meth:`kernel_parameters`' values,
+        order :data:`KERNEL_PARAM_NAMES`."""
+        return np.fromiter(self.kernel_parameters().values(), dtype=float)
 
     def as_dict(self) -> dict[str, float]:
         """Parameter name -> value [m, kg, kg m^2], in the order :data:`PARAM_NAMES`."""
@@ -264,3 +292,8 @@ class Params:
     def replace(self, **changes: float) -> Params:
         """A copy with some fields changed (validated)."""
         return dataclasses.replace(self, **changes)
+
+
+#: The kernels' parameter vector order (:meth:`Params.kernel_parameters`); must equal
+#: ``manifest.json["parameters"]``.
+KERNEL_PARAM_NAMES: tuple[str, ...] = tuple(Params.paper().kernel_parameters())
