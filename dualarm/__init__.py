@@ -8,6 +8,11 @@ The runtime on top of the C kernels that ``derive/`` (SymPy -> CasADi) writes in
 >>> model.mass_matrix(q)                      # D(q), (9, 9)
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
 from ._version import __version__
 from .io.results import ResultError, load_result, save_result
 from .model.kernels import KernelError
@@ -15,11 +20,26 @@ from .model.model import ClosureError, Model, load_model
 from .model.params import PARAM_NAMES, Params
 from .sim.control import ControllerConfig, FuzzyHinfController
 from .sim.impact import CaptureError, CaptureResult, capture, capture_kkt
-from .sim.plan import CapturePlan, plan_capture
 from .sim.scenario import Disturbance, Scenario
 from .sim.simulate import Result, simulate, simulate_many
-from .sim.study import StudySpec
-from .sim.sweep import open_sweep, sensitivity, sweep
+
+#: Names whose modules are imported when first used (PEP 562): the planner and the
+#: studies are not part of a run, and a run's start-up is most of its time.
+_LAZY = {
+    "CapturePlan": ".sim.plan", "plan_capture": ".sim.plan",
+    "StudySpec": ".sim.study",
+    "open_sweep": ".sim.sweep", "sensitivity": ".sim.sweep", "sweep": ".sim.sweep",
+}  # fmt: skip
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])
 
 __all__ = [
     "PARAM_NAMES",
