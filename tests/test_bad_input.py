@@ -1015,6 +1015,10 @@ PLOTS = ("plot_attitude_errors", "plot_base_attitude", "plot_capture_geometry", 
 #: (argument named in the message, call of a public function with it wrong); each also
 #: tagged as a wrong type (TypeError) or a bad value (ValueError, not a TypeError).
 API_TYPES = {
+    "save_result result": ("result", lambda o: dualarm.save_result(None, "r.nc")),
+    "save_result path": ("path", lambda o: dualarm.save_result(o["res"], 3)),
+    "save_result run_id": ("run_id", lambda o: dualarm.save_result(o["res"], "r.nc", 7)),
+    "load_result path": ("path", lambda o: dualarm.load_result(None)),
     "simulate model": ("model", lambda o: dualarm.simulate(o["sc"], model="x")),
     "simulate scenario": ("scenario", lambda o: dualarm.simulate(None)),
     "simulate engine": ("engine", lambda o: dualarm.simulate(o["sc"], engine=1)),

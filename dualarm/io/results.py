@@ -36,6 +36,7 @@ import numpy as np
 
 from .._docs import shared_docs
 from ..model._buildrecord import read_json
+from ..validate import ArgumentTypeError, file_path
 from .dataset import FileVariable, check_format, file_layout, from_dataset
 from .fsio import atomic_buffer
 from .rundir import MANIFEST, ResultError, read_manifest
@@ -188,7 +189,12 @@ def save_result(result: Result, path: str | Path, run_id: str | None = None) -> 
         When the file cannot be written (e.g. the disk is full); ``path`` is then
         unchanged and no temporary file is left.
     """
-    path = Path(path)
+    from ..sim.simulate import check_result
+
+    check_result(result)
+    path = file_path("path", path)
+    if run_id is not None and not isinstance(run_id, str):
+        raise ArgumentTypeError(f"run_id: expected a str, got {type(run_id).__name__}")
     attrs = provenance_attrs(run_id)
     with atomic_buffer(path) as file:
         write_netcdf(result, file, attrs)
@@ -301,7 +307,7 @@ def open_result(path: str | Path) -> xr.Dataset:
     import h5py
     import xarray as xr
 
-    file = _result_file(Path(path))
+    file = _result_file(file_path("path", path))
     try:
         # h5py first: h5netcdf, given a file whose root h5py cannot open or whose global
         # attributes it cannot read, leaves a half-made object that prints a traceback
