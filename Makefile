@@ -39,6 +39,7 @@ TESTS ?= fast
 TEST_SELECT := $(if $(filter all,$(TESTS)),,-m "not slow")
 test: $(STAMP)
 	$(BIN)/ruff check derive dualarm tests bench setup.py
+	$(BIN)/lint-imports
 	$(BIN)/python -m pytest -n $(TEST_JOBS) --dist loadgroup --no-loadscope-reorder $(TEST_SELECT)
 
 test-all:

@@ -500,7 +500,7 @@ def sweep_throughput(bench: Bench, n: int = 256, repeats: int = 3) -> None:
     from threadpoolctl import threadpool_limits
 
     from dualarm.sim.study import StudySpec
-    from dualarm.sim.sweep import run_sweep
+    from dualarm.studies.sweep import run_sweep
 
     rates: dict[str, list[float]] = {"loop": [], "1": [], "2": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -554,7 +554,7 @@ def sweep_memory(bench: Bench, first: int = 200, total: int = 10_000) -> None:
 
     import dask
 
-    from dualarm.sim.sweep import WORKER_CONFIG
+    from dualarm.studies.sweep import WORKER_CONFIG
 
     with tempfile.TemporaryDirectory() as tmp, dask.config.set(WORKER_CONFIG), LocalCluster(
         n_workers=2, threads_per_worker=1, dashboard_address=":0", silence_logs=logging.ERROR

@@ -28,7 +28,7 @@ from .sim.simulate import Result, simulate, simulate_many
 _LAZY = {
     "CapturePlan": ".sim.plan", "plan_capture": ".sim.plan",
     "StudySpec": ".sim.study",
-    "open_sweep": ".sim.sweep", "sensitivity": ".sim.sweep", "sweep": ".sim.sweep",
+    "open_sweep": ".studies.sweep", "sensitivity": ".sim.sensitivity", "sweep": ".studies.sweep",
 }  # fmt: skip
 
 

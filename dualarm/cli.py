@@ -496,7 +496,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """``dualarm sweep SPEC --out STORE.zarr``: a study on Dask, resumable; the report
     beside the store. Failed samples are recorded and counted, not an error (status 0)."""
     from .progress import enabled
-    from .sim.sweep import run_sweep
+    from .studies.sweep import run_sweep
 
     _, stats = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
                          progress=enabled(args.quiet))  # fmt: skip

@@ -652,7 +652,7 @@ method = "random"
 SIGTERM_AT = {
     "run": ([], "dualarm.io.rundir", "write_manifest"),  # result, summary, figures staged
     "plan": ([], "dualarm.sim.plan", "plan_capture"),
-    "sweep": ([], "dualarm.sim.sweep", "worker_identity"),
+    "sweep": ([], "dualarm.studies.sweep", "worker_identity"),
     "animate": (["--quiet"], "dualarm.viz.animate", "_check_written"),  # ffmpeg has written
     "export-mjcf": ([], "dualarm.io.fsio", "_write_all"),  # half of model.xml written
 }
@@ -988,7 +988,7 @@ def api():
 
     import dualarm.io.mjcf
     import dualarm.sim.metrics
-    import dualarm.sim.sweep
+    import dualarm.studies.sweep
     import dualarm.viz
     import dualarm.viz.animate
     import dualarm.viz.planplots
@@ -1000,7 +1000,7 @@ def api():
         "sc": sc, "res": dualarm.simulate(sc), "model": model,
         "qm": model.target_pose(sc.q_capture[:6]), "ds": xarray.Dataset(),
         "sobol": xarray.Dataset(attrs={"method": "sobol"}), "mjcf": dualarm.io.mjcf,
-        "metrics": dualarm.sim.metrics, "sweeps": dualarm.sim.sweep, "viz": dualarm.viz,
+        "metrics": dualarm.sim.metrics, "sweeps": dualarm.studies.sweep, "viz": dualarm.viz,
         "animate": dualarm.viz.animate.animate, "frame_times": dualarm.viz.animate.frame_times,
         "planplots": dualarm.viz.planplots, "report": dualarm.viz.report,
     }  # fmt: skip

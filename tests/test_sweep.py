@@ -25,7 +25,7 @@ import dualarm
 from dualarm.cli import main
 from dualarm.sim import metrics
 from dualarm.sim.study import MAX_SAMPLES, StudySpec
-from dualarm.sim.sweep import METRICS, run_sweep
+from dualarm.studies.sweep import METRICS, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 # Runs that end 1.5 s after the controller starts: quick, and the controller acts.
@@ -72,7 +72,7 @@ def cluster():
     import dask
     from distributed import LocalCluster
 
-    from dualarm.sim.sweep import WORKER_CONFIG
+    from dualarm.studies.sweep import WORKER_CONFIG
 
     with dask.config.set(WORKER_CONFIG), LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0",
@@ -202,7 +202,7 @@ def test_bad_method_and_counts_refused(tmp_path, capsys):
 
 
 def test_more_workers_than_the_machine_can_run_refused_at_once(tmp_path, capsys, monkeypatch):
-    from dualarm.sim import sweep as sweeps
+    from dualarm.studies import sweep as sweeps
 
     def no_cluster(*args, **kwargs):
         raise AssertionError("a cluster was started")
@@ -396,7 +396,7 @@ def test_sweep_on_a_running_scheduler_and_workers(tmp_path):
     logs = open(tmp_path / "dask.log", "w")  # noqa: SIM115
     sched = subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", str(port),
                               "--no-dashboard"], stdout=logs, stderr=logs)  # fmt: skip
-    from dualarm.sim.sweep import WORKER_MALLOC_ENV
+    from dualarm.studies.sweep import WORKER_MALLOC_ENV
 
     # as the README has it: no task profiler, malloc thresholds kept
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
@@ -556,7 +556,7 @@ def test_a_chunk_recorded_but_not_marked_done_reads_as_pending(tmp_path):
     samples read as pending (computed again by the next run); a lost task's record, also
     not done, keeps its error."""
     from dualarm.io import store as stores
-    from dualarm.sim.sweep import _input_attrs, _lost_chunk, _store_attrs, run_chunk
+    from dualarm.studies.sweep import _input_attrs, _lost_chunk, _store_attrs, run_chunk
 
     spec = StudySpec.from_toml(random_spec(tmp_path, samples=8, t_end=2.5))
     values = spec.sample_values()
@@ -587,7 +587,7 @@ def fake_store(folder: Path, samples: int = 32, chunk: int = 4):
     (distinct per sample and metric; sample 5 failed), without simulating: ``(spec path,
     store path, the records by chunk start)``."""
     from dualarm.io import store as stores
-    from dualarm.sim.sweep import _input_attrs, _store_attrs
+    from dualarm.studies.sweep import _input_attrs, _store_attrs
 
     spec_path = random_spec(folder, samples=samples)
     spec = StudySpec.from_toml(spec_path)
@@ -685,7 +685,7 @@ def test_a_deleted_done_mask_chunk_reads_as_pending(tmp_path):
 
 
 def test_a_damaged_input_chunk_is_refused_before_any_cluster(tmp_path, capsys, monkeypatch):
-    from dualarm.sim import sweep as sweeps
+    from dualarm.studies import sweep as sweeps
 
     def no_cluster(*args, **kwargs):
         raise AssertionError("a cluster was started")
@@ -704,7 +704,7 @@ def test_a_damaged_input_chunk_is_refused_before_any_cluster(tmp_path, capsys, m
 
 
 def test_out_that_cannot_be_a_store_is_refused_before_any_cluster(tmp_path, capsys, monkeypatch):
-    from dualarm.sim import sweep as sweeps
+    from dualarm.studies import sweep as sweeps
 
     def no_cluster(*args, **kwargs):
         raise AssertionError("a cluster was started")

@@ -1,7 +1,7 @@
 """Result files: CF-1.10 NetCDF4 (``result.nc``), written atomically, checked when read.
 
-:func:`save_result` writes the variables of :func:`dualarm.io.dataset.file_layout` (the
-same that :func:`~dualarm.io.dataset.to_dataset` gives xarray) with h5netcdf directly:
+:func:`save_result` writes the variables of :func:`dualarm.sim.dataset.file_layout` (the
+same that :func:`~dualarm.sim.dataset.to_dataset` gives xarray) with h5netcdf directly:
 xarray's writer would import Dask and probe for duck arrays, a second or more of start-up
 for a run of a tenth of that. Every variable compressed (zlib level 1 with the shuffle
 filter) and with a Fletcher-32 checksum per chunk, so a flipped bit in the data is an error on
@@ -36,8 +36,8 @@ import numpy as np
 
 from .._docs import shared_docs
 from ..model._buildrecord import read_json
+from ..sim.dataset import FileVariable, check_format, file_layout, from_dataset
 from ..validate import ArgumentTypeError, file_path
-from .dataset import FileVariable, check_format, file_layout, from_dataset
 from .fsio import atomic_buffer
 from .rundir import MANIFEST, ResultError, read_manifest
 
@@ -117,7 +117,7 @@ def storage(var: FileVariable) -> dict[str, Any]:
     Parameters
     ----------
     var : FileVariable
-        One variable of :func:`dualarm.io.dataset.file_layout`.
+        One variable of :func:`dualarm.sim.dataset.file_layout`.
 
     Returns
     -------
@@ -141,7 +141,7 @@ def storage(var: FileVariable) -> dict[str, Any]:
 def write_netcdf(result: Result, file: Path | BinaryIO, attrs: dict[str, Any]) -> None:
     """Write the CF-1.10 NetCDF4 file of ``result`` (not atomically; see
     :func:`save_result`): dimensions, coordinate variables, then the data variables of
-    :func:`dualarm.io.dataset.file_layout`, each stored as :func:`storage` says, and the
+    :func:`dualarm.sim.dataset.file_layout`, each stored as :func:`storage` says, and the
     global attributes with :data:`DIGEST`.
 
     Parameters
@@ -189,7 +189,7 @@ def save_result(result: Result, path: str | Path, run_id: str | None = None) -> 
         When the file cannot be written (e.g. the disk is full); ``path`` is then
         unchanged and no temporary file is left.
     """
-    from ..sim.simulate import check_result
+    from ..sim.result import check_result
 
     check_result(result)
     path = file_path("path", path)

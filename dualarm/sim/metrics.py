@@ -31,7 +31,7 @@ def tracking_error(result: Result) -> np.ndarray:
     {params_result_returns}
     ndarray, shape (n, 4)
     """
-    from .simulate import check_result
+    from .result import check_result
 
     check_result(result)
     return result.qf_desired[:, CONTROLLED] - result.qf[:, CONTROLLED]
@@ -63,7 +63,7 @@ def final_error(result: Result, window: float = 1.0) -> float:
     -------
     float
     """
-    from .simulate import check_result
+    from .result import check_result
 
     check_result(result)
     window = number("window", window, minimum=0.0, strict=False)
@@ -103,6 +103,6 @@ def peak_torque(result: Result) -> float:
     {params_result_returns}
     float
     """
-    from .simulate import check_result
+    from .result import check_result
 
     return float(np.abs(check_result(result).tau).max())

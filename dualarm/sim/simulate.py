@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,195 +27,12 @@ import numpy as np
 from ..model.kernels import KernelError
 from ..model.layout import Layout
 from ..model.model import ClosureError, Model, load_model
-from ..validate import ArgumentTypeError, choice, function, instance, number, whole
+from ..validate import ArgumentTypeError, choice, function, instance, whole
 from . import law
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
+from .result import Result
 from .scenario import Disturbance, Scenario
-
-
-@dataclass(frozen=True, eq=False)
-class Result:
-    """A simulated run, sampled every ``dt`` from ``t = 0`` (just after the impact).
-
-    Attributes
-    ----------
-    t : (n,) [s]
-    qf, dqf : (n, 6) closed-chain coordinates and rates [m, rad, m/s, rad/s]
-    q : (n, 9) robot configuration [m, rad]
-    qm : (n, 3) target pose [m, m, rad]
-    tau : (n, 7) applied torques ``[tau0, tau1..tau6]`` held from ``t[k]`` to ``t[k+1]`` [N m]
-    qf_desired : (n, 6) desired configuration [m, rad]
-    momentum : (n, 3) ``[px, py, Lz about O]`` of robot + target [N s, N m s]
-    energy : (n,) kinetic energy of robot + target [J]
-    closure : (n,) largest closure residual |c_R - c_L| [m or rad]
-    mass_centre : (n, 2) mass centre of robot + target [m]
-    weights : (n, 4 N) adaptive weights ``W_i`` (empty without controller)
-    capture : CaptureResult
-    scenario : Scenario
-    """
-
-    t: np.ndarray
-    qf: np.ndarray
-    dqf: np.ndarray
-    q: np.ndarray
-    qm: np.ndarray
-    tau: np.ndarray
-    qf_desired: np.ndarray
-    momentum: np.ndarray
-    energy: np.ndarray
-    closure: np.ndarray
-    mass_centre: np.ndarray
-    weights: np.ndarray
-    capture: CaptureResult
-    scenario: Scenario
-
-    ARRAYS = (
-        "t", "qf", "dqf", "q", "qm", "tau", "qf_desired", "momentum", "energy", "closure",
-        "mass_centre", "weights",
-    )  # fmt: skip
-
-    def momentum_residuals(self) -> np.ndarray:
-        r"""The momentum balance of robot + target at each sample, (n, 3).
-
-        The base torque ``tau0`` (held over each step) and the disturbance's constant
-        ``base_torque`` are the only external torques (joint friction is internal), so
-
-        .. math:: [|p_x - p_{x0}|,\ |p_y - p_{y0}|,\
-                  |L_z - L_{z0} - \textstyle\int_0^t (\tau_0 + \tau_{ext})\,dt|]
-
-        is round-off for a correct run [N s, N s, N m s].
-
-        Returns
-        -------
-        ndarray, shape (n, 3)
-        """
-        p = self.momentum
-        dist = self.scenario.disturbance
-        external = self.tau[:-1, 0] + (0.0 if dist is None else dist.base_torque)
-        impulse = np.concatenate([[0.0], np.cumsum(external * np.diff(self.t))])
-        return np.abs(p - p[0] - np.c_[np.zeros((p.shape[0], 2)), impulse])
-
-    def momentum_balance(self) -> np.ndarray:
-        """The largest :meth:`momentum_residuals` over the run (3,) [N s, N s, N m s]:
-        round-off for a correct run.
-
-        Returns
-        -------
-        ndarray, shape (3,)
-        """
-        return self.momentum_residuals().max(axis=0)
-
-    def __repr__(self) -> str:
-        s = self.scenario
-        cap = self.capture
-        control = f"on from {s.t_control:g} s" if s.controller else "none"
-        return (
-            f"Result(scenario={s.name!r}, samples={self.t.size}, "
-            f"t=[{self.t[0]:g}, {self.t[-1]:g}] s, dt={s.dt:g} s, "
-            f"controller={control}, "
-            f"energy_lost={cap.energy_loss:.4g} J, base_rate_jump={cap.base_rate_jump:+.4g} "
-            f"rad/s, final |qf error|={np.abs(self.qf_desired[-1] - self.qf[-1]).max():.3g}, "
-            f"arrays: qf/dqf {self.qf.shape}, q {self.q.shape}, tau {self.tau.shape}, "
-            f"weights {self.weights.shape})"
-        )
-
-    def to_xarray(self, attrs: dict[str, Any] | None = None):
-        """The run as a CF-1.10 :class:`xarray.Dataset` (what ``result.nc`` holds).
-
-        Parameters
-        ----------
-        attrs : dict, optional
-            More global attributes.
-
-        Returns
-        -------
-        xarray.Dataset
-            See :func:`dualarm.io.dataset.to_dataset`.
-        """
-        from ..io.dataset import to_dataset
-
-        instance("attrs", attrs, Mapping, "a mapping of attribute names to values",
-                 optional=True)  # fmt: skip
-
-        return to_dataset(self, attrs)
-
-    def sample(self, time: float) -> int:
-        """Index of the sample nearest to ``time`` [s].
-
-        Parameters
-        ----------
-        time : float
-            Time since the impact [s].
-
-        Returns
-        -------
-        int
-            Index into :attr:`t` and the other arrays.
-        """
-        return int(np.argmin(np.abs(self.t - number("time", time))))
-
-    def summary(self) -> dict[str, object]:
-        """The numbers an engineer asks for first (JSON-ready, SI units).
-
-        ``"partial"``: the run ended before the scenario's ``t_end`` (it diverged or
-        left the arms' reach); ``state_at_t_control["reached"]``: it got to
-        ``t_control`` (else that state is the last sample, before the controller start).
-        """
-        cap = self.capture
-        sc = self.scenario
-        k = self.sample(sc.t_control)
-        pl, pr = cap.hand_impulse_norms()
-        out: dict[str, object] = {
-            "scenario": sc.name,
-            "partial": self.t.size < sc.n_steps + 1,
-            "impulse_left_hand": {"Px_Ns": cap.impulse[0], "Py_Ns": cap.impulse[1],
-                                  "Mz_Nms": cap.impulse[2], "norm_Ns": pl},
-            "impulse_right_hand": {"Px_Ns": cap.impulse[3], "Py_Ns": cap.impulse[4],
-                                   "Mz_Nms": cap.impulse[5], "norm_Ns": pr},
-            "energy_before_J": cap.energy_before,
-            "energy_lost_J": cap.energy_loss,
-            "energy_lost_fraction": cap.energy_loss / cap.energy_before
-            if cap.energy_before > 0 else 0.0,
-            "base_rate_jump_rad_s": cap.base_rate_jump,
-            "post_impact_dqf": cap.dqf.tolist(),
-            "mean_impact_force_10ms_N": cap.mean_impact_force(0.01).tolist(),
-            "state_at_t_control": {
-                "t_s": float(self.t[k]),
-                "qf": self.qf[k].tolist(),
-                "dqf": self.dqf[k].tolist(),
-                "th0_deg": float(np.degrees(self.qf[k, 2])),
-                "thm_deg": float(np.degrees(self.qm[k, 2])),
-                "reached": bool(self.t[-1] >= sc.t_control - 0.5 * sc.dt),
-            },
-            "final_state": {
-                "t_s": float(self.t[-1]),
-                "qf_error": (self.qf_desired[-1] - self.qf[-1]).tolist(),
-                "dqf": self.dqf[-1].tolist(),
-            },
-            "max_closure_residual": float(self.closure.max()),
-            "momentum_balance": self.momentum_balance().tolist(),
-            "peak_torque_Nm": np.abs(self.tau).max(axis=0).tolist(),
-        }
-        return out
-
-
-def check_result(result: Any, name: str = "result") -> Result:
-    """``result`` if it is a :class:`Result`, else an
-    :class:`~dualarm.validate.ArgumentTypeError` naming ``name``: the check of every
-    function that takes a run (metrics, figures, the video).
-
-    Parameters
-    ----------
-    result : Any
-    name : str
-        The argument's name, for the message.
-
-    Returns
-    -------
-    Result
-    """
-    return instance(name, result, Result, "dualarm.Result (dualarm.simulate, dualarm.load_result)")
 
 
 def make_controller(scenario: Scenario) -> FuzzyHinfController | None:

@@ -26,7 +26,7 @@ mapped through each input's quantile function (:mod:`scipy.stats`). Which worker
 them, and in what order, changes nothing.
 
 ``sobol`` draws ``N (D + 2)`` samples for ``D`` inputs (first and total order indices,
-:func:`dualarm.sim.sweep.sensitivity`); ``N`` must be a power of 2. ``grid`` is the full
+:func:`dualarm.sim.sensitivity.sensitivity`); ``N`` must be a power of 2. ``grid`` is the full
 product of ``samples`` levels per continuous input (quantiles ``(k + 1/2) / samples``
 of a normal) and every value of each ``choice``.
 """

@@ -486,7 +486,7 @@ def animate(
         When ffmpeg cannot write the file; nothing is left behind.
     """
     from ..model.model import Model
-    from ..sim.simulate import check_result
+    from ..sim.result import check_result
 
     check_result(result)
     instance("model", model, Model, "dualarm.Model", optional=True)

@@ -42,7 +42,7 @@ from ..io.fsio import atomic_path
 from ..io.rundir import PNG_RUN_ID
 from ..lifetime import die_with_parent
 from ..progress import bar
-from ..sim.simulate import check_result
+from ..sim.result import check_result
 from ..validate import file_path, flag, instance, whole
 
 if TYPE_CHECKING:

@@ -183,7 +183,7 @@ def plot_sobol(indices: dict) -> Figure:
 
 
 def _sobol_indices(ds, metrics: list[str]) -> tuple[dict, dict[str, str]]:
-    from ..sim.sweep import sensitivity
+    from ..sim.sensitivity import sensitivity
 
     indices, skipped = {}, {}
     for name in metrics:

@@ -32,9 +32,9 @@ from typing import Any
 import numpy as np
 
 from ..model.kernels import KernelError
-from ..validate import file_path, flag, instance, number, whole
-from . import metrics as _metrics
-from .study import StudySpec, Target, scenario_for
+from ..sim import metrics as _metrics
+from ..sim.study import StudySpec, Target, scenario_for
+from ..validate import file_path, flag, instance, whole
 
 #: Metric name -> (units, long name), in the order of the store.
 METRICS: dict[str, tuple[str, str]] = {
@@ -50,10 +50,6 @@ METRICS: dict[str, tuple[str, str]] = {
 }  # fmt: skip
 #: Longest error message kept per sample [characters].
 MAX_ERROR = 2000
-#: Most bootstrap resamples of :func:`sensitivity`, and most indices it may draw in all
-#: (``N * num_resamples``, int64: 512 MB).
-MAX_RESAMPLES = 10_000
-MAX_BOOTSTRAP_DRAWS = 2**26
 #: Samples per chunk (the unit of work and of writing) at most.
 MAX_CHUNK = 64
 #: Worker processes of a local cluster per usable core, at most (``workers``): a sweep's
@@ -91,7 +87,7 @@ def sample_metrics(result) -> dict[str, float]:
     -------
     dict of str to float
     """
-    from .simulate import check_result
+    from ..sim.result import check_result
 
     cap = check_result(result).capture
     left, right = cap.hand_impulse_norms()
@@ -168,7 +164,7 @@ def run_chunk(
         ``start``; each metric, ``status``, ``error``, ``computed_at`` (microseconds
         since 1970 UTC) as arrays over the chunk.
     """
-    from .simulate import simulate
+    from ..sim.simulate import simulate
 
     _one_blas_thread()
     m = len(values)
@@ -218,8 +214,8 @@ def worker_identity() -> tuple[str, str]:
     """
     from .._version import __version__
     from ..io.results import kernel_manifest_sha256
-    from .scenario import Scenario
-    from .simulate import simulate
+    from ..sim.scenario import Scenario
+    from ..sim.simulate import simulate
 
     simulate(Scenario(t_end=0.002, t_control=0.0))  # two steps: kernels load and agree
     return __version__, kernel_manifest_sha256()
@@ -612,94 +608,3 @@ def open_sweep(store: str | Path):
     from ..io.store import open_sweep as _open
 
     return _open(file_path("store", store))
-
-
-def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0.95,
-                seed: int | None = None):  # fmt: skip
-    """Sobol' indices of ``metric`` over the inputs of a ``method = "sobol"`` sweep.
-
-    Parameters
-    ----------
-    ds : xarray.Dataset
-        A sweep (:func:`open_sweep`) whose every sample has a finite ``metric``.
-    metric : str
-        One of :data:`METRICS`.
-    num_resamples : int
-        Bootstrap resamples of the confidence intervals, 1 to :data:`MAX_RESAMPLES`
-        (and at most :data:`MAX_BOOTSTRAP_DRAWS` over the base samples: SALib draws
-        ``(N, num_resamples)`` indices).
-    conf_level : float
-        Their confidence level, in (0, 1).
-    seed : int, optional
-        Of the bootstrap, 0 to 2**63 - 1 (default: the sweep's seed).
-
-    Returns
-    -------
-    xarray.Dataset
-        Dimension ``input`` (the varied keys): ``S1``, ``S1_conf``, ``ST``, ``ST_conf``
-        (first and total order indices and the half-widths of their confidence
-        intervals), from ``SALib.analyze.sobol``.
-
-    Raises
-    ------
-    TypeError
-        An argument of the wrong type (also a ``ValueError``), naming it.
-    ValueError
-        Not a sobol sweep, an unknown metric, samples without a value, or
-        ``num_resamples``, ``conf_level`` or ``seed`` out of range.
-    """
-    import warnings
-
-    import xarray as xr
-    from SALib.analyze import sobol
-
-    from .scenario import MAX_SEED
-
-    instance("ds", ds, xr.Dataset, "the xarray.Dataset of a sweep (dualarm.open_sweep)")
-    instance("metric", metric, str, "a metric name (str)")
-    num_resamples = whole("num_resamples", num_resamples, 1, MAX_RESAMPLES)
-    conf_level = number("conf_level", conf_level, minimum=0.0)
-    if not conf_level < 1.0:
-        raise ValueError(f"conf_level: must be in (0, 1), got {conf_level!r}")
-    if seed is not None:
-        seed = whole("seed", seed, 0, MAX_SEED)
-    method = ds.attrs.get("method")
-    if method != "sobol":
-        raise ValueError(f"sensitivity: needs a sweep of method \"sobol\", this one is {method!r}")
-    names = json.loads(ds.attrs["metrics"])
-    if metric not in names:
-        raise ValueError(f"metric: expected one of {', '.join(names)}, got {metric!r}")
-    inputs = json.loads(ds.attrs["inputs"])
-    n, d = int(ds.attrs["samples"]), len(inputs)
-    if n * num_resamples > MAX_BOOTSTRAP_DRAWS:
-        raise ValueError(
-            f"num_resamples: {num_resamples} resamples of N = {n} base samples draw "
-            f"{n * num_resamples} indices, more than {MAX_BOOTSTRAP_DRAWS}; use at most "
-            f"{max(1, MAX_BOOTSTRAP_DRAWS // n)}"
-        )
-    y = np.asarray(ds[metric].values, dtype=float)
-    if y.size != n * (d + 2):
-        raise ValueError(f"{metric}: {y.size} samples, a sobol sweep of N = {n} over {d} inputs "
-                         f"has {n * (d + 2)}")  # fmt: skip
-    bad = ~np.isfinite(y)
-    if bad.any():
-        raise ValueError(
-            f"{metric}: {int(bad.sum())} of {y.size} samples have no value (pending, failed, or "
-            "NaN such as a settle_time that never settles); Sobol' indices need every sample"
-        )
-    problem = {"num_vars": d, "names": inputs, "bounds": [[0.0, 1.0]] * d}
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.simplefilter("ignore")
-        si = sobol.analyze(problem, y, calc_second_order=False, num_resamples=num_resamples,
-                           conf_level=conf_level, print_to_console=False,
-                           seed=int(ds.attrs["seed"]) if seed is None else seed)  # fmt: skip
-    half = f"half-width of the {100 * conf_level:g} % bootstrap confidence interval"
-    data = {
-        "S1": ("input", np.asarray(si["S1"], float), {"long_name": "first-order Sobol' index"}),
-        "S1_conf": ("input", np.asarray(si["S1_conf"], float), {"long_name": f"S1: {half}"}),
-        "ST": ("input", np.asarray(si["ST"], float), {"long_name": "total-order Sobol' index"}),
-        "ST_conf": ("input", np.asarray(si["ST_conf"], float), {"long_name": f"ST: {half}"}),
-    }
-    return xr.Dataset(data, coords={"input": inputs},
-                      attrs={"metric": metric, "units": ds[metric].attrs.get("units", ""),
-                             "base_samples": n, "conf_level": conf_level})  # fmt: skip

@@ -1,6 +1,6 @@
 """A run as a CF-1.10 labelled dataset (xarray): named dimensions, one unit per variable.
 
-The :class:`~dualarm.sim.simulate.Result` arrays mix units (``q`` holds metres and
+The :class:`~dualarm.sim.result.Result` arrays mix units (``q`` holds metres and
 radians), so each is split here into variables of one unit, which UDUNITS and pint both
 parse. :data:`SERIES` (the time series) and :data:`CAPTURE` (the impact) declare the
 split once; :func:`to_dataset` and :func:`from_dataset` both read them, so the file
@@ -23,7 +23,7 @@ from .._docs import shared_docs
 if TYPE_CHECKING:
     import xarray as xr
 
-    from ..sim.simulate import Result
+    from .result import Result
 
 CONVENTIONS = "CF-1.10"
 FORMAT = "dualarm-result"
@@ -320,9 +320,9 @@ def from_dataset(ds: xr.Dataset) -> Result:
     """
     import tomllib
 
-    from ..sim.impact import CaptureResult
-    from ..sim.scenario import Scenario
-    from ..sim.simulate import Result
+    from .impact import CaptureResult
+    from .result import Result
+    from .scenario import Scenario
 
     check_format(ds)
     missing = [v.name for v in (*SERIES, *CAPTURE) if v.name not in ds]

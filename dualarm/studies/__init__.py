@@ -1,0 +1,6 @@
+"""Studies over many runs: the orchestration layer, above the runs (:mod:`dualarm.sim`),
+their files (:mod:`dualarm.io`) and their figures (:mod:`dualarm.viz`), which it calls.
+
+- :mod:`dualarm.studies.sweep`: sweeps and Monte Carlo studies on Dask, resumable, with
+  their report.
+"""
