@@ -276,3 +276,13 @@ def test_momentum_is_sum_over_bodies(model, rng):
             0.5 * dq @ model.mass_matrix(q) @ dq + 0.5 * dqm @ model.target_mass_matrix() @ dqm,
             rel=1e-13,
         )
+
+
+def test_one_angle_wrap_for_scalars_and_arrays():
+    from dualarm.model.geometry import wrap
+
+    angles = np.array([-7.0, -np.pi, -1.0, 0.0, np.pi, 3 * np.pi, 10.0])
+    w = wrap(angles)
+    assert w.shape == angles.shape and np.all((w >= -np.pi) & (w < np.pi))
+    np.testing.assert_allclose(np.exp(1j * w), np.exp(1j * angles), atol=1e-14)
+    assert isinstance(wrap(10.0), float) and wrap(np.pi) == -np.pi

@@ -13,6 +13,7 @@ The kernel ``closure_residual`` computes the same residual (a test holds them eq
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -30,19 +31,21 @@ def _arm_tip(shoulder: tuple[float, float], lengths: tuple[float, ...], angles) 
     return x, y, phi
 
 
-def wrap(angle: float) -> float:
-    """``angle`` wrapped into ``[-pi, pi)`` [rad].
+def wrap(angle: Any) -> Any:
+    """``angle`` wrapped into ``[-pi, pi)`` [rad]: the one angle wrap of the package.
 
     Parameters
     ----------
-    angle : float
-        An angle [rad].
+    angle : float or array_like
+        Angles [rad].
 
     Returns
     -------
-    float
+    float or numpy.ndarray
+        A float for a scalar, else an array of the shape of ``angle``.
     """
-    return (angle + math.pi) % (2 * math.pi) - math.pi
+    wrapped = (np.asarray(angle, dtype=float) + np.pi) % (2 * np.pi) - np.pi
+    return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 
 def closure_residual(params: Params, q: np.ndarray) -> np.ndarray:

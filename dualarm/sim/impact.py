@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._docs import shared_docs
+from ..model.geometry import wrap
 from ..model.model import ClosureError, Model
 from ..validate import array, instance, number
 
@@ -137,9 +138,6 @@ def _state(model, q, dq, qm, dqm) -> tuple[np.ndarray, ...]:
     )  # fmt: skip
 
 
-def _wrap(angle: np.ndarray) -> np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
-
 
 def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONTACT_TOL) -> None:
     """Refuse a capture whose hands are not on the grasp points, or whose right arm is
@@ -163,7 +161,7 @@ def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONT
         solver branch or out of reach.
     """
     gap = model.hand_poses(q) - model.target_grasp_poses(qm)
-    gap[[2, 5]] = _wrap(gap[[2, 5]])
+    gap[[2, 5]] = wrap(gap[[2, 5]])
     dist = max(
         float(np.hypot(*gap[:2])), float(np.hypot(*gap[3:5])), float(np.abs(gap[[2, 5]]).max())
     )
@@ -176,7 +174,7 @@ def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONT
         q_solver = model.solve_closure(q[:6])
     except ClosureError as exc:
         raise CaptureError(f"q: {exc}") from exc
-    off = np.abs(_wrap(q_solver[6:] - q[6:])).max()
+    off = np.abs(wrap(q_solver[6:] - q[6:])).max()
     if off > max(tol, 1e-9) * 1e3:
         raise CaptureError(
             f"q: the right arm (th4..th6 = {np.degrees(q[6:]).round(6)} deg) is not on the "

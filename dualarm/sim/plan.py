@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from .._docs import shared_docs
+from ..model.geometry import wrap
 from ..model.model import Model, load_model
 from ..validate import choice, flag, instance, number, show, whole
 from .impact import CaptureResult, capture
@@ -81,9 +82,6 @@ SLSQP_OPTIONS = {"maxiter": 300, "ftol": 1e-12}
 #: Constraint violation a local optimum may keep [1] (margins, joint limits [rad]).
 FEASIBILITY_TOL = 1e-9
 
-
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
 
 def _rot(th: np.ndarray, v: tuple[float, float]) -> np.ndarray:
@@ -184,7 +182,7 @@ class GraspGeometry:
         thm = self.qm[2]
         q = np.empty((len(z), 9))
         q[:, :2] = z[:, :2]
-        q[:, 2] = _wrap(z[:, 2])
+        q[:, 2] = wrap(z[:, 2])
         for arm, sign, hand in ((0, float(left_elbow), thm), (1, float(right_elbow), thm + np.pi)):
             v, _ = self._offsets(z, arm)
             la, lb = self._links[arm]
@@ -195,9 +193,9 @@ class GraspGeometry:
                 lb * np.sin(elbow), la + lb * np.cos(elbow)
             )
             j = 3 + 3 * arm
-            q[:, j] = _wrap(upper - z[:, 2])
+            q[:, j] = wrap(upper - z[:, 2])
             q[:, j + 1] = elbow
-            q[:, j + 2] = _wrap(hand - upper - elbow)
+            q[:, j + 2] = wrap(hand - upper - elbow)
         return q
 
     def solve_one(
@@ -225,7 +223,7 @@ class GraspGeometry:
         cs, sn = math.cos(th0), math.sin(th0)
         thm = float(self.qm[2])
         q = np.empty(9)
-        q[0], q[1], q[2] = x0, y0, (th0 + math.pi) % (2 * math.pi) - math.pi
+        q[0], q[1], q[2] = x0, y0, wrap(th0)
         c = np.empty(2)
         dc = np.empty((2, 3))
         for arm, sign, hand in ((0, float(left_elbow), thm),
@@ -242,9 +240,9 @@ class GraspGeometry:
             elbow = sign * math.acos(min(_CLAMP, max(-_CLAMP, ca)))
             upper = math.atan2(vy, vx) - math.atan2(lb * math.sin(elbow), la + lb * math.cos(elbow))
             j = 3 + 3 * arm
-            q[j] = (upper - th0 + math.pi) % (2 * math.pi) - math.pi
+            q[j] = wrap(upper - th0)
             q[j + 1] = elbow
-            q[j + 2] = (hand - upper - elbow + math.pi) % (2 * math.pi) - math.pi
+            q[j + 2] = wrap(hand - upper - elbow)
         return q, c, dc
 
 
@@ -684,7 +682,7 @@ def _starts(samples: PoseSamples, geo: GraspGeometry, objective: str, zero_rate:
     for i in np.argsort(score, kind="stable"):
         d = z[i] - np.array(chosen) if chosen else None
         if d is not None:
-            d[:, 2] = _wrap(d[:, 2])
+            d[:, 2] = wrap(d[:, 2])
             if np.min(np.max(np.abs(d) / span, axis=1)) < 0.1:
                 continue
         chosen.append(z[i])
@@ -721,7 +719,7 @@ def _local_search(prob: _Problem, z0: np.ndarray) -> np.ndarray | None:
             return None
         if prob.zero_rate or prob.objective == "base_rate":
             z = prob.polish_rate(z)
-        z = np.r_[z[:2], _wrap(z[2])]
+        z = np.r_[z[:2], wrap(z[2])]
         return z if prob.feasible(z) else None
 
 
@@ -741,7 +739,7 @@ def _distinct(found: list[tuple[np.ndarray, Candidate]]) -> list[Candidate]:
         same = False
         for zk, ck in kept:
             d = z - zk
-            d[2] = _wrap(d[2])
+            d[2] = wrap(d[2])
             if ck.left_elbow == c.left_elbow and np.max(np.abs(d)) < 1e-4:
                 same = True
                 break
