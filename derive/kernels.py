@@ -54,8 +54,7 @@ class Kernel:
 
 
 def derive_symbolic(topology: Topology) -> Derivation:
-    """Run the SymPy derivation of ``topology`` (a few seconds), after checking that the
-    compiled law can be traced for it (:func:`derive.layouts.check_law_sizes`).
+    """Run the SymPy derivation of ``topology`` (a few seconds).
 
     Parameters
     ----------
@@ -71,12 +70,9 @@ def derive_symbolic(topology: Topology) -> Derivation:
     ------
     TypeError
         ``topology`` is not a :class:`~derive.topology.Topology`.
-    ValueError
-        The control law is not sized for ``topology``.
     """
     if not isinstance(topology, Topology):
         raise TypeError(f"topology: expected a Topology, got {topology!r}")
-    check_law_sizes(topology)
     return derive_model(topology)
 
 
@@ -181,22 +177,14 @@ def build_kernels(dv: Derivation, closed_loop: bool = True) -> list[Kernel]:
     dv : Derivation
         The SymPy results (:func:`derive_symbolic`).
     closed_loop : bool
-        Build the closed-loop step (the control law traced). ``False``: the model's
-        kernels only, which any topology has (what ``make derive`` writes needs them
+        Build the closed-loop step (the control law traced, sized by the topology).
+        ``False``: the model's kernels only (what ``make derive`` writes needs them
         all).
 
     Returns
     -------
     list of Kernel
-
-    Raises
-    ------
-    ValueError
-        With ``closed_loop``: the control law is not sized for the topology
-        (:func:`derive.layouts.check_law_sizes`).
     """
-    if closed_loop:
-        check_law_sizes(dv.topology)
     ks = _KernelSet(dv)
     _robot_kernels(ks, dv)
     _target_kernels(ks, dv)
@@ -472,8 +460,7 @@ def build_closed_loop(kernels: list[Kernel], layouts: dict[str, Layout], sizes: 
     sizes : Sizes
         The topology's sizes.
     topology : Topology
-        The robot's shape (the law must be sized for it:
-        :func:`derive.layouts.check_law_sizes`).
+        The robot's shape.
 
     Returns
     -------
@@ -495,7 +482,7 @@ def build_closed_loop(kernels: list[Kernel], layouts: dict[str, Layout], sizes: 
     xs, us = CLOSED_LOOP_STATE.split(x), STEP_INPUT.split(u)
     parts = CLOSED_LOOP_PARAMETERS.split(pc)
     noise = us["noise"]
-    n_sub = law.N_SUBSYSTEMS
+    n_sub = sizes.law.n_subsystems
     qf_meas = xs["qf"] + ca.vertcat(ca.MX.zeros(2), noise[:n_sub])
     dqf_meas = xs["dqf"] + ca.vertcat(ca.MX.zeros(2), noise[n_sub:])
     tau_s, z_s = sample_fn(us["sample"], qf_meas, dqf_meas, xs["weights"], xs["t"], xs["tau"],
@@ -533,12 +520,12 @@ def _as_list(v: ca.SX) -> list[ca.SX]:
 
 def _law_inputs(sizes: Sizes) -> list[tuple[str, ca.SX]]:
     """The inputs of a sample of the law (and of holding the torques instead)."""
-    n_z = law.N_SUBSYSTEMS * law.N_RULES_COMPILED
+    n_c = law.constants_layout(sizes.law).size
     return [("qf", ca.SX.sym("qf", sizes.nqf)), ("dqf", ca.SX.sym("dqf", sizes.nqf)),
-            ("z", ca.SX.sym("z", n_z)), ("t", ca.SX.sym("t")),
+            ("z", ca.SX.sym("z", sizes.law.n_weights)), ("t", ca.SX.sym("t")),
             ("tau_held", ca.SX.sym("tau_held", sizes.ntau)),
             ("p_nom", ca.SX.sym("p_nom", sizes.np)),
-            ("c", ca.SX.sym("c", law.N_CONSTANTS))]  # fmt: skip
+            ("c", ca.SX.sym("c", n_c))]  # fmt: skip
 
 
 def _hold_function(sizes: Sizes) -> ca.Function:
@@ -558,29 +545,31 @@ def _law_function(fns: dict[str, ca.Function], sizes: Sizes) -> ca.Function:
     SX functions; :func:`~dualarm.sim.law.bounded_arms` runs between them only when the
     minimum-norm torques exceed a limit, as ``ops.branch`` does on the NumPy path.
     """
+    ls = sizes.law
     ins = _law_inputs(sizes)
     named = dict(ins)
     qf, dqf, z, t, p_nom, c = (named[n] for n in ("qf", "dqf", "z", "t", "p_nom", "c"))
     c_list = _as_list(c)
-    k = law.unpack(c_list)
+    k = law.unpack(c_list, ls)
     q_nom, _ = fns["solve_closure"](qf, p_nom)
     G_L, G_R = fns["closure_jacobians"](q_nom, p_nom)
     S = ca.solve(G_R, G_L)
-    S_list = [[S[i, j] for j in range(_N_INDEP)] for i in range(_N_DEP)]
+    S_list = [[S[i, j] for j in range(ls.n_independent)] for i in range(law.N_DEPENDENT)]
     z_list = _as_list(z)
     cmd = law.command_stage(CasadiOps, t, _as_list(qf), _as_list(dqf), z_list, S_list, k)
 
     # The commanded forces, the minimum-norm arms and S travel to the two branches.
-    S_flat = ca.vertcat(*[S_list[i][j] for i in range(_N_DEP) for j in range(_N_INDEP)])
+    S_flat = ca.vertcat(*[S_list[i][j] for i in range(law.N_DEPENDENT)
+                          for j in range(ls.n_independent)])  # fmt: skip
     taubar, arms_mn = ca.vertcat(*cmd["taubar"]), ca.vertcat(*cmd["arms"])
-    bounded = _bounded_function()
-    keep = _keep_function()
+    bounded = _bounded_function(ls)
+    keep = _keep_function(ls)
     arms_fn = ca.Function.if_else("dualarm_bounded_or_not", bounded, keep)
     f_cmd = ca.Function("dualarm_law_command", [qf, dqf, z, t, p_nom, c],
                         [cmd["over"], S_flat, taubar, arms_mn, ca.vertcat(cmd["tau0"]),
                          ca.vertcat(*cmd["s"]), ca.vertcat(*cmd["xi"])],
                         {"cse": True})  # fmt: skip
-    f_finish = _finish_function()
+    f_finish = _finish_function(ls)
 
     mx = {n: ca.MX.sym(n, *v.shape) for n, v in ins}
     over, S_mx, tb_mx, arms_mx, tau0_mx, s_mx, xi_mx = f_cmd(
@@ -591,76 +580,70 @@ def _law_function(fns: dict[str, ca.Function], sizes: Sizes) -> ca.Function:
                        [n for n, _ in ins], ["tau", "z_next"])  # fmt: skip
 
 
-#: The law's sizes (:mod:`dualarm.sim.law`, the paper's closed chain): controlled
-#: subsystems (th0 and the independent joints), independent and dependent joints, joint
-#: torques (those of its ``limit`` constants but tau0).
-_N_SUB = law.N_SUBSYSTEMS
-_N_INDEP = _N_SUB - 1
-_N_ARMS = law.CONSTANTS.field("limit").size - 1
-_N_DEP = _N_ARMS - _N_INDEP
-
-
-def _stage_symbols() -> dict[str, ca.SX]:
+def _stage_symbols(ls: law.LawSizes) -> dict[str, ca.SX]:
     """Symbols of what the law's stages hand on (S row-major, forces, torques...)."""
-    n_z = law.N_SUBSYSTEMS * law.N_RULES_COMPILED
-    return {"S": ca.SX.sym("S", _N_DEP * _N_INDEP), "taubar": ca.SX.sym("taubar", _N_SUB),
-            "arms": ca.SX.sym("arms", _N_ARMS), "tau0": ca.SX.sym("tau0"),
-            "s": ca.SX.sym("s", _N_SUB), "xi": ca.SX.sym("xi", n_z), "z": ca.SX.sym("z", n_z),
-            "c": ca.SX.sym("c", law.N_CONSTANTS)}  # fmt: skip
+    n_sub, n_z = ls.n_subsystems, ls.n_weights
+    return {"S": ca.SX.sym("S", law.N_DEPENDENT * ls.n_independent),
+            "taubar": ca.SX.sym("taubar", n_sub), "arms": ca.SX.sym("arms", ls.n_joints),
+            "tau0": ca.SX.sym("tau0"), "s": ca.SX.sym("s", n_sub), "xi": ca.SX.sym("xi", n_z),
+            "z": ca.SX.sym("z", n_z),
+            "c": ca.SX.sym("c", law.constants_layout(ls).size)}  # fmt: skip
 
 
-def _command(sym: dict[str, ca.SX]) -> tuple[dict, list, dict]:
+def _command(sym: dict[str, ca.SX], ls: law.LawSizes) -> tuple[dict, list, dict]:
     """The stage symbols as the law's own structures: ``cmd``, ``S`` and ``k``."""
-    k = law.unpack(_as_list(sym["c"]))
-    S = [[sym["S"][_N_INDEP * i + j] for j in range(_N_INDEP)] for i in range(_N_DEP)]
+    k = law.unpack(_as_list(sym["c"]), ls)
+    n_indep, n_joints = ls.n_independent, ls.n_joints
+    S = [[sym["S"][n_indep * i + j] for j in range(n_indep)] for i in range(law.N_DEPENDENT)]
     lim = k["limit"]
     n_rules = law.N_RULES_COMPILED
     xi = _as_list(sym["xi"])
     cmd = {"taubar": _as_list(sym["taubar"]), "arms": _as_list(sym["arms"]),
            "tau0": sym["tau0"], "s": _as_list(sym["s"]),
-           "xi": [xi[n_rules * i : n_rules * (i + 1)] for i in range(_N_SUB)],
-           "lo": [-lim[1 + i] for i in range(_N_ARMS)],
-           "hi": [lim[1 + i] for i in range(_N_ARMS)]}  # fmt: skip
+           "xi": [xi[n_rules * i : n_rules * (i + 1)] for i in range(ls.n_subsystems)],
+           "lo": [-lim[1 + i] for i in range(n_joints)],
+           "hi": [lim[1 + i] for i in range(n_joints)]}  # fmt: skip
     return cmd, S, k
 
 
-#: The iterate of the active-set solve as one column, field by field (derive-internal).
-_ACTIVE_SET_FIELDS = (("H", (_N_ARMS, _N_ARMS)), ("g", (_N_ARMS,)), ("lo", (_N_ARMS,)),
-                      ("hi", (_N_ARMS,)), ("tol", ()), ("x", (_N_ARMS,)),
-                      ("at_lo", (_N_ARMS,)), ("at_hi", (_N_ARMS,)))  # fmt: skip
+def _active_set_fields(n: int) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """The iterate of the active-set solve over ``n`` torques as one column, field by
+    field (derive-internal)."""
+    return (("H", (n, n)), ("g", (n,)), ("lo", (n,)), ("hi", (n,)), ("tol", ()), ("x", (n,)),
+            ("at_lo", (n,)), ("at_hi", (n,)))  # fmt: skip
 
 
 def _active_set_column(st: dict) -> ca.SX:
     """The active-set data and iterate (:func:`dualarm.sim.law.active_set_start`) as one
-    column, in the order of :data:`_ACTIVE_SET_FIELDS`."""
+    column, in the order of :func:`_active_set_fields`."""
     parts = []
-    for name, shape in _ACTIVE_SET_FIELDS:
+    for name, shape in _active_set_fields(len(st["x"])):
         v = st[name]
         parts += [e for row in v for e in row] if len(shape) == 2 else (
             list(v) if shape else [v])  # fmt: skip
     return ca.vertcat(*parts)
 
 
-def _active_set_dict(col: ca.SX) -> dict:
-    """The inverse of :func:`_active_set_column`."""
+def _active_set_dict(col: ca.SX, n: int) -> dict:
+    """The inverse of :func:`_active_set_column`, for ``n`` torques."""
     st, at = {}, 0
-    for name, shape in _ACTIVE_SET_FIELDS:
+    for name, shape in _active_set_fields(n):
         size = int(np.prod(shape)) if shape else 1
         v = [col[at + i] for i in range(size)]
-        st[name] = [v[_N_ARMS * r : _N_ARMS * (r + 1)] for r in range(_N_ARMS)] if (
+        st[name] = [v[n * r : n * (r + 1)] for r in range(n)] if (
             len(shape) == 2) else (
             v if shape else v[0])  # fmt: skip
         at += size
     return st
 
 
-def _bounded_function() -> ca.Function:
+def _bounded_function(ls: law.LawSizes) -> ca.Function:
     """:func:`dualarm.sim.law.bounded_arms` (the branch taken when the minimum-norm
     torques exceed a limit): the bounded problem as the law sets it up, then
     :data:`dualarm.sim.law.N_ACTIVE_SET` iterations of
     :func:`~dualarm.sim.law.active_set_step`, one SX function folded (a C loop)."""
-    sym = _stage_symbols()
-    cmd, S, k = _command(sym)
+    sym = _stage_symbols(ls)
+    cmd, S, k = _command(sym, ls)
     problem: dict = {}
 
     class _Setup(CasadiOps):
@@ -677,28 +660,29 @@ def _bounded_function() -> ca.Function:
     args = [sym["S"], sym["taubar"], sym["arms"], sym["c"]]
     setup = ca.Function("dualarm_active_set_start", args, [_active_set_column(st0)],
                         {"cse": True})  # fmt: skip
+    n = ls.n_joints
     col = ca.SX.sym("st", setup.size1_out(0))
-    one = ca.Function("dualarm_active_set_step", [col],
-                      [_active_set_column(law.active_set_step(CasadiOps, _active_set_dict(col)))],
+    step = law.active_set_step(CasadiOps, _active_set_dict(col, n))
+    one = ca.Function("dualarm_active_set_step", [col], [_active_set_column(step)],
                       {"cse": True})  # fmt: skip
     loop = one.fold(law.N_ACTIVE_SET)
     mx = [ca.MX.sym(f"a{i}", *a.shape) for i, a in enumerate(args)]
     final = loop(setup(*mx))
-    x_at = sum(int(np.prod(sh)) if sh else 1 for name, sh in _ACTIVE_SET_FIELDS[:5])
-    return ca.Function("dualarm_bounded_arms", mx, [final[x_at : x_at + _N_ARMS]])
+    x_at = sum(int(np.prod(sh)) if sh else 1 for name, sh in _active_set_fields(n)[:5])
+    return ca.Function("dualarm_bounded_arms", mx, [final[x_at : x_at + n]])
 
 
-def _keep_function() -> ca.Function:
+def _keep_function(ls: law.LawSizes) -> ca.Function:
     """The other branch: the minimum-norm torques as they are."""
-    sym = _stage_symbols()
+    sym = _stage_symbols(ls)
     return ca.Function("dualarm_keep_arms", [sym["S"], sym["taubar"], sym["arms"], sym["c"]],
                        [sym["arms"]])  # fmt: skip
 
 
-def _finish_function() -> ca.Function:
+def _finish_function(ls: law.LawSizes) -> ca.Function:
     """:func:`dualarm.sim.law.finish_stage` as an SX function: torques and next weights."""
-    sym = _stage_symbols()
-    cmd, S, k = _command(sym)
+    sym = _stage_symbols(ls)
+    cmd, S, k = _command(sym, ls)
     out = law.finish_stage(CasadiOps, cmd, _as_list(sym["arms"]), _as_list(sym["z"]), S, k)
     names = ("S", "taubar", "arms", "tau0", "s", "xi", "z", "c")
     return ca.Function("dualarm_law_finish", [sym[n] for n in names],

@@ -7,11 +7,10 @@ declares every layout of one topology. ``make derive`` writes them into
 the runtime builds them back from the manifest (:class:`dualarm.model.layout.Layout`) and
 reads the state and the record of the compiled closed-loop step by name.
 
-The controller constants are the law's own: :data:`dualarm.sim.law.CONSTANTS`, which the
-runtime's :func:`dualarm.sim.law.pack` / :func:`~dualarm.sim.law.unpack` and the traced
-kernel both use; it is included here, not declared again. The law is sized for the
-paper's closed chain (:data:`dualarm.sim.law.N_SUBSYSTEMS`, the torques of its
-``limit``): :func:`check_law_sizes` refuses a topology of other sizes.
+The controller constants are the law's own: :func:`dualarm.sim.law.constants_layout` of
+the topology's :class:`~dualarm.sim.law.LawSizes`, which the runtime's
+:func:`dualarm.sim.law.pack` / :func:`~dualarm.sim.law.unpack` and the traced kernel both
+use; it is included here, not declared again.
 """
 
 from __future__ import annotations
@@ -44,42 +43,47 @@ class Sizes:
         Torques ``[tau0, tau1..tauN]`` (``N + 1``).
     np : int
         Physical parameters ``p`` (``14 + 4 N``).
+    law : dualarm.sim.law.LawSizes
+        The control law's: ``N - 2`` subsystems, ``N`` joint torques, ``N - 3``
+        independent joints, ``2 (N - 2)`` measured signals.
     """
 
     nq: int
     nqf: int
     ntau: int
     np: int
+    law: law.LawSizes
 
     @classmethod
     def of(cls, topology: Topology) -> Sizes:
         """The sizes of ``topology``."""
         return cls(nq=topology.nq, nqf=len(topology.qf_names), ntau=topology.n + 1,
-                   np=len(topology.param_names))  # fmt: skip
+                   np=len(topology.param_names), law=law.LawSizes.of(topology))  # fmt: skip
 
 
 def check_law_sizes(topology: Topology) -> None:
-    """Refuse a topology whose closed chain the compiled law is not sized for.
+    """Refuse a topology whose closed chain the compiled law cannot be sized for.
 
-    :mod:`dualarm.sim.law` controls the subsystems ``th0`` and the independent joints
-    (:data:`~dualarm.sim.law.N_SUBSYSTEMS`) and distributes over the torques of its
-    ``limit`` constants; both are the paper's (4 and 7) until the law follows the robot.
+    :mod:`dualarm.sim.law` is sized by :class:`~dualarm.sim.law.LawSizes`: one subsystem
+    per ``th0`` and per independent joint, the torque distribution over all ``N`` joints.
+    It takes any closed chain of at least four joints, so every :class:`Topology`
+    (``n_left`` 1..7, ``n_right`` 3..7) passes.
+
+    Parameters
+    ----------
+    topology : Topology
+        The robot's shape.
 
     Raises
     ------
+    TypeError
+        ``topology`` is not a :class:`Topology`.
     ValueError
-        Naming the topology, its sizes and the law's.
+        The law cannot be sized for it (:class:`~dualarm.sim.law.LawSizes`).
     """
-    sizes = Sizes.of(topology)
-    n_sub, n_tau = sizes.nqf - 2, sizes.ntau
-    law_sub, law_tau = law.N_SUBSYSTEMS, law.CONSTANTS.field("limit").size
-    if (n_sub, n_tau) != (law_sub, law_tau):
-        raise ValueError(
-            f"topology: {topology.n_left}+{topology.n_right} has {n_sub} controlled "
-            f"subsystems and {n_tau} torques; the control law (dualarm/sim/law.py) is sized "
-            f"for {law_sub} and {law_tau} (the paper's 3+3 robot) and cannot be traced into "
-            "closed_loop_step for it yet"
-        )
+    if not isinstance(topology, Topology):
+        raise TypeError(f"topology: expected a Topology, got {topology!r}")
+    law.LawSizes.of(topology)
 
 
 def build_layouts(topology: Topology) -> dict[str, Layout]:
@@ -114,7 +118,7 @@ def build_layouts(topology: Topology) -> dict[str, Layout]:
         (
             Field("qf", (sz.nqf,), f"closed-chain coordinates [{qf}] [m, rad]"),
             Field("dqf", (sz.nqf,), "their rates [m/s, rad/s]"),
-            Field("weights", (law.N_SUBSYSTEMS * law.N_RULES_COMPILED,),
+            Field("weights", (sz.law.n_weights,),
                   f"adaptive fuzzy weights W of {subsystems}, one per rule each [rad/s^2]"),
             Field("t", (), "time since the impact (the reference may depend on it) [s]"),
             Field("tau", (sz.ntau,), f"torques [{torques}] held since the last sample of "
@@ -129,7 +133,7 @@ def build_layouts(topology: Topology) -> dict[str, Layout]:
             Field("dt", (), "step [s]"),
             Field("sample", (), "1: the law runs at the start of this step, from the measured "
                   "state; 0: the torques and weights are held"),
-            Field("noise", (law.N_MEASURED,),
+            Field("noise", (sz.law.n_measured,),
                   f"sensor noise of this sample, added to the measured {subsystems} [rad] "
                   "and their rates [rad/s]"),
         ),
@@ -159,7 +163,7 @@ def build_layouts(topology: Topology) -> dict[str, Layout]:
         ),
         doc="Record of the closed-loop RK4 step, at the state the step starts from",
     )
-    constants = law.CONSTANTS
+    constants = law.constants_layout(sz.law)
     closed_loop = Layout(
         "closed_loop_parameters",
         (

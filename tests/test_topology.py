@@ -559,7 +559,7 @@ def test_model_kernels_of_a_general_robot(robot):
     """derive/kernels.py sizes every model kernel by the topology: for robots that are not
     the paper's, D equals lambdify, the closed chain closes, projection and Lagrange give
     the same Mbar, hbar, and forward dynamics solves them (the closed-loop step left out:
-    the law is the paper's)."""
+    tests/test_law_sizes.py checks it)."""
     pytest.importorskip("casadi")
     from derive.kernels import build_kernels
 
@@ -584,17 +584,18 @@ def test_model_kernels_of_a_general_robot(robot):
         np.testing.assert_allclose(Mbar @ ddqf + hbar.ravel(), taubar, atol=1e-9)
 
 
-def test_derive_refuses_a_topology_the_law_is_not_sized_for(tmp_path, capsys):
+def test_derive_takes_a_general_topology_and_refuses_bad_input(tmp_path, capsys):
+    """The law is sized by the topology (tests/test_law_sizes.py checks the traced kernel):
+    derive takes the 4+3 robot; a topology that is not one, or a robot file that does not
+    read, is refused."""
     from derive.__main__ import main
     from derive.kernels import derive_symbolic
 
-    with pytest.raises(ValueError, match=r"^topology: 4\+3 has 5 controlled subsystems and 8 "
-                       r"torques; the control law .* is sized for 4 and 7"):
-        derive_symbolic(tp.Topology(4, 3))
+    assert derive_symbolic(tp.Topology(4, 3)).topology == tp.Topology(4, 3)
     with pytest.raises(TypeError, match="topology"):
         derive_symbolic((3, 3))
     out = tmp_path / "generated"
-    assert main(["--robot", "four_three", "--out", str(out)]) == 2
+    assert main(["--robot", "no_such_robot", "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("python -m derive: error: topology: 4+3 ") and err.count("\n") == 1
+    assert err.startswith("python -m derive: error: robot: ") and err.count("\n") == 1
     assert not out.exists()

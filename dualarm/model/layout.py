@@ -3,7 +3,7 @@
 A :class:`Layout` is an ordered list of :class:`Field` s (name, shape, doc) laid end to
 end in one float64 vector; matrix fields are row-major. Each layout is declared once:
 the closed-loop state, step input, step record, parameter vectors in ``derive/layouts.py``
-and the controller constants in :data:`dualarm.sim.law.CONSTANTS`. ``make derive``
+and the controller constants in :func:`dualarm.sim.law.constants_layout`. ``make derive``
 writes them into ``manifest.json["layouts"]`` (:meth:`Layout.to_manifest`) and names
 each kernel port's layout (``"layout"`` of the port); the runtime builds them back from
 the manifest (:meth:`Layout.from_manifest`, :meth:`dualarm.model.kernels.KernelLibrary.layout`)

@@ -22,19 +22,17 @@ actuators could not deliver (anti-windup).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..model.layout import Field, Layout
 
-#: The compiled law: the paper's three rules, for the subsystems th0, th1, th2, th3,
-#: each with the fuzzy inputs ``y = [q, dq, q_d, dq_d, ddq_d]``.
+#: The compiled law: the paper's three rules per subsystem, each with the fuzzy inputs
+#: ``y = [q, dq, q_d, dq_d, ddq_d]``.
 N_RULES_COMPILED = 3
-N_SUBSYSTEMS = 4
 N_FUZZY_INPUTS = 5
-#: Measured signals that carry sensor noise: th0..th3, then their rates.
-N_MEASURED = 2 * N_SUBSYSTEMS
 #: Weight ``mu`` of the tie-breaking term ``mu tau^T Z^-1 tau`` of the bounded torque
 #: distribution (:func:`bounded_distribute`) [1]: small enough that the generalized force
 #: is delivered to ~1e-5 relative or better whenever the bounds allow it, large enough
@@ -49,41 +47,164 @@ ANTI_WINDUP_TOLERANCE = 1e-3
 #: against ``scipy.optimize.lsq_linear``; 8 suffice for Z = I in 4000 random problems,
 #: 11 for random Z), and within the bounds after any number of iterations.
 N_ACTIVE_SET = 16
-#: The controller constants vector ``c``: :func:`pack` writes it, :func:`unpack` reads
-#: it, and the compiled closed-loop kernel takes it as the ``controller`` part of its
-#: ``p``. Declared here only; ``derive/`` writes it into ``manifest.json["layouts"]``
-#: (the runtime checks that the compiled kernels read this very layout).
-CONSTANTS = Layout(
-    "controller_constants",
-    (
-        Field("gains", (N_SUBSYSTEMS, 5),
-              "per subsystem th0, th1, th2, th3: k1 [1/s^2], k2 [1/s], p11, p12, p22 of P_i"),
-        Field("input_scale", (N_SUBSYSTEMS, N_SUBSYSTEMS),
-              "M_s: the nominal model's reduced inertia of th0..th3 at the goal (x0, y0 "
-              "eliminated), taubar = M_s v, row-major [kg m^2]"),
-        Field("goal", (N_SUBSYSTEMS,), "desired th0..th3, q* [rad]"),
-        Field("q0", (N_SUBSYSTEMS,),
-              "th0..th3 at the controller start, where a blended reference begins [rad]"),
-        Field("dq0", (N_SUBSYSTEMS,), "their rates at the controller start [rad/s]"),
-        Field("lam", (), "lambda of the robust term s / lambda [1]"),
-        Field("eta", (), "adaptation rate eta [1]"),
-        Field("fuzzy_on", (), "fuzzy term switch: 1 on, 0 off"),
-        Field("robust_on", (), "robust term switch: 1 on, 0 off"),
-        Field("t0", (), "controller start time [s]"),
-        Field("T", (), "blend time of the reference, 0 for the constant goal [s]"),
-        Field("period", (), "sample period T_s of the law and of its adaptive law [s]"),
-        Field("centres", (N_RULES_COMPILED, N_FUZZY_INPUTS),
-              "membership centres a_jk, rule by rule, relative to the goal "
-              "[rad, rad/s, rad, rad/s, rad/s^2]"),
-        Field("inv_widths", (N_RULES_COMPILED, N_FUZZY_INPUTS),
-              "inverse membership widths 1 / b_jk, in the inverse units of the centres"),
-        Field("Z", (6, 6), "weight of the torque distribution (Eq. 39), row-major [1]"),
-        Field("Z_root", (6, 6),
-              "upper-triangular R, R^T R = Z^-1, of the bounded distribution, row-major [1]"),
-        Field("limit", (7,), "torque limits of tau0, tau1..tau6, 1e300 for none [N m]"),
-    ),
-    doc="Controller constants c of the compiled law (dualarm.sim.law.pack)",
-)  # fmt: skip
+#: Joints whose angles the closed-form solver gives after capture (the second arm's
+#: last three): the rows of ``S = d theta_dep / d theta_indep``.
+N_DEPENDENT = 3
+
+
+@dataclass(frozen=True)
+class LawSizes:
+    """The sizes of the law for a closed chain of ``n_joints`` joints (MODEL.md, "Any
+    robot of a robot file").
+
+    One subsystem per ``th0`` and per independent joint ``th1..th(N-3)`` (``x0``, ``y0``
+    have no input); the torque distribution over all ``N`` joints; the compiled law's
+    :data:`N_RULES_COMPILED` rules per subsystem.
+
+    Parameters
+    ----------
+    n_joints : int
+        Joints ``N`` of the robot (``N = n_left + n_right``, at least 4: one joint on the
+        first arm, three on the second).
+
+    Raises
+    ------
+    TypeError
+        ``n_joints`` is not an integer.
+    ValueError
+        ``n_joints`` is below 4.
+
+    Examples
+    --------
+    >>> s = LawSizes(6)  # the paper's 3+3 robot
+    >>> s.n_subsystems, s.n_independent, s.n_torques, s.n_measured, s.n_weights
+    (4, 3, 7, 8, 12)
+    """
+
+    n_joints: int
+
+    def __post_init__(self) -> None:
+        n = self.n_joints
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool):
+            raise TypeError(f"n_joints: expected an integer, got {n!r}")
+        if n < N_DEPENDENT + 1:
+            raise ValueError(
+                f"n_joints: the closed chain needs at least {N_DEPENDENT + 1} joints (one "
+                f"independent, {N_DEPENDENT} given by the angle solver), got {n!r}"
+            )
+        object.__setattr__(self, "n_joints", int(n))
+
+    @classmethod
+    def of(cls, topology: Any) -> LawSizes:
+        """The sizes of a robot's topology.
+
+        Parameters
+        ----------
+        topology : derive.topology.Topology or dualarm.model.robot.RobotTopology
+            Anything with the number of joints ``n``.
+
+        Returns
+        -------
+        LawSizes
+        """
+        return cls(topology.n)
+
+    @property
+    def n_subsystems(self) -> int:
+        """Controlled subsystems ``th0, th1..th(N-3)``: ``N - 2``."""
+        return self.n_joints - 2
+
+    @property
+    def n_independent(self) -> int:
+        """Independent joints ``th1..th(N-3)`` (the columns of ``S``): ``N - 3``."""
+        return self.n_joints - N_DEPENDENT
+
+    @property
+    def n_torques(self) -> int:
+        """Torques ``[tau0, tau1..tauN]``: ``N + 1``."""
+        return self.n_joints + 1
+
+    @property
+    def n_measured(self) -> int:
+        """Measured signals that carry sensor noise, the subsystems' coordinates then
+        their rates: ``2 (N - 2)``."""
+        return 2 * self.n_subsystems
+
+    @property
+    def n_weights(self) -> int:
+        """Adaptive fuzzy weights, :data:`N_RULES_COMPILED` per subsystem."""
+        return self.n_subsystems * N_RULES_COMPILED
+
+
+def constants_layout(sizes: LawSizes) -> Layout:
+    """The controller constants vector ``c`` of the law of ``sizes``: :func:`pack`
+    writes it, :func:`unpack` reads it, and the compiled closed-loop kernel takes it as
+    the ``controller`` part of its ``p``. Declared here only; ``derive/`` writes it into
+    ``manifest.json["layouts"]`` (the runtime checks that the compiled kernels read this
+    very layout).
+
+    Parameters
+    ----------
+    sizes : LawSizes
+        The law's sizes.
+
+    Returns
+    -------
+    Layout
+        ``controller_constants``; for the paper's 3+3 robot :data:`CONSTANTS`.
+
+    Raises
+    ------
+    TypeError
+        ``sizes`` is not a :class:`LawSizes`.
+    """
+    if not isinstance(sizes, LawSizes):
+        raise TypeError(f"sizes: expected a LawSizes, got {sizes!r}")
+    n_sub, n = sizes.n_subsystems, sizes.n_joints
+    last = f"th{n_sub - 1}"
+    subsystems = ", ".join(f"th{i}" for i in range(n_sub))
+    return Layout(
+        "controller_constants",
+        (
+            Field("gains", (n_sub, 5),
+                  f"per subsystem {subsystems}: k1 [1/s^2], k2 [1/s], p11, p12, p22 of P_i"),
+            Field("input_scale", (n_sub, n_sub),
+                  f"M_s: the nominal model's reduced inertia of th0..{last} at the goal (x0, y0 "
+                  "eliminated), taubar = M_s v, row-major [kg m^2]"),
+            Field("goal", (n_sub,), f"desired th0..{last}, q* [rad]"),
+            Field("q0", (n_sub,),
+                  f"th0..{last} at the controller start, where a blended reference begins [rad]"),
+            Field("dq0", (n_sub,), "their rates at the controller start [rad/s]"),
+            Field("lam", (), "lambda of the robust term s / lambda [1]"),
+            Field("eta", (), "adaptation rate eta [1]"),
+            Field("fuzzy_on", (), "fuzzy term switch: 1 on, 0 off"),
+            Field("robust_on", (), "robust term switch: 1 on, 0 off"),
+            Field("t0", (), "controller start time [s]"),
+            Field("T", (), "blend time of the reference, 0 for the constant goal [s]"),
+            Field("period", (), "sample period T_s of the law and of its adaptive law [s]"),
+            Field("centres", (N_RULES_COMPILED, N_FUZZY_INPUTS),
+                  "membership centres a_jk, rule by rule, relative to the goal "
+                  "[rad, rad/s, rad, rad/s, rad/s^2]"),
+            Field("inv_widths", (N_RULES_COMPILED, N_FUZZY_INPUTS),
+                  "inverse membership widths 1 / b_jk, in the inverse units of the centres"),
+            Field("Z", (n, n), "weight of the torque distribution (Eq. 39), row-major [1]"),
+            Field("Z_root", (n, n),
+                  "upper-triangular R, R^T R = Z^-1, of the bounded distribution, row-major [1]"),
+            Field("limit", (sizes.n_torques,),
+                  f"torque limits of tau0, tau1..tau{n}, 1e300 for none [N m]"),
+        ),
+        doc="Controller constants c of the compiled law (dualarm.sim.law.pack)",
+    )  # fmt: skip
+
+
+#: The paper's 3+3 robot: the sizes the runtime's controller (dualarm/sim/control.py,
+#: dualarm/sim/simulate.py) still has, and the names below are its.
+PAPER_SIZES = LawSizes(6)
+N_SUBSYSTEMS = PAPER_SIZES.n_subsystems
+#: Measured signals that carry sensor noise: th0..th3, then their rates.
+N_MEASURED = PAPER_SIZES.n_measured
+#: The paper's controller constants (:func:`constants_layout` of :data:`PAPER_SIZES`).
+CONSTANTS = constants_layout(PAPER_SIZES)
 N_CONSTANTS = CONSTANTS.size
 
 
@@ -338,7 +459,7 @@ def subsystem(
         The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
         ``derive/``).
     q : scalar
-        The subsystem's measured coordinate (one of th0, th1, th2, th3) [rad].
+        The subsystem's measured coordinate (th0 or an independent joint th1..th(N-3)) [rad].
     dq : scalar
         Its measured rate [rad/s].
     ref
@@ -374,48 +495,51 @@ def subsystem(
 
 
 def omega(S: Sequence[Sequence[Any]]) -> list[list[Any]]:
-    r""":math:`\Omega = [I_3\ \ S^T]` (3 x 6) of Eq. (39), row by row.
+    r""":math:`\Omega = [I_{N-3}\ \ S^T]` (N - 3 x N) of Eq. (39), row by row.
 
     Parameters
     ----------
-    S : sequence of sequences of scalar, shape (3, 3)
-        ``G_R^-1 G_L``, row by row [1].
+    S : sequence of sequences of scalar, shape (3, N - 3)
+        ``G_R^-1 G_L = d theta_dep / d theta_indep``, row by row [1] (the paper: 3 x 3).
 
     Returns
     -------
-    list of lists of scalar, shape (3, 6)
+    list of lists of scalar, shape (N - 3, N)
     """
-    return [[1.0 if r == c else 0.0 for c in range(3)] + [S[c][r] for c in range(3)]
-            for r in range(3)]  # fmt: skip
+    n_dep, n_indep = len(S), len(S[0])
+    return [[1.0 if r == c else 0.0 for c in range(n_indep)] + [S[c][r] for c in range(n_dep)]
+            for r in range(n_indep)]  # fmt: skip
 
 
 def distribute(ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z) -> list[Any]:
     r"""Weighted minimum norm (Eq. 39): :math:`Z\Omega^T(\Omega Z\Omega^T)^{-1}\bar\tau_b`,
-    :math:`\Omega = [I_3\ \ S^T]`, ``S = G_R^-1 G_L``; returns ``[tauL, tauR]`` (6).
+    :math:`\Omega = [I_{N-3}\ \ S^T]`, ``S = G_R^-1 G_L``; returns ``[tau1..tauN]``.
 
     Parameters
     ----------
     ops
         The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
         ``derive/``).
-    S : sequence of sequences of scalar, shape (3, 3)
+    S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L``, row by row [1].
-    taubar_b : sequence of scalar, length 3
-        :math:`\bar\tau_b`: generalized forces of the left-arm coordinates th1, th2, th3
-        [N m].
-    Z : sequence of sequences of scalar, shape (6, 6)
+    taubar_b : sequence of scalar, length N - 3
+        :math:`\bar\tau_b`: generalized forces of the independent joints th1..th(N-3)
+        (the paper: the left arm's th1, th2, th3) [N m].
+    Z : sequence of sequences of scalar, shape (N, N)
         Symmetric positive definite weight, row by row.
 
     Returns
     -------
-    list of scalar, length 6
-        ``[tauL (3), tauR (3)]``: joint torques of the left and right arm [N m].
+    list of scalar, length N
+        ``[tau1..tauN]``: joint torques of the first and the second arm (the paper:
+        ``[tauL (3), tauR (3)]``) [N m].
     """
     om = omega(S)
-    zot = [[sum(Z[i][k] * om[j][k] for k in range(6)) for j in range(3)] for i in range(6)]
-    ozo = [[sum(om[i][k] * zot[k][j] for k in range(6)) for j in range(3)] for i in range(3)]
+    m, n = len(om), len(om[0])
+    zot = [[sum(Z[i][k] * om[j][k] for k in range(n)) for j in range(m)] for i in range(n)]
+    ozo = [[sum(om[i][k] * zot[k][j] for k in range(n)) for j in range(m)] for i in range(m)]
     lam = ops.solve(ozo, list(taubar_b))
-    return [sum(zot[i][j] * lam[j] for j in range(3)) for i in range(6)]
+    return [sum(zot[i][j] * lam[j] for j in range(m)) for i in range(n)]
 
 
 def bounded_distribute(
@@ -438,27 +562,28 @@ def bounded_distribute(
     ----------
     ops
         The operations backend.
-    S : sequence of sequences of scalar, shape (3, 3)
+    S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L``, row by row [1].
-    taubar_b : sequence of scalar, length 3
-        Commanded generalized forces of th1, th2, th3 [N m].
-    Z_root : sequence of sequences of scalar, shape (6, 6)
+    taubar_b : sequence of scalar, length N - 3
+        Commanded generalized forces of th1..th(N-3) [N m].
+    Z_root : sequence of sequences of scalar, shape (N, N)
         Upper-triangular :math:`R` with :math:`R^T R = Z^{-1}`, row by row.
-    lo, hi : sequence of scalar, length 6
-        Bounds of ``[tauL, tauR]`` [N m].
-    x0 : sequence of scalar, length 6
+    lo, hi : sequence of scalar, length N
+        Bounds of ``[tau1..tauN]`` [N m].
+    x0 : sequence of scalar, length N
         A feasible start (the clipped minimum-norm torques) [N m].
 
     Returns
     -------
-    list of scalar, length 6
-        ``[tauL (3), tauR (3)]`` [N m], within the bounds.
+    list of scalar, length N
+        ``[tau1..tauN]`` (the paper: ``[tauL (3), tauR (3)]``) [N m], within the bounds.
     """
     om = omega(S)
+    n = len(om[0])
     root_mu = MU_DISTRIBUTION**0.5
-    A = [list(row) for row in om] + [[root_mu * Z_root[i][j] for j in range(6)]
-                                    for i in range(6)]  # fmt: skip
-    b = list(taubar_b) + [0.0] * 6
+    A = [list(row) for row in om] + [[root_mu * Z_root[i][j] for j in range(n)]
+                                    for i in range(n)]  # fmt: skip
+    b = list(taubar_b) + [0.0] * n
     return ops.bounded_lsq(A, b, lo, hi, x0)
 
 
@@ -636,41 +761,44 @@ def active_set_lsq(ops, A, b, lo, hi, x0, iterations: int = N_ACTIVE_SET) -> lis
     return st["x"]
 
 
-def unpack(c: Sequence[Any]) -> dict[str, Any]:
-    """Split the constants vector ``c`` into its named fields (:data:`CONSTANTS`).
+def unpack(c: Sequence[Any], sizes: LawSizes = PAPER_SIZES) -> dict[str, Any]:
+    """Split the constants vector ``c`` into its named fields (:func:`constants_layout`).
 
     Parameters
     ----------
-    c : sequence of scalar, length :data:`N_CONSTANTS`
+    c : sequence of scalar
         Controller constants, as written by :func:`pack` (floats, or CasADi scalars
-        when ``derive/`` traces the law).
+        when ``derive/`` traces the law), ``constants_layout(sizes).size`` of them.
+    sizes : LawSizes
+        The law's sizes; default the paper's (:data:`PAPER_SIZES`).
 
     Returns
     -------
     dict
-        One entry per field of :data:`CONSTANTS`, in its order: ``gains`` (4 x 5),
-        ``input_scale`` (4 x 4), ``goal``, ``q0``, ``dq0`` (4 each), ``lam``, ``eta``,
-        ``fuzzy_on``, ``robust_on``, ``t0``, ``T``, ``period``, ``centres`` and
-        ``inv_widths`` (3 x 5), ``Z`` and ``Z_root`` (6 x 6) and ``limit`` (7), as
-        entries, lists and lists of rows of entries of ``c``.
+        One entry per field of the layout, in its order (with ``n = N - 2`` subsystems):
+        ``gains`` (n x 5), ``input_scale`` (n x n), ``goal``, ``q0``, ``dq0`` (n each),
+        ``lam``, ``eta``, ``fuzzy_on``, ``robust_on``, ``t0``, ``T``, ``period``,
+        ``centres`` and ``inv_widths`` (3 x 5), ``Z`` and ``Z_root`` (N x N) and
+        ``limit`` (N + 1), as entries, lists and lists of rows of entries of ``c``.
 
     Raises
     ------
     ValueError
-        When ``c`` has another length than :data:`N_CONSTANTS`.
+        When ``c`` has another length than the layout.
     """
-    return CONSTANTS.split(list(c))
+    return constants_layout(sizes).split(list(c))
 
 
 def _subsystems(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], k):
-    """The four subsystems' :func:`subsystem` outputs and references at time ``t``."""
+    """The subsystems' :func:`subsystem` outputs and references at time ``t`` (one per
+    entry of the constants' ``goal``)."""
 
     def basis(y):
         return fuzzy_basis(ops, y, k["centres"], k["inv_widths"])
 
     n_rules = len(k["centres"])
     rows, refs = [], []
-    for i in range(4):
+    for i in range(len(k["goal"])):
         ref = reference(ops, t, k["q0"][i], k["dq0"][i], k["goal"][i], k["t0"], k["T"])
         W = z[n_rules * i : n_rules * (i + 1)]
         rows.append(
@@ -686,10 +814,11 @@ def _subsystems(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[
 def command_stage(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], S, k):
     r"""First half of one sample of the law: the commands and the unbounded torques.
 
-    Per subsystem (th0, th1, th2, th3) :func:`subsystem`; the generalized forces
-    :math:`\bar\tau = M_s v` with the nominal reduced inertia :math:`M_s` (the input
-    scale); ``tau0 = clip(taubar_0)``; the arm torques by the weighted minimum norm
-    (:func:`distribute`), and whether they exceed a limit.
+    Per subsystem (th0, th1..th(N-3); the paper: th0, th1, th2, th3) :func:`subsystem`;
+    the generalized forces :math:`\bar\tau = M_s v` with the nominal reduced inertia
+    :math:`M_s` (the input scale); ``tau0 = clip(taubar_0)``; the joint torques by the
+    weighted minimum norm (:func:`distribute`), and whether they exceed a limit. The
+    sizes are those of ``k`` (:func:`unpack` of the law's :class:`LawSizes`).
 
     Parameters
     ----------
@@ -697,14 +826,14 @@ def command_stage(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
-    qf : sequence of scalar, length 6
-        Measured closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad]
+    qf : sequence of scalar, length N
+        Measured closed-chain coordinates ``[x0, y0, th0, th1..th(N-3)]`` [m, rad]
         (``x0``, ``y0`` are not read).
-    dqf : sequence of scalar, length 6
+    dqf : sequence of scalar, length N
         Measured closed-chain rates [m/s, rad/s].
-    z : sequence of scalar, length 4 n_rules
-        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
-    S : sequence of sequences of scalar, shape (3, 3)
+    z : sequence of scalar, length (N - 2) n_rules
+        Adaptive weights ``W`` of the subsystems th0, th1..th(N-3) [rad/s^2].
+    S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L`` of the controller's nominal model at ``qf``, row by row [1].
     k : dict
         The constants, as :func:`unpack` returns them (any number of rules).
@@ -712,28 +841,31 @@ def command_stage(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
     Returns
     -------
     dict
-        ``v``, ``s`` (4 each), ``xi`` (4 vectors of n_rules), ``ref`` (4 triples
-        ``(q_d, dq_d, ddq_d)``), ``taubar`` (4, commanded) [N m], ``tau0`` (clipped)
-        [N m], ``arms`` (6, minimum norm, unbounded) [N m], ``over`` (whether an arm
-        torque exceeds its limit) and the arm bounds ``lo``, ``hi`` (6 each) [N m].
+        With ``n = N - 2`` subsystems: ``v``, ``s`` (n each), ``xi`` (n vectors of
+        n_rules), ``ref`` (n triples ``(q_d, dq_d, ddq_d)``), ``taubar`` (n, commanded)
+        [N m], ``tau0`` (clipped) [N m], ``arms`` (N joint torques, minimum norm,
+        unbounded) [N m], ``over`` (whether a joint torque exceeds its limit) and the
+        joint bounds ``lo``, ``hi`` (N each) [N m].
     """
     rows, refs = _subsystems(ops, t, qf, dqf, z, k)
     v = [r[0] for r in rows]
+    n_sub, n_joints = len(v), len(k["limit"]) - 1
     M_s = k["input_scale"]
-    taubar = [sum(M_s[i][j] * v[j] for j in range(4)) for i in range(4)]
+    taubar = [sum(M_s[i][j] * v[j] for j in range(n_sub)) for i in range(n_sub)]
     lim = k["limit"]
-    arms = distribute(ops, S, taubar[1:4], k["Z"])
+    arms = distribute(ops, S, taubar[1:], k["Z"])
     excess = [ops.fmax(a, -a) - lim[1 + i] for i, a in enumerate(arms)]
     return {
         "v": v, "s": [r[1] for r in rows], "xi": [r[2] for r in rows], "ref": refs,
         "taubar": taubar, "tau0": ops.fmin(ops.fmax(taubar[0], -lim[0]), lim[0]),
         "arms": arms, "over": ops.vmax(ops.concat(excess)) > 0,
-        "lo": [-lim[1 + i] for i in range(6)], "hi": [lim[1 + i] for i in range(6)],
+        "lo": [-lim[1 + i] for i in range(n_joints)],
+        "hi": [lim[1 + i] for i in range(n_joints)],
     }  # fmt: skip
 
 
 def bounded_arms(ops, cmd: dict[str, Any], S, k) -> list[Any]:
-    """The arm torques of :func:`bounded_distribute` for a :func:`command_stage` result
+    """The joint torques of :func:`bounded_distribute` for a :func:`command_stage` result
     (what runs when ``cmd["over"]``).
 
     Parameters
@@ -742,19 +874,19 @@ def bounded_arms(ops, cmd: dict[str, Any], S, k) -> list[Any]:
         The operations backend.
     cmd : dict
         :func:`command_stage`'s result.
-    S : sequence of sequences of scalar, shape (3, 3)
+    S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L`` of the nominal model, row by row [1].
     k : dict
         The constants (:func:`unpack`).
 
     Returns
     -------
-    list of scalar, length 6
-        ``[tauL, tauR]`` within the limits [N m].
+    list of scalar, length N
+        ``[tau1..tauN]`` within the limits [N m].
     """
     x0 = [ops.fmin(ops.fmax(a, lo), hi)
           for a, lo, hi in zip(cmd["arms"], cmd["lo"], cmd["hi"], strict=True)]  # fmt: skip
-    return bounded_distribute(ops, S, cmd["taubar"][1:4], k["Z_root"], cmd["lo"], cmd["hi"], x0)
+    return bounded_distribute(ops, S, cmd["taubar"][1:], k["Z_root"], cmd["lo"], cmd["hi"], x0)
 
 
 def finish_stage(ops, cmd: dict[str, Any], arms: Sequence[Any], z: Sequence[Any], S, k):
@@ -765,7 +897,7 @@ def finish_stage(ops, cmd: dict[str, Any], arms: Sequence[Any], z: Sequence[Any]
     with :math:`\sigma_i = 1` (frozen, anti-windup) when the generalized force
     :math:`\bar\tau_i` was not delivered: ``tau0`` clipped (th0), or the delivered
     :math:`\Omega\tau` off the command by more than :data:`ANTI_WINDUP_TOLERANCE`
-    (th1..th3).
+    (th1..th(N-3)).
 
     Parameters
     ----------
@@ -773,12 +905,12 @@ def finish_stage(ops, cmd: dict[str, Any], arms: Sequence[Any], z: Sequence[Any]
         The operations backend.
     cmd : dict
         :func:`command_stage`'s result.
-    arms : sequence of scalar, length 6
-        The arm torques used: ``cmd["arms"]``, or :func:`bounded_arms` when over a limit
-        [N m].
-    z : sequence of scalar, length 4 n_rules
+    arms : sequence of scalar, length N
+        The joint torques used: ``cmd["arms"]``, or :func:`bounded_arms` when over a
+        limit [N m].
+    z : sequence of scalar, length (N - 2) n_rules
         Adaptive weights at this sample [rad/s^2].
-    S : sequence of sequences of scalar, shape (3, 3)
+    S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L`` of the nominal model, row by row [1].
     k : dict
         The constants (:func:`unpack`).
@@ -786,22 +918,24 @@ def finish_stage(ops, cmd: dict[str, Any], arms: Sequence[Any], z: Sequence[Any]
     Returns
     -------
     dict
-        ``tau`` (7) [N m], ``delivered`` (4: the generalized forces the torques give
-        in the nominal model) [N m], ``frozen`` (4: 1.0 for a frozen subsystem) and
-        ``z_next`` (4 n_rules) [rad/s^2].
+        ``tau`` (N + 1) [N m], ``delivered`` (N - 2: the generalized forces the torques
+        give in the nominal model) [N m], ``frozen`` (N - 2: 1.0 for a frozen subsystem)
+        and ``z_next`` ((N - 2) n_rules) [rad/s^2].
     """
     om = omega(S)
     taubar = cmd["taubar"]
-    delivered = [cmd["tau0"]] + [sum(om[i][j] * arms[j] for j in range(6)) for i in range(3)]
+    n_sub, n_joints = len(taubar), len(om[0])
+    delivered = [cmd["tau0"]] + [sum(om[i][j] * arms[j] for j in range(n_joints))
+                                 for i in range(n_sub - 1)]  # fmt: skip
     lim0 = k["limit"][0]
-    scale = 1.0 + ops.vmax(ops.concat([ops.fmax(tb, -tb) for tb in taubar[1:4]]))
+    scale = 1.0 + ops.vmax(ops.concat([ops.fmax(tb, -tb) for tb in taubar[1:]]))
     frozen = [ops.where(ops.fmax(taubar[0], -taubar[0]) > lim0, 1.0, 0.0)]
-    for i in range(1, 4):
+    for i in range(1, n_sub):
         gap = delivered[i] - taubar[i]
         frozen.append(ops.where(ops.fmax(gap, -gap) > ANTI_WINDUP_TOLERANCE * scale, 1.0, 0.0))
     n_rules = len(cmd["xi"][0])
     z_next = []
-    for i in range(4):
+    for i in range(n_sub):
         gain = k["period"] * k["eta"] * k["fuzzy_on"] * cmd["s"][i] * (1.0 - frozen[i])
         z_next += [z[n_rules * i + r] + gain * cmd["xi"][i][r] for r in range(n_rules)]
     return {"tau": [cmd["tau0"], *arms], "delivered": delivered, "frozen": frozen,
@@ -820,13 +954,13 @@ def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
-    qf : sequence of scalar, length 6
-        Measured closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-    dqf : sequence of scalar, length 6
+    qf : sequence of scalar, length N
+        Measured closed-chain coordinates ``[x0, y0, th0, th1..th(N-3)]`` [m, rad].
+    dqf : sequence of scalar, length N
         Measured closed-chain rates [m/s, rad/s].
-    z : sequence of scalar, length 4 n_rules
-        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
-    S : sequence of sequences of scalar, shape (3, 3)
+    z : sequence of scalar, length (N - 2) n_rules
+        Adaptive weights ``W`` of the subsystems th0, th1..th(N-3) [rad/s^2].
+    S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L`` of the controller's nominal model at ``qf``, row by row [1].
     k : dict
         The constants, as :func:`unpack` returns them (any number of rules).
@@ -834,8 +968,8 @@ def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
     Returns
     -------
     dict
-        :func:`command_stage`'s entries, then :func:`finish_stage`'s: ``tau`` (7, within
-        the limits) [N m], ``delivered``, ``frozen``, ``z_next``.
+        :func:`command_stage`'s entries, then :func:`finish_stage`'s: ``tau`` (N + 1,
+        within the limits) [N m], ``delivered``, ``frozen``, ``z_next``.
     """
     cmd = command_stage(ops, t, qf, dqf, z, S, k)
     arms = ops.branch(cmd["over"], lambda: bounded_arms(ops, cmd, S, k), lambda: cmd["arms"])
@@ -852,22 +986,22 @@ def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
-    qf : sequence of scalar, length 6
-        Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].
-    dqf : sequence of scalar, length 6
+    qf : sequence of scalar, length N
+        Closed-chain coordinates ``[x0, y0, th0, th1..th(N-3)]`` [m, rad].
+    dqf : sequence of scalar, length N
         Closed-chain rates [m/s, rad/s].
-    z : sequence of scalar, length 4 n_rules
-        Adaptive weights ``W`` of the subsystems th0, th1, th2, th3 [rad/s^2].
+    z : sequence of scalar, length (N - 2) n_rules
+        Adaptive weights ``W`` of the subsystems th0, th1..th(N-3) [rad/s^2].
     k : dict or sequence of scalar
-        The constants as :func:`unpack` returns them, or packed (length
-        :data:`N_CONSTANTS`, as written by :func:`pack`).
+        The constants as :func:`unpack` returns them, or packed (as written by
+        :func:`pack`, of the sizes of ``qf``).
 
     Returns
     -------
-    list of scalar, length 4 n_rules
+    list of scalar, length (N - 2) n_rules
         Rates of ``z`` [rad/s^3].
     """
-    k = k if isinstance(k, dict) else unpack(k)
+    k = k if isinstance(k, dict) else unpack(k, LawSizes(len(qf)))
     rows, _ = _subsystems(ops, t, qf, dqf, z, k)
     return ops.concat([(k["fuzzy_on"] * k["eta"] * r[1]) * r[2] for r in rows])
 
@@ -878,31 +1012,33 @@ def pack(
 ) -> np.ndarray:  # fmt: skip
     """The constants vector ``c`` for a :class:`~dualarm.control.ControllerConfig`
     (paper's three rules); no torque limit is encoded as 1e300. ``q0``, ``dq0``, ``t0``:
-    the state at the controller start, where a blended reference begins.
+    the state at the controller start, where a blended reference begins. The sizes
+    (:class:`LawSizes`) are those of ``goal``: ``N - 2`` subsystems.
 
     Parameters
     ----------
     config : ControllerConfig
         The controller settings (``rules = "paper"``).
-    input_scale : ndarray, shape (4, 4)
-        The nominal reduced inertia :math:`M_s` of th0..th3 at the goal [kg m^2].
-    P : ndarray, shape (4, 2, 2)
+    input_scale : ndarray, shape (N - 2, N - 2)
+        The nominal reduced inertia :math:`M_s` of th0..th(N-3) at the goal [kg m^2].
+    P : ndarray, shape (N - 2, 2, 2)
         Riccati solutions :math:`P_i` of Eq. (31), one per subsystem.
-    goal : ndarray, shape (4,)
-        Desired th0, th1, th2, th3 [rad].
-    q0, dq0 : ndarray, shape (4,)
-        th0..th3 and their rates at the controller start [rad, rad/s].
+    goal : ndarray, shape (N - 2,)
+        Desired th0, th1..th(N-3) (the paper: th0, th1, th2, th3) [rad].
+    q0, dq0 : ndarray, shape (N - 2,)
+        th0..th(N-3) and their rates at the controller start [rad, rad/s].
     t0 : float
         Controller start time [s].
     period : float
         Sample period of the law [s].
-    Z_root : ndarray, shape (6, 6)
+    Z_root : ndarray, shape (N, N)
         :func:`z_root` of ``config.Z``.
 
     Returns
     -------
-    ndarray, shape (N_CONSTANTS,)
-        ``c``, in the layout :data:`CONSTANTS` that :func:`unpack` reads.
+    ndarray
+        ``c``, in the layout :func:`constants_layout` that :func:`unpack` reads (the
+        paper: :data:`CONSTANTS`, :data:`N_CONSTANTS` entries).
 
     Raises
     ------
@@ -914,8 +1050,10 @@ def pack(
     K = np.asarray(config.K, float)
     P = np.asarray(P, float)
     gains = np.column_stack([K[:, 0], K[:, 1], P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]])
-    limit = config.torque_limit if config.torque_limit is not None else np.full(7, 1e300)
-    return CONSTANTS.pack(
+    sizes = LawSizes(np.shape(goal)[0] + 2)
+    limit = (config.torque_limit if config.torque_limit is not None
+             else np.full(sizes.n_torques, 1e300))  # fmt: skip
+    return constants_layout(sizes).pack(
         gains=gains, input_scale=np.asarray(input_scale, float), goal=goal, q0=q0, dq0=dq0,
         lam=config.lam, eta=config.eta, fuzzy_on=float(config.use_fuzzy),
         robust_on=float(config.use_robust), t0=t0, T=config.blend_time, period=period,
@@ -930,12 +1068,12 @@ def z_root(Z: Any) -> np.ndarray:
 
     Parameters
     ----------
-    Z : array_like, shape (6, 6)
+    Z : array_like, shape (N, N)
         Symmetric positive definite weight of the torque distribution.
 
     Returns
     -------
-    ndarray, shape (6, 6)
+    ndarray, shape (N, N)
     """
     Z_inv = np.linalg.inv(np.asarray(Z, dtype=float))
     return np.linalg.cholesky(0.5 * (Z_inv + Z_inv.T)).T
