@@ -1,7 +1,7 @@
 """Command line: ``dualarm run [SCENARIO.toml] [--out DIR]``, ``dualarm summary DIR``,
 ``dualarm animate DIR --out capture.mp4``, ``dualarm export-mjcf [SCENARIO.toml] --out
 model.xml``, ``dualarm plan [SCENARIO.toml] --objective impulse --out DIR``, ``dualarm
-inspect``, ``dualarm --version``.
+inspect``, ``dualarm build ROBOT.toml [--out DIR]``, ``dualarm --version``.
 
 Every failure ends with one line ``dualarm: error: <what>`` on stderr and exit status 2,
 without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130, and
@@ -492,6 +492,25 @@ def cmd_inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_build(args: argparse.Namespace) -> int:
+    """``dualarm build ROBOT.toml [--out DIR]``: the kernels of the robot's topology, built
+    into their kernel directory (nothing to do when they are there and up to date)."""
+    from .build import build_kernels
+    from .progress import enabled
+
+    report = build_kernels(args.robot, out=args.out, progress=enabled(args.quiet))
+    what = "" if report.closed_loop else " (model kernels; no closed_loop_step yet)"
+    if report.built:
+        stages = ", ".join(f"{name} {s:.1f} s" for name, s in report.seconds.items()
+                           if name != "total")  # fmt: skip
+        print(f"kernels for topology {report.topology.key}{what}: built in "
+              f"{report.directory} in {report.seconds['total']:.1f} s ({stages})")
+    else:
+        print(f"kernels for topology {report.topology.key}{what}: up to date in "
+              f"{report.directory} (checked in {report.seconds['total']:.2f} s)")
+    return 0
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``dualarm sweep SPEC --out STORE.zarr``: a study on Dask, resumable; the report
     beside the store. Failed samples are recorded and counted, not an error (status 0)."""
@@ -612,6 +631,13 @@ def build_parser() -> argparse.ArgumentParser:
     ins = sub.add_parser("inspect", help="print the kernels, parameters and equations file")
     ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's)")
     ins.set_defaults(func=cmd_inspect)
+    bld = sub.add_parser("build", help="derive, generate and compile the kernels of a "
+                         "robot's topology (kept in the per-user cache; reused)")
+    bld.add_argument("robot", help="robot TOML file, or a packaged robot's name")
+    bld.add_argument("--out", type=Path, help="the kernel directory (default: "
+                     "$DUALARM_KERNELS/<topology>, else the per-user cache's)")
+    bld.add_argument("--quiet", action="store_true", help="no progress bar")
+    bld.set_defaults(func=cmd_build)
     swp = sub.add_parser("sweep", help="a study over many samples on Dask (resumable); "
                          "a Zarr store and its report")
     swp.add_argument("spec", type=Path, help="study spec TOML file")

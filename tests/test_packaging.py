@@ -168,6 +168,19 @@ def test_damaged_installed_kernels_are_refused_cleanly(installed, tmp_path):
     assert not (tmp_path / "paper").exists()
 
 
+def test_installed_wheel_builds_no_kernels_without_a_compiler(wheel, installed, tmp_path):
+    with zipfile.ZipFile(wheel) as z:  # dualarm build's derivation ships (the [derive] extra)
+        assert {"derive/__init__.py", "derive/codegen.py", "dualarm/model/_compile.py",
+                "dualarm/model/_kcall.c"} <= set(z.namelist())  # fmt: skip
+    run = _run(installed, tmp_path, "build", "four_three")
+    assert run.returncode == 2, run.stderr
+    assert run.stderr == (
+        "dualarm: error: building kernels for topology 4+3-positive needs SymPy and CasADi "
+        "(pip install 'dualarm[derive]') and a C compiler\n"
+    )
+    assert not (tmp_path / ".cache").exists()
+
+
 def test_editable_checkout_uses_the_package_data_resources():
     import dualarm.model.kernels as k
 

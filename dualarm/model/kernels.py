@@ -21,10 +21,20 @@ Typical use::
     mass_matrix = lib.bind("mass_matrix", p)   # p: float64 parameter vector
     D = mass_matrix(q)                         # (9, 9) float64, Fortran-ordered
 
+Kernels of any other robot are built by ``dualarm build ROBOT.toml`` into a kernel
+directory (:func:`kernel_dir`: its C files, ``manifest.json``, ``equations.md``, the
+extension ``_kernels<EXT_SUFFIX>`` and its build record);
+:meth:`KernelLibrary.from_directory` loads one on the same terms, after checking its C
+files too, and :func:`kernels_for` finds the kernels of a topology (the shipped ones for
+the paper's).
+
 This module never imports SymPy or CasADi.
 
 Environment
 -----------
+DUALARM_KERNELS
+    The root of the built kernel directories (``dualarm build``), for building and
+    loading alike; default ``kernels/`` of the per-user cache (:func:`cache.cache_dir`).
 DUALARM_ALLOW_STALE_DERIVE
     Set to ``1`` to skip the check that ``generated/`` was written from the current
     ``derive/`` sources and the law it traces (made only in a source checkout; it
@@ -61,7 +71,12 @@ __all__ = [
     "Kernel",
     "KernelError",
     "KernelLibrary",
+    "KERNELS_ENV",
     "derive_sources_sha256",
+    "kernel_dir",
+    "kernel_extension",
+    "kernels_for",
+    "kernels_root",
     "source_fingerprint",
     "extension_module",
     "extension_path",
@@ -74,6 +89,12 @@ MANIFEST_FORMAT = 1
 EXTENSION = "dualarm._kernels"
 _REMEDY = "run `make derive`"
 _REBUILD = "rebuild the package: `make venv` in a checkout, else `pip install --force-reinstall`"
+#: What to do about a missing or damaged kernel directory.
+BUILD_REMEDY = "run `dualarm build ROBOT.toml`"
+#: The variable that moves the root of the kernel directories.
+KERNELS_ENV = "DUALARM_KERNELS"
+#: The module name of a kernel directory's extension (the shim's ``PyInit__kernels``).
+DIRECTORY_MODULE = "_kernels"
 
 
 class KernelError(RuntimeError):
@@ -184,6 +205,73 @@ def extension_path() -> Path:
             f"the compiled kernels ({EXTENSION}) are not installed", remedy=_REBUILD
         )
     return Path(spec.origin)
+
+
+def kernels_root() -> Path:
+    """The root of the kernel directories that ``dualarm build`` writes (not created).
+
+    Returns
+    -------
+    Path
+        ``$DUALARM_KERNELS`` if set, else ``kernels`` in :func:`cache.cache_dir`.
+    """
+    env = os.environ.get(KERNELS_ENV)
+    return Path(env) if env else cache.cache_dir() / "kernels"
+
+
+def kernel_dir(topology: Any) -> Path:
+    """The kernel directory of a topology: ``kernels_root() / topology.key``.
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        The robot's shape (:attr:`~dualarm.model.robot.RobotTopology.key`, e.g.
+        ``"4+3-positive"``).
+
+    Returns
+    -------
+    Path
+    """
+    return kernels_root() / _topology(topology).key
+
+
+def kernel_extension(directory: Path) -> Path:
+    """The compiled kernels of a kernel directory: ``_kernels<EXT_SUFFIX>`` in it.
+
+    Parameters
+    ----------
+    directory : Path
+        A kernel directory.
+
+    Returns
+    -------
+    Path
+        The extension file (it need not exist).
+    """
+    return Path(directory) / (DIRECTORY_MODULE + importlib.machinery.EXTENSION_SUFFIXES[0])
+
+
+def _topology(topology: Any) -> Any:
+    from .robot import RobotTopology
+
+    if not isinstance(topology, RobotTopology):
+        from ..validate import ArgumentTypeError
+
+        raise ArgumentTypeError(f"topology: expected a RobotTopology, got {topology!r}")
+    return topology
+
+
+def _manifest_topology(manifest: dict[str, Any]) -> Any:
+    """``manifest["topology"]`` as a RobotTopology, or ``None`` when it has none."""
+    from .robot import RobotTopology
+
+    entry = manifest.get("topology")
+    if entry is None:
+        return None
+    try:
+        return RobotTopology(**entry)
+    except (TypeError, ValueError) as exc:
+        raise KernelError(f"manifest topology {entry!r}: {exc}") from None
 
 
 # --------------------------------------------------------------------------- manifest
@@ -504,12 +592,47 @@ _EXTENSION: ModuleType | None = None
 _EXTENSION_LOCK = threading.Lock()
 
 
+_DIRECTORY_EXTENSIONS: dict[tuple[str, str], ModuleType] = {}
+
+
+def _directory_extension(path: Path) -> ModuleType:
+    """A kernel directory's extension (checked against its build record first), loaded
+    once per process and file content."""
+    key = (str(path.resolve()), _buildrecord.file_sha256(path))
+    with _EXTENSION_LOCK:
+        module = _DIRECTORY_EXTENSIONS.get(key)
+        if module is None:
+            module = _DIRECTORY_EXTENSIONS[key] = _import_extension(path, BUILD_REMEDY)
+        return module
+
+
 def _verified(shared: Path) -> dict[str, Any]:
     """The build record of `shared`, after checking the file against it."""
     try:
         return _buildrecord.verify(shared)
     except ValueError as exc:
         raise KernelError(f"refusing to load the compiled kernels: {exc}", _REBUILD) from None
+
+
+def _import_extension(path: Path, remedy: str) -> ModuleType:
+    """Execute the extension module at `path` (module name ``dualarm._kernels``: the
+    shim's init function) and return it, leaving ``sys.modules`` as it was."""
+    before = sys.modules.get(EXTENSION)
+    loader = importlib.machinery.ExtensionFileLoader(EXTENSION, str(path))
+    spec = importlib.util.spec_from_file_location(EXTENSION, path, loader=loader)
+    if spec is None:
+        raise KernelError(f"cannot import {path}", remedy=_REBUILD)
+    try:
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+    except ImportError as exc:
+        raise KernelError(f"cannot import {path}: {exc}", remedy=remedy) from None
+    finally:  # importing an extension puts it into sys.modules under its name
+        if before is None:
+            sys.modules.pop(EXTENSION, None)
+        else:
+            sys.modules[EXTENSION] = before
+    return module
 
 
 def extension_module() -> ModuleType:
@@ -534,12 +657,7 @@ def extension_module() -> ModuleType:
             _verified(path)
             module = sys.modules.get(EXTENSION)
             if module is None:
-                loader = importlib.machinery.ExtensionFileLoader(EXTENSION, str(path))
-                spec = importlib.util.spec_from_file_location(EXTENSION, path, loader=loader)
-                if spec is None:
-                    raise KernelError(f"cannot import {path}", remedy=_REBUILD)
-                module = importlib.util.module_from_spec(spec)
-                loader.exec_module(module)
+                module = _import_extension(path, _REBUILD)
                 sys.modules[EXTENSION] = module
             _EXTENSION = module
         return _EXTENSION
@@ -647,8 +765,93 @@ class KernelLibrary:
                 f"not {self.manifest_sha256[:16]}...",
                 remedy=_REBUILD,
             )
+        self._init_loading(closed_loop=True)
+
+    def _init_loading(self, closed_loop: bool) -> None:
+        self.closed_loop = closed_loop
         self._loaded: dict[str, _Loaded] = {}
         self._lock = threading.Lock()
+
+    @classmethod
+    def from_directory(cls, directory: str | os.PathLike[str]) -> KernelLibrary:
+        """The kernels of a kernel directory (``dualarm build``), checked as the shipped
+        ones are, and more.
+
+        Its ``manifest.json`` (format, layouts, ports; the derive hash when the
+        directory's parent holds ``derive/``), every C file against the SHA-256 the
+        manifest gives it, the extension ``_kernels<EXT_SUFFIX>`` against its build
+        record (before it is loaded), the record's and the compiled-in manifest hash
+        against the manifest; every kernel's ports when it is first bound.
+
+        Parameters
+        ----------
+        directory : path-like
+            The kernel directory (:func:`kernel_dir`).
+
+        Returns
+        -------
+        KernelLibrary
+            With ``closed_loop`` ``False`` when the set was built without
+            ``closed_loop_step`` (``manifest["closed_loop"]``).
+
+        Raises
+        ------
+        KernelError
+            Anything missing, damaged or inconsistent, naming the file, and saying to
+            run ``dualarm build ROBOT.toml``.
+        """
+        directory = Path(directory)
+        self = cls.__new__(cls)
+        try:
+            self._open_directory(directory)
+        except KernelError as exc:
+            text = str(exc)
+            for remedy in (_REMEDY, _REBUILD):
+                text = text.removesuffix(f"; {remedy}")
+            raise KernelError(f"kernel directory {directory}: {text}", BUILD_REMEDY) from None
+        return self
+
+    def _open_directory(self, directory: Path) -> None:
+        self.gen_dir = directory
+        self.manifest, self.manifest_sha256 = _read_manifest(directory)
+        self._kernels = self.manifest["kernels"]
+        self._layouts = _manifest_layouts(directory / "manifest.json", self.manifest)
+        closed_loop = self.manifest.get("closed_loop", True)
+        if not isinstance(closed_loop, bool) or (
+            not closed_loop and "closed_loop_step" in self._kernels
+        ):
+            raise KernelError(f"{directory / 'manifest.json'}: 'closed_loop' is "
+                              f"{closed_loop!r}, which the kernels it lists contradict")
+        for name, entry in self._kernels.items():
+            path = directory / entry["file"]
+            if Path(entry["file"]).name != entry["file"] or not path.is_file():
+                raise KernelError(f"kernel {name!r}: {entry['file']!r} is not a file of it")
+            if _buildrecord.file_sha256(path) != entry["sha256"]:
+                raise KernelError(f"{path} (kernel {name}) does not match manifest.json: "
+                                  "edited or damaged")
+        self.shared = kernel_extension(directory)
+        record = _verified(self.shared)
+        if record["manifest_sha256"] != self.manifest_sha256:
+            raise KernelError(f"{self.shared} was compiled from another manifest.json "
+                              f"(SHA-256 {record['manifest_sha256'][:16]}..., this one is "
+                              f"{self.manifest_sha256[:16]}...): edited or replaced")
+        self._shim = _directory_extension(self.shared)
+        if self._shim.MANIFEST_SHA256 != self.manifest_sha256:
+            raise KernelError(f"{self.shared} holds kernels of manifest "
+                              f"{self._shim.MANIFEST_SHA256[:16]}..., not "
+                              f"{self.manifest_sha256[:16]}...")
+        self._init_loading(closed_loop)
+
+    @property
+    def topology(self) -> Any:
+        """The topology the kernels were built for (``manifest["topology"]``).
+
+        Returns
+        -------
+        RobotTopology or None
+            ``None`` for a manifest without one.
+        """
+        return _manifest_topology(self.manifest)
 
     def names(self) -> list[str]:
         """Names of the kernels, in manifest order.
@@ -720,6 +923,14 @@ class KernelLibrary:
         }
 
     def _entry(self, kernel_name: str) -> dict[str, Any]:
+        if kernel_name == "closed_loop_step" and not self.closed_loop:
+            topology = self.topology
+            raise KernelError(
+                f"the kernels of topology {topology.key if topology else '?'} in "
+                f"{self.gen_dir} were built without closed_loop_step: the control law "
+                "(dualarm/sim/law.py) is not sized for this topology yet",
+                remedy="",
+            )
         try:
             return self._kernels[kernel_name]
         except KeyError:
@@ -789,6 +1000,69 @@ class KernelLibrary:
             p_arr,
             owner=loaded.lib,
         )
+
+
+_LIBRARIES: dict[tuple[str, int, int, int], KernelLibrary] = {}
+_LIBRARIES_LOCK = threading.Lock()
+
+
+def _paper_topology() -> Any:
+    from .robot import read_robot
+
+    return read_robot("paper").topology
+
+
+def kernels_for(topology: Any) -> KernelLibrary:
+    """The kernels of a topology: the shipped ones for the paper's, else its kernel
+    directory (:func:`kernel_dir`, written by ``dualarm build``).
+
+    One library per kernel set and process: a directory is loaded again only when its
+    ``manifest.json`` was replaced (a new build).
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        The robot's shape (``RobotDescription.topology``).
+
+    Returns
+    -------
+    KernelLibrary
+
+    Raises
+    ------
+    TypeError
+        `topology` is not a :class:`~dualarm.model.robot.RobotTopology`.
+    KernelError
+        No kernels were built for it (``no kernels for topology 4+3-positive: run
+        `dualarm build ROBOT.toml```), or they do not load (see
+        :meth:`KernelLibrary.from_directory`), or were built for another topology.
+    """
+    topology = _topology(topology)
+    if topology == _paper_topology():
+        directory, manifest = generated_dir(), generated_dir() / "manifest.json"
+    else:
+        directory = kernel_dir(topology)
+        manifest = directory / "manifest.json"
+    try:
+        st = manifest.stat()
+    except OSError:
+        raise KernelError(f"no kernels for topology {topology.key}: {BUILD_REMEDY}",
+                          BUILD_REMEDY) from None
+    key = (str(directory), st.st_dev, st.st_ino, st.st_mtime_ns)
+    with _LIBRARIES_LOCK:
+        lib = _LIBRARIES.get(key)
+    if lib is None:
+        if directory == generated_dir():
+            lib = KernelLibrary()
+        else:
+            lib = KernelLibrary.from_directory(directory)
+            if lib.topology != topology:
+                built = lib.topology.key if lib.topology else "no topology"
+                raise KernelError(f"kernel directory {directory} holds the kernels of "
+                                  f"{built}, not {topology.key}", BUILD_REMEDY)
+        with _LIBRARIES_LOCK:
+            lib = _LIBRARIES.setdefault(key, lib)
+    return lib
 
 
 def _verify(lib: ctypes.CDLL, entry: dict[str, Any], shared: Path) -> _Loaded:
