@@ -8,10 +8,11 @@ uses for the shipped kernels) into the kernel directory of the topology
 :func:`~dualarm.model.kernels.kernels_for` finds them: the C files, ``manifest.json``,
 ``equations.md``, the extension and its build record.
 
-A set that is there, loads (every check of
-:meth:`~dualarm.model.kernels.KernelLibrary.from_directory`) and was derived from the
-current ``derive/`` is not built again. A build holds a lock (``filelock``) on its
-directory, writes a staged directory beside it and renames it into place
+A set that is there, passes the checks of
+:func:`~dualarm.model.kernels.check_kernel_dir` (those of loading it, without loading it)
+and was derived from the current ``derive/`` is not built again. A build holds a lock
+(``filelock``) on its directory, writes a staged directory beside it and renames it into
+place
 (:func:`dualarm.io.fsio.staged_directory`): two builds at once build it once, and a
 reader sees the old set or the new one, never a mix.
 
@@ -38,9 +39,10 @@ from typing import Any
 from .io.fsio import staged_directory
 from .model.kernels import (
     KernelError,
-    KernelLibrary,
+    check_kernel_dir,
     derive_sources_sha256,
     kernel_dir,
+    manifest_topology,
 )
 from .model.robot import RobotTopology, read_robot
 from .progress import bar
@@ -127,19 +129,21 @@ def _stale(directory: Path, topology: RobotTopology, closed_loop: bool | None) -
     if not (directory / "manifest.json").is_file():
         return "not built"
     try:
-        lib = KernelLibrary.from_directory(directory)
+        manifest = check_kernel_dir(directory)
+        built = manifest_topology(manifest)
     except KernelError as exc:
         return str(exc)
-    if lib.topology != topology:
-        return f"it holds the kernels of {lib.topology.key if lib.topology else 'no topology'}"
-    if closed_loop is not None and lib.closed_loop != closed_loop:
+    if built != topology:
+        return f"it holds the kernels of {built.key if built else 'no topology'}"
+    has_step = manifest.get("closed_loop", True)
+    if closed_loop is not None and has_step != closed_loop:
         return f"it was built {'without' if closed_loop else 'with'} closed_loop_step"
-    if closed_loop is None and not lib.closed_loop and _law_sized(topology):
+    if closed_loop is None and not has_step and _law_sized(topology):
         return "it has no closed_loop_step, which the control law can be traced into now"
     derive_dir = _derive_dir()
     if derive_dir is not None:
-        traced = lib.manifest.get("traced_modules", [])
-        if derive_sources_sha256(derive_dir, traced) != lib.manifest.get("derive_sha256"):
+        traced = manifest.get("traced_modules", [])
+        if derive_sources_sha256(derive_dir, traced) != manifest.get("derive_sha256"):
             return "derive/ changed since it was built"
     return None
 
@@ -208,6 +212,13 @@ def _compile_stage(stage: Path) -> None:
                           remedy="see the compiler's messages above") from None
 
 
+def _unchanged(topology: RobotTopology, directory: Path, t0: float) -> BuildReport:
+    manifest = check_kernel_dir(directory)
+    return BuildReport(topology, directory, built=False,
+                       closed_loop=manifest.get("closed_loop", True),
+                       seconds={"total": time.perf_counter() - t0})  # fmt: skip
+
+
 def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
                   out: str | os.PathLike[str] | None = None, progress: bool = False,
                   closed_loop: bool | None = None) -> BuildReport:  # fmt: skip
@@ -254,18 +265,14 @@ def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
     if directory.is_dir() and any(directory.iterdir()) and (why := _replaceable(directory)):
         raise ValueError(f"{_WHAT} {directory}: will not replace it ({why})")
     if _stale(directory, topology, closed_loop) is None:
-        return BuildReport(topology, directory, built=False,
-                           closed_loop=KernelLibrary.from_directory(directory).closed_loop,
-                           seconds={"total": time.perf_counter() - t0})  # fmt: skip
+        return _unchanged(topology, directory, t0)
     check_requirements(topology)
     from filelock import FileLock
 
     directory.parent.mkdir(parents=True, exist_ok=True)
     with FileLock(directory.parent / f".{directory.name}.lock"):
-        if _stale(directory, topology, closed_loop) is None:  # another build finished it meanwhile
-            lib = KernelLibrary.from_directory(directory)
-            return BuildReport(topology, directory, built=False, closed_loop=lib.closed_loop,
-                               seconds={"total": time.perf_counter() - t0})  # fmt: skip
+        if _stale(directory, topology, closed_loop) is None:  # built meanwhile by another
+            return _unchanged(topology, directory, t0)
         seconds: dict[str, float] = {}
         with staged_directory(directory, _WHAT, _replaceable) as stage, \
                 bar(len(STAGES), f"kernels {topology.key}", progress, unit="stage") as steps:
@@ -280,7 +287,7 @@ def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
                     _compile_stage(stage)
                 seconds[name] = time.perf_counter() - start
                 steps.update()
-    KernelLibrary.from_directory(directory)  # what was published loads
+    check_kernel_dir(directory)  # what was published is whole
     seconds["total"] = time.perf_counter() - t0
     return BuildReport(topology, directory, built=True, closed_loop=closed_loop,
                        seconds=seconds)

@@ -144,6 +144,19 @@ def test_damaged_set_is_refused_with_what_to_run(built, tmp_path, damage):
     assert str(directory) in str(err.value)
 
 
+def test_a_set_built_again_after_it_was_loaded_is_refused(built, tmp_path, monkeypatch):
+    """The system's loader hands back the library it already has under a file's name: a
+    new build at a loaded set's path is refused in that process, not called unseen."""
+    directory = tmp_path / "4+3-positive"
+    shutil.copytree(built.directory, directory)
+    so = str(K.kernel_extension(directory).resolve())
+    monkeypatch.setitem(K._DIRECTORY_EXTENSIONS, (so, "0" * 64), K.extension_module())
+    with pytest.raises(K.KernelError, match="built again after this process loaded it: the "
+                       "new kernels load in a new process$"):  # fmt: skip
+        K.KernelLibrary.from_directory(directory)
+    assert K.check_kernel_dir(directory)["topology"]["n_left"] == 4  # the files are whole
+
+
 def test_no_kernels_for_a_topology_not_built(tmp_path, monkeypatch):
     monkeypatch.setenv(K.KERNELS_ENV, str(tmp_path))
     with pytest.raises(K.KernelError, match=r"^no kernels for topology 5\+3-negative: run "

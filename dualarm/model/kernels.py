@@ -55,7 +55,8 @@ import json
 import os
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -73,6 +74,7 @@ __all__ = [
     "KernelLibrary",
     "KERNELS_ENV",
     "derive_sources_sha256",
+    "check_kernel_dir",
     "kernel_dir",
     "kernel_extension",
     "kernels_for",
@@ -82,6 +84,7 @@ __all__ = [
     "extension_path",
     "generated_dir",
     "load_manifest",
+    "manifest_topology",
 ]
 
 MANIFEST_FORMAT = 1
@@ -261,8 +264,24 @@ def _topology(topology: Any) -> Any:
     return topology
 
 
-def _manifest_topology(manifest: dict[str, Any]) -> Any:
-    """``manifest["topology"]`` as a RobotTopology, or ``None`` when it has none."""
+def manifest_topology(manifest: dict[str, Any]) -> Any:
+    """The topology a manifest's kernels were built for.
+
+    Parameters
+    ----------
+    manifest : dict
+        A checked manifest (:func:`load_manifest`, :func:`check_kernel_dir`).
+
+    Returns
+    -------
+    RobotTopology or None
+        ``manifest["topology"]``, or ``None`` when it has none.
+
+    Raises
+    ------
+    KernelError
+        The entry is not a topology.
+    """
     from .robot import RobotTopology
 
     entry = manifest.get("topology")
@@ -602,6 +621,10 @@ def _directory_extension(path: Path) -> ModuleType:
     with _EXTENSION_LOCK:
         module = _DIRECTORY_EXTENSIONS.get(key)
         if module is None:
+            if any(loaded == key[0] for loaded, _ in _DIRECTORY_EXTENSIONS):
+                # the system's loader would hand back the library it has under that name
+                raise KernelError(f"{path} was built again after this process loaded it: "
+                                  "the new kernels load in a new process", remedy="")
             module = _DIRECTORY_EXTENSIONS[key] = _import_extension(path, BUILD_REMEDY)
         return module
 
@@ -798,49 +821,25 @@ class KernelLibrary:
         ------
         KernelError
             Anything missing, damaged or inconsistent, naming the file, and saying to
-            run ``dualarm build ROBOT.toml``.
+            run ``dualarm build ROBOT.toml``; or an extension built again at the path of
+            one this process loaded (the system's loader would return the old one).
         """
         directory = Path(directory)
         self = cls.__new__(cls)
-        try:
-            self._open_directory(directory)
-        except KernelError as exc:
-            text = str(exc)
-            for remedy in (_REMEDY, _REBUILD):
-                text = text.removesuffix(f"; {remedy}")
-            raise KernelError(f"kernel directory {directory}: {text}", BUILD_REMEDY) from None
+        with _in_directory(directory):
+            self.gen_dir = directory
+            self.manifest, self.manifest_sha256 = _check_directory(directory)
+            self._kernels = self.manifest["kernels"]
+            self._layouts = _manifest_layouts(directory / "manifest.json", self.manifest)
+            self.shared = kernel_extension(directory)
+        self._shim = _directory_extension(self.shared)  # a message of its own
+        with _in_directory(directory):
+            if self._shim.MANIFEST_SHA256 != self.manifest_sha256:
+                raise KernelError(f"{self.shared} holds kernels of manifest "
+                                  f"{self._shim.MANIFEST_SHA256[:16]}..., not "
+                                  f"{self.manifest_sha256[:16]}...")
+        self._init_loading(self.manifest.get("closed_loop", True))
         return self
-
-    def _open_directory(self, directory: Path) -> None:
-        self.gen_dir = directory
-        self.manifest, self.manifest_sha256 = _read_manifest(directory)
-        self._kernels = self.manifest["kernels"]
-        self._layouts = _manifest_layouts(directory / "manifest.json", self.manifest)
-        closed_loop = self.manifest.get("closed_loop", True)
-        if not isinstance(closed_loop, bool) or (
-            not closed_loop and "closed_loop_step" in self._kernels
-        ):
-            raise KernelError(f"{directory / 'manifest.json'}: 'closed_loop' is "
-                              f"{closed_loop!r}, which the kernels it lists contradict")
-        for name, entry in self._kernels.items():
-            path = directory / entry["file"]
-            if Path(entry["file"]).name != entry["file"] or not path.is_file():
-                raise KernelError(f"kernel {name!r}: {entry['file']!r} is not a file of it")
-            if _buildrecord.file_sha256(path) != entry["sha256"]:
-                raise KernelError(f"{path} (kernel {name}) does not match manifest.json: "
-                                  "edited or damaged")
-        self.shared = kernel_extension(directory)
-        record = _verified(self.shared)
-        if record["manifest_sha256"] != self.manifest_sha256:
-            raise KernelError(f"{self.shared} was compiled from another manifest.json "
-                              f"(SHA-256 {record['manifest_sha256'][:16]}..., this one is "
-                              f"{self.manifest_sha256[:16]}...): edited or replaced")
-        self._shim = _directory_extension(self.shared)
-        if self._shim.MANIFEST_SHA256 != self.manifest_sha256:
-            raise KernelError(f"{self.shared} holds kernels of manifest "
-                              f"{self._shim.MANIFEST_SHA256[:16]}..., not "
-                              f"{self.manifest_sha256[:16]}...")
-        self._init_loading(closed_loop)
 
     @property
     def topology(self) -> Any:
@@ -851,7 +850,7 @@ class KernelLibrary:
         RobotTopology or None
             ``None`` for a manifest without one.
         """
-        return _manifest_topology(self.manifest)
+        return manifest_topology(self.manifest)
 
     def names(self) -> list[str]:
         """Names of the kernels, in manifest order.
@@ -1000,6 +999,69 @@ class KernelLibrary:
             p_arr,
             owner=loaded.lib,
         )
+
+
+@contextmanager
+def _in_directory(directory: Path) -> Iterator[None]:
+    """A KernelError inside names the kernel directory and says to build it again."""
+    try:
+        yield
+    except KernelError as exc:
+        text = str(exc)
+        for remedy in (_REMEDY, _REBUILD):
+            text = text.removesuffix(f"; {remedy}")
+        raise KernelError(f"kernel directory {directory}: {text}", BUILD_REMEDY) from None
+
+
+def _check_directory(directory: Path) -> tuple[dict[str, Any], str]:
+    """The checks of a kernel directory that need not load its extension; its manifest
+    and the manifest's SHA-256."""
+    manifest, manifest_sha256 = _read_manifest(directory)
+    kernels = manifest["kernels"]
+    closed_loop = manifest.get("closed_loop", True)
+    if not isinstance(closed_loop, bool) or (not closed_loop and "closed_loop_step" in kernels):
+        raise KernelError(f"{directory / 'manifest.json'}: 'closed_loop' is "
+                          f"{closed_loop!r}, which the kernels it lists contradict")
+    for name, entry in kernels.items():
+        path = directory / entry["file"]
+        if Path(entry["file"]).name != entry["file"] or not path.is_file():
+            raise KernelError(f"kernel {name!r}: {entry['file']!r} is not a file of it")
+        if _buildrecord.file_sha256(path) != entry["sha256"]:
+            raise KernelError(f"{path} (kernel {name}) does not match manifest.json: "
+                              "edited or damaged")
+    shared = kernel_extension(directory)
+    record = _verified(shared)
+    if record["manifest_sha256"] != manifest_sha256:
+        raise KernelError(f"{shared} was compiled from another manifest.json "
+                          f"(SHA-256 {record['manifest_sha256'][:16]}..., this one is "
+                          f"{manifest_sha256[:16]}...): edited or replaced")
+    return manifest, manifest_sha256
+
+
+def check_kernel_dir(directory: str | os.PathLike[str]) -> dict[str, Any]:
+    """Check a kernel directory without loading it: what
+    :meth:`KernelLibrary.from_directory` checks before it imports the extension (the
+    manifest, every C file, the extension against its build record, the record's
+    manifest hash), the compiled-in hash aside (the record's SHA-256 covers it).
+
+    Parameters
+    ----------
+    directory : path-like
+        A kernel directory.
+
+    Returns
+    -------
+    dict
+        Its manifest.
+
+    Raises
+    ------
+    KernelError
+        As :meth:`KernelLibrary.from_directory`.
+    """
+    directory = Path(directory)
+    with _in_directory(directory):
+        return _check_directory(directory)[0]
 
 
 _LIBRARIES: dict[tuple[str, int, int, int], KernelLibrary] = {}
