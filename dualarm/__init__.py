@@ -6,6 +6,8 @@ The runtime on top of the C kernels that ``derive/`` (SymPy -> CasADi) writes in
 >>> import dualarm
 >>> model = dualarm.load_model()              # Params.paper()
 >>> model.mass_matrix(q)                      # D(q), (9, 9)
+>>> robot = dualarm.load_robot("four_three")  # any robot file (dualarm build ROBOT.toml)
+>>> robot.model().mass_matrix(q)              # (3 + N, 3 + N)
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ from typing import Any
 from ._version import __version__
 from .io.results import ResultError, load_result, save_result
 from .model.kernels import KernelError
-from .model.model import ClosureError, Model, load_model
+from .model.model import ClosureError, Model, Robot, load_model, load_robot
 from .model.params import PARAM_NAMES, Params
 from .sim.control import ControllerConfig, FuzzyHinfController
 from .sim.impact import CaptureError, CaptureResult, capture, capture_kkt
@@ -67,6 +69,8 @@ __all__ = [
     "KernelError",
     "Model",
     "Params",
+    "Robot",
     "load_model",
+    "load_robot",
     "__version__",
 ]

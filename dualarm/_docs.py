@@ -33,24 +33,27 @@ def _parameters_then_returns(*names: str) -> str:
 
 ENTRIES: dict[str, str] = {
     # The coordinate vectors.
-    "q": "q : array_like, shape (9,)\n    Robot coordinates ``[x0, y0, th0, th1..th6]`` [m, rad].",
-    "dq": "dq : array_like, shape (9,)\n    Robot rates [m/s, rad/s].",
+    "q": "q : array_like, shape (nq,)\n"
+    "    Robot coordinates ``[x0, y0, th0, th1..thN]``, ``nq = 3 + N`` (the paper's robot:\n"
+    "    9) [m, rad].",
+    "dq": "dq : array_like, shape (nq,)\n    Robot rates [m/s, rad/s].",
     "qm": "qm : array_like, shape (3,)\n    Target pose ``[xm, ym, thm]`` [m, m, rad].",
     "dqm": "dqm : array_like, shape (3,)\n    Target rates [m/s, m/s, rad/s].",
-    "qf": "qf : array_like, shape (6,)\n"
-    "    Closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]`` [m, rad].",
-    "dqf": "dqf : array_like, shape (6,)\n    Closed-chain rates [m/s, rad/s].",
-    "tau": "tau : array_like, shape (7,)\n"
-    "    Torques ``[tau0, tau1..tau6]``: base attitude torque and joint torques [N m].",
+    "qf": "qf : array_like, shape (nqf,)\n"
+    "    Closed-chain coordinates ``q[:N]``, ``nqf = N`` (the paper's robot:\n"
+    "    ``[x0, y0, th0, th1, th2, th3]``) [m, rad].",
+    "dqf": "dqf : array_like, shape (nqf,)\n    Closed-chain rates [m/s, rad/s].",
+    "tau": "tau : array_like, shape (N + 1,)\n"
+    "    Torques ``[tau0, tau1..tauN]``: base attitude torque and joint torques [N m].",
     "closure_raises": "Raises\n------\nClosureError\n"
     "    When ``qf`` is not a closable configuration.",
     "reach_raises": "Raises\n------\nClosureError\n"
-    "    When the right arm cannot reach the wrist point the left arm sets.",
+    "    When the second arm cannot reach the wrist point the independent joints set.",
     # The impact.
-    "dq_before": "dq : array_like, shape (9,)\n    Robot rates before the impact [m/s, rad/s].",
+    "dq_before": "dq : array_like, shape (nq,)\n    Robot rates before the impact [m/s, rad/s].",
     "dqm_before": "dqm : array_like, shape (3,)\n"
     "    Target rates before the impact [m/s, m/s, rad/s].",
-    "q_contact": "q : array_like (9,)\n"
+    "q_contact": "q : array_like (nq,)\n"
     "    Robot configuration at which the hands touch the grasp points [m, rad].",
     "qm_dqm": "qm, dqm : array_like (3,)\n"
     "    Target pose ``[xm, ym, thm]`` and velocity [m, rad, m/s, rad/s].",

@@ -126,7 +126,7 @@ def test_kernel_parameters_are_the_paper_mapping_of_derive():
     manifest's parameter names are these."""
     pytest.importorskip("sympy")
     from derive.topology import paper_parameters
-    from dualarm.model import model as model_module
+    from dualarm.model.model import load_robot
     from dualarm.model.params import KERNEL_PARAM_NAMES
 
     other = Params.paper().replace(a=0.8, d0=1.3, dL=0.3, dR=0.7, l3=0.6, l5=1.5, mm=75.0)
@@ -135,7 +135,7 @@ def test_kernel_parameters_are_the_paper_mapping_of_derive():
         assert got == paper_parameters(params.as_dict())
         assert tuple(got) == KERNEL_PARAM_NAMES == R.RobotTopology(3, 3).param_names
         np.testing.assert_array_equal(params.as_vector(), list(got.values()))
-    assert tuple(model_module._library().manifest["parameters"]) == KERNEL_PARAM_NAMES
+    assert tuple(load_robot("paper").kernels.manifest["parameters"]) == KERNEL_PARAM_NAMES
     paper = R.read_robot("paper").parameters()
     assert all(abs(paper[k] - v) <= 1e-15 for k, v in Params.paper().kernel_parameters().items())
 

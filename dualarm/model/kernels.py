@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import ast
 import ctypes
+import functools
 import hashlib
 import importlib
 import importlib.machinery
@@ -85,6 +86,7 @@ __all__ = [
     "generated_dir",
     "load_manifest",
     "manifest_topology",
+    "paper_topology",
 ]
 
 MANIFEST_FORMAT = 1
@@ -1068,7 +1070,15 @@ _LIBRARIES: dict[tuple[str, int, int, int], KernelLibrary] = {}
 _LIBRARIES_LOCK = threading.Lock()
 
 
-def _paper_topology() -> Any:
+@functools.cache
+def paper_topology() -> Any:
+    """The topology of the paper's robot (``robots/paper.toml``), whose kernels ship in
+    the package.
+
+    Returns
+    -------
+    RobotTopology
+    """
     from .robot import read_robot
 
     return read_robot("paper").topology
@@ -1100,7 +1110,7 @@ def kernels_for(topology: Any) -> KernelLibrary:
         :meth:`KernelLibrary.from_directory`), or were built for another topology.
     """
     topology = _topology(topology)
-    if topology == _paper_topology():
+    if topology == paper_topology():
         directory, manifest = generated_dir(), generated_dir() / "manifest.json"
     else:
         directory = kernel_dir(topology)

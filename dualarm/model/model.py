@@ -1,11 +1,17 @@
-"""The model: the compiled kernels bound to one set of parameters.
+"""The robot and its model: the compiled kernels of a robot bound to one set of
+parameters.
+
+:class:`Robot` (:func:`load_robot`) is the root object: a robot's description, its
+topology and its kernels; :meth:`Robot.model` binds them to a parameter set. Every size
+follows the robot's topology (``N`` joints, ``N = 6`` for the paper's robot).
 
 Vocabulary (the paper's, written down once):
 
-- ``q`` (9) robot coordinates ``[x0, y0, th0, th1..th6]``, ``dq`` their rates;
+- ``q`` (``3 + N``) robot coordinates ``[x0, y0, th0, th1..thN]``, ``dq`` their rates;
 - ``qm`` (3) target pose ``[xm, ym, thm]``, ``dqm`` its rates;
-- ``qf`` (6) closed-chain coordinates ``[x0, y0, th0, th1, th2, th3]``, ``dqf``;
-- ``tau`` (7) ``[tau0, tau1..tau6]``: base attitude torque and joint torques [N m];
+- ``qf`` (``N``) closed-chain coordinates ``[x0, y0, th0]`` and the independent joints'
+  angles (the paper's: ``[x0, y0, th0, th1, th2, th3]``), ``dqf``; ``qf = q[:N]``;
+- ``tau`` (``N + 1``) ``[tau0, tau1..tauN]``: base attitude torque and joint torques [N m];
 - ``D`` robot inertia, ``h = H(q, dq) dq``, ``J`` hand Jacobian, ``G_L``, ``G_R``,
   ``Mbar``, ``hbar``, ``taubar`` as in the paper (see ``generated/equations.md``).
 
@@ -16,25 +22,31 @@ in C for its shape and for NaN/inf, and refused with a ``ValueError`` naming it.
 from __future__ import annotations
 
 import math
+import os
+import threading
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
 from .._docs import shared_docs
 from ..validate import instance
-from .kernels import KernelLibrary
-from .params import KERNEL_PARAM_NAMES, PARAM_NAMES, Params
+from .kernels import BUILD_REMEDY, KernelError, KernelLibrary, kernels_for, paper_topology
+from .params import PARAM_NAMES, Params
+from .robot import RobotDescription, RobotTopology, read_robot
 
 
 class ClosureError(ValueError):
-    """A left-arm pose whose closed chain the right arm cannot reach.
+    """A pose of the independent joints whose closed chain the second arm cannot reach.
 
     Attributes
     ----------
     distance : float
-        ``r = |O4 O6|``, right shoulder to the wrist point the closure asks for [m].
+        ``r``, from the second arm's joint ``N - 2`` to the wrist point the closure asks
+        for (the paper's ``|O4 O6|``, right shoulder to right wrist) [m].
     reach : tuple[float, float]
-        ``(|l4 - l5|, l4 + l5)``, the distances the right arm can span [m].
+        ``(|l_{N-2} - l_{N-1}|, l_{N-2} + l_{N-1})``, the distances its links ``N - 2``
+        and ``N - 1`` can span (the paper's ``(|l4 - l5|, l4 + l5)``) [m].
     """
 
     def __init__(self, message: str, distance: float, reach: tuple[float, float]) -> None:
@@ -43,30 +55,197 @@ class ClosureError(ValueError):
         self.reach = reach
 
 
-_LIBRARY: KernelLibrary | None = None
+class Robot:
+    """The root object: a robot's description, its topology and its kernels.
+
+    Everything is sized from it: the models it makes (:meth:`model`) take ``q`` of
+    ``3 + N``, ``qf`` of ``N`` and ``tau`` of ``N + 1`` entries (``N`` joints,
+    :class:`~dualarm.model.robot.RobotTopology`). Making one reads no kernels; they are
+    found (:func:`~dualarm.model.kernels.kernels_for`) and checked when first needed,
+    then held by the robot, as are the models of each parameter set.
+
+    Parameters
+    ----------
+    description : RobotDescription
+        The robot and its target (:func:`~dualarm.model.robot.read_robot`).
+
+    Raises
+    ------
+    TypeError
+        ``description`` is not a :class:`~dualarm.model.robot.RobotDescription`.
+
+    See Also
+    --------
+    load_robot : A robot by file or packaged name, one object per description.
+    """
+
+    def __init__(self, description: RobotDescription) -> None:
+        self.description: RobotDescription = instance(
+            "description", description, RobotDescription,
+            "a dualarm.model.robot.RobotDescription (read_robot)")  # fmt: skip
+        self.topology: RobotTopology = description.topology
+        self._kernels: KernelLibrary | None = None
+        self._models: dict[tuple[str, Any], Model] = {}
+        self._lock = threading.RLock()
+        paper = self.topology == paper_topology()
+        self._paper = paper and description.parameters() == Params.paper().kernel_parameters()
+
+    @property
+    def name(self) -> str:
+        """The robot's name (the robot file's ``name``)."""
+        return self.description.name
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, topology {self.topology.key})"
+
+    @property
+    def kernels(self) -> KernelLibrary:
+        """The kernels of :attr:`topology`, loaded and checked once.
+
+        Returns
+        -------
+        KernelLibrary
+            The shipped kernels for the paper's topology, else its kernel directory
+            (``dualarm build ROBOT.toml``).
+
+        Raises
+        ------
+        KernelError
+            None built for this topology (``no kernels for topology 4+3-positive: run
+            `dualarm build ROBOT.toml```), or they do not load, or their parameter
+            vector is not :attr:`RobotTopology.param_names`.
+        """
+        with self._lock:
+            if self._kernels is None:
+                lib = kernels_for(self.topology)
+                names = tuple(lib.manifest["parameters"])
+                if names != self.topology.param_names:
+                    raise _kernel_error(
+                        self.topology, f"manifest parameter order {names} of {lib.gen_dir} "
+                        f"differs from topology {self.topology.key}'s {self.topology.param_names}")
+                self._kernels = lib
+            return self._kernels
+
+    def model(self, params: Params | Mapping[str, Any] | None = None) -> Model:
+        """The model of this robot, bound to one parameter set (the same object for an
+        equal set).
+
+        Parameters
+        ----------
+        params : Params, Mapping or None
+            ``None``: the description's numbers (for the paper's robot: the model of
+            :meth:`Params.paper`, which :func:`load_model` returns too). A
+            :class:`Params` (the paper's 26 names; a robot of the paper's topology
+            only): its :meth:`~Params.kernel_parameters`. A mapping of some of
+            :attr:`RobotTopology.param_names` (``m0, I0, sx1, ..., ga2``): those
+            replacing the description's, checked as a robot file's.
+
+        Returns
+        -------
+        Model
+
+        Raises
+        ------
+        TypeError
+            ``params`` is none of these, or a value not a number
+            (:class:`~dualarm.validate.ArgumentTypeError`).
+        ValueError
+            A :class:`Params` for another topology; an unknown name or a value out of
+            range, naming it (``params.m2: ...``).
+        KernelError
+            No kernels built for the topology (see :attr:`kernels`).
+        """
+        instance("params", params, (Params, Mapping),
+                 "dualarm.Params, a mapping of parameter names or None", optional=True)  # fmt: skip
+        if params is None:
+            params = Params.paper() if self._paper else {}
+        if isinstance(params, Params):
+            key: tuple[str, Any] = ("params", params)
+        else:
+            key = ("robot", self.description.with_parameters(params))
+        with self._lock:
+            model = self._models.get(key)
+            if model is None:
+                if len(self._models) >= _MAX_MODELS:  # Monte Carlo over targets: bounded
+                    self._models.pop(next(iter(self._models)))
+                model = self._models[key] = Model(params, robot=self)
+            return model
+
+    def _resolve(self, params: Params | Mapping[str, Any]
+                 ) -> tuple[Params | None, RobotDescription, np.ndarray]:  # fmt: skip
+        """``(params or None, the description of the model's numbers, p)`` of a
+        parameter set: ``p`` from :meth:`Params.as_vector` for a :class:`Params`, from
+        the description otherwise."""
+        if isinstance(params, Params):
+            if self.topology != paper_topology():
+                raise ValueError(
+                    f"params: a dualarm.Params holds the paper robot's parameters "
+                    f"(topology {paper_topology().key}); robot {self.name!r} is "
+                    f"{self.topology.key}: give a mapping of its parameter names "
+                    f"({', '.join(self.topology.param_names[:4])}, ...)")
+            description = self.description.with_parameters(params.kernel_parameters())
+            return params, description, params.as_vector()
+        description = self.description.with_parameters(params)
+        return None, description, description.parameter_vector()
 
 
-def _library() -> KernelLibrary:
-    global _LIBRARY
-    if _LIBRARY is None:
-        _LIBRARY = KernelLibrary()
-        names = tuple(_LIBRARY.manifest["parameters"])
-        if names != KERNEL_PARAM_NAMES:
-            from .kernels import KernelError
+def _kernel_error(topology: RobotTopology, message: str) -> KernelError:
+    """A :class:`KernelError` saying what to run: ``make derive`` for the shipped kernels
+    (the paper's topology), ``dualarm build ROBOT.toml`` for a kernel directory."""
+    if topology == paper_topology():
+        return KernelError(message)
+    return KernelError(message, BUILD_REMEDY)
 
-            raise KernelError(
-                f"manifest parameter order {names} differs from the runtime's "
-                f"{KERNEL_PARAM_NAMES} (Params.kernel_parameters); run `make derive`"
-            )
-    return _LIBRARY
+
+#: Models held per robot (a Monte Carlo over targets makes many: memory kept bounded).
+_MAX_MODELS = 64
+#: Robots by description (:func:`load_robot`): one object, one set of kernels and models.
+_ROBOTS: dict[RobotDescription, Robot] = {}
+_MAX_ROBOTS = 16
+_ROBOTS_LOCK = threading.Lock()
+
+
+def load_robot(path_or_name: str | os.PathLike[str] | Mapping[str, Any] | RobotDescription
+               = "paper") -> Robot:  # fmt: skip
+    """A robot: its description read and checked; its kernels found when first needed.
+
+    Parameters
+    ----------
+    path_or_name : str, os.PathLike, Mapping or RobotDescription
+        A robot file's path, a packaged robot's name (``"paper"``, ``"four_three"``), a
+        robot file's parsed document, or a description
+        (:func:`~dualarm.model.robot.read_robot`).
+
+    Returns
+    -------
+    Robot
+        The same object for an equal description (within a process).
+
+    Raises
+    ------
+    TypeError
+        ``path_or_name`` is none of these.
+    ValueError
+        The robot file cannot be read or does not check (one line naming the field).
+    """
+    if isinstance(path_or_name, RobotDescription):
+        description = path_or_name
+    else:
+        instance("path_or_name", path_or_name, (str, os.PathLike, Mapping),
+                 "a robot file's path, a packaged robot's name, a mapping or a "
+                 "RobotDescription")  # fmt: skip
+        description = read_robot(path_or_name)
+    with _ROBOTS_LOCK:
+        robot = _ROBOTS.get(description)
+        if robot is None:
+            if len(_ROBOTS) >= _MAX_ROBOTS:
+                _ROBOTS.pop(next(iter(_ROBOTS)))
+            robot = _ROBOTS[description] = Robot(description)
+        return robot
 
 
 def load_model(params: Params | None = None) -> Model:
-    """Load the compiled kernels bound to ``params`` (``None``: :meth:`Params.paper`).
-
-    The first call in a fresh cache compiles the C kernels (a few seconds, once per
-    content hash); later calls and processes reuse them. Models are memoized per
-    parameter set within a process.
+    """The paper robot's model bound to ``params``: ``load_robot("paper").model(params)``.
 
     Parameters
     ----------
@@ -85,33 +264,59 @@ def load_model(params: Params | None = None) -> Model:
     """
     params = Params.paper() if params is None else params
     instance("params", params, Params, "dualarm.Params")
-    model = _MODELS.get(params)
-    if model is None:
-        if len(_MODELS) >= _MAX_MODELS:  # Monte Carlo over targets: keep memory bounded
-            _MODELS.pop(next(iter(_MODELS)))
-        model = _MODELS[params] = Model(params)
-    return model
-
-
-_MODELS: dict[Params, Model] = {}
-_MAX_MODELS = 64
+    return load_robot("paper").model(params)
 
 
 @shared_docs
 class Model:
-    """The dual-arm robot + target model for one parameter set.
+    """A robot + target model for one parameter set: its robot's kernels, bound.
+
+    Sized by the robot (:attr:`nq` ``= 3 + N``, :attr:`nqf` ``= N``, :attr:`ntau` ``=
+    N + 1``, read from the kernels' ports). Usually made by :meth:`Robot.model` (or
+    :func:`load_model` for the paper's robot), which hands out one model per parameter
+    set.
 
     Parameters
     ----------
-    params
-        Physical parameters; bound into every kernel call.
+    params : Params or Mapping
+        A :class:`Params` (the paper's 26 names; a robot of the paper's topology), or a
+        mapping of some of the robot's parameter names (``m0, I0, sx1, ..., ga2``) that
+        replace the description's numbers (``{}``: the description's).
+    robot : Robot, optional
+        Whose kernels; default ``load_robot("paper")``.
+
+    Attributes
+    ----------
+    robot : Robot
+        The robot.
+    params : Params or None
+        The :class:`Params` the model was made from, else ``None``.
+    description : RobotDescription
+        The robot with the model's numbers; ``description.parameters()`` is the kernels'
+        parameter vector by name.
+    kernels : KernelLibrary
+        The robot's kernels.
+
+    Raises
+    ------
+    TypeError
+        ``params`` or ``robot`` of the wrong type (also a ``ValueError``).
+    ValueError
+        A bad parameter, naming it; a :class:`Params` for another topology.
+    KernelError
+        No kernels built for the robot's topology, or kernels that disagree with it.
     """
 
-    def __init__(self, params: Params) -> None:
-        self.params = instance("params", params, Params, "dualarm.Params")
-        self._p = params.as_vector()
-        lib = _library()
-        self.kernels = lib
+    def __init__(self, params: Params | Mapping[str, Any],
+                 robot: Robot | None = None) -> None:  # fmt: skip
+        instance("params", params, (Params, Mapping),
+                 "dualarm.Params or a mapping of parameter names")  # fmt: skip
+        robot = instance("robot", robot, Robot, "dualarm.Robot", optional=True)
+        self.robot: Robot = load_robot("paper") if robot is None else robot
+        self.params, self.description, self._p = self.robot._resolve(params)
+        self.topology: RobotTopology = self.robot.topology
+        lib = self.kernels = self.robot.kernels
+        self.nq, self.nqf, self.ntau = self._sizes(lib)
         # Kernels whose last input is the plain parameter vector; the closed-loop step
         # takes plant + controller constants and is bound per scenario (simulate.py).
         k = {
@@ -120,55 +325,81 @@ class Model:
             if lib.info(name)["inputs"][-1]["shape"] == [len(self._p)]
         }
         self._k = k
-        self._reach = (abs(params.l4 - params.l5), params.l4 + params.l5)
-        self._Dm = np.diag([params.mm, params.mm, params.Im])
+        values = self.description.parameters()
+        k1, k2, _ = self.topology.dependent_joints
+        la, lb = values[f"l{k1}"], values[f"l{k2}"]
+        self._reach = (abs(la - lb), la + lb)
+        self._Dm = np.diag([values["mm"], values["mm"], values["Im"]])
         # Bound kernels used on hot paths, looked up once.
         self._mass, self._bias = k["mass_matrix"], k["bias"]
         self._fd, self._solve = k["forward_dynamics"], k["solve_closure"]
 
-    def __repr__(self) -> str:
-        return f"Model({len(self._k)} kernels, params={self.params!r})"
+    def _sizes(self, lib: KernelLibrary) -> tuple[int, int, int]:
+        """``(nq, nqf, ntau)`` from the kernels' ports, checked against the topology."""
+        topo = self.topology
+        ports = {(name, port["name"]): port["shape"] for name in
+                 ("mass_matrix", "solve_closure", "forward_dynamics")
+                 for port in lib.info(name)["inputs"]}  # fmt: skip
+        sizes = (ports["mass_matrix", "q"], ports["solve_closure", "qf"],
+                 ports["forward_dynamics", "tau"])  # fmt: skip
+        want = ([topo.nq], [topo.nqf], [topo.n_actuators])
+        if sizes != want:
+            raise _kernel_error(topo, f"the kernels in {lib.gen_dir} take q, qf, tau of "
+                                f"shapes {sizes}, not those of topology {topo.key} {want}")
+        return topo.nq, topo.nqf, topo.n_actuators
 
-    # ------------------------------------------------------------------ robot (9 DOF)
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The kernels' parameter vector by name (:attr:`RobotTopology.param_names`)
+        [kg, kg m^2, m, rad]: a new dict."""
+        return dict(zip(self.topology.param_names, self._p.tolist(), strict=True))
+
+    def __repr__(self) -> str:
+        if self.params is not None:
+            return f"Model({len(self._k)} kernels, params={self.params!r})"
+        return f"Model({len(self._k)} kernels, robot={self.robot.name!r} {self.topology.key})"
+
+    # ------------------------------------------------------------------ robot (3 + N DOF)
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
-        r"""Robot inertia matrix :math:`D(q)` (9, 9) of :math:`D\ddot q + H\dot q = \tau + J^T F`.
+        r"""Robot inertia matrix :math:`D(q)` (nq, nq) of :math:`D\ddot q + H\dot q = \tau + J^T F`.
 
         Parameters
         ----------
-        q : array_like, shape (9,)
-            ``[x0, y0, th0, th1..th6]`` [m, rad].
+        q : array_like, shape (nq,)
+            ``[x0, y0, th0, th1..thN]`` [m, rad].
 
         Returns
         -------
-        ndarray, shape (9, 9)
+        ndarray, shape (nq, nq)
             Symmetric positive definite [kg, kg m, kg m^2].
         """
         return self._mass(q)
 
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        r"""Coriolis and centrifugal terms :math:`H(q, \dot q)\dot q` (9,) [N, N m].
+        r"""Coriolis and centrifugal terms :math:`H(q, \dot q)\dot q` (nq,) [N, N m].
 
         :math:`h_i = \sum_{jk}\Gamma_{ijk}\dot q_j\dot q_k` with the Christoffel symbols of
         :math:`D`; no gravity in orbit.
 
         {params_q_dq_returns}
-        ndarray, shape (9,)
-            ``h`` [N, N, N m x 7].
+        ndarray, shape (nq,)
+            ``h`` [N, N, N m x (N + 1)].
         """
         return self._bias(q, dq)
 
     def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        r"""Christoffel Coriolis matrix :math:`C(q,\dot q)` (9, 9): :math:`C\dot q = H\dot q`
+        r"""Christoffel Coriolis matrix :math:`C(q,\dot q)` (nq, nq): :math:`C\dot q = H\dot q`
         and :math:`\dot D - 2C` is skew-symmetric.
 
         {params_q_dq_returns}
-        ndarray, shape (9, 9)
-            ``C``; ``C dq`` is in [N, N, N m x 7].
+        ndarray, shape (nq, nq)
+            ``C``; ``C dq`` is in [N, N, N m x (N + 1)].
         """
         return self._k["coriolis_matrix"](q, dq)
 
     def hand_poses(self, q: np.ndarray) -> np.ndarray:
-        """Hand poses ``[xL, yL, phiL, xR, yR, phiR]`` (6,) [m, rad]: tips of links 3, 6.
+        """Hand poses ``[xL, yL, phiL, xR, yR, phiR]`` (6,) [m, rad]: tips of
+        each arm's last link (the paper's 3 and 6).
 
         {params_q_returns}
         ndarray, shape (6,)
@@ -177,11 +408,11 @@ class Model:
         return self._k["hand_poses"](q)
 
     def hand_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Hand Jacobian ``J = d hand_poses / dq`` (6, 9), Eq. (1); ``J_L = J[:3]``,
+        """Hand Jacobian ``J = d hand_poses / dq`` (6, nq), Eq. (1); ``J_L = J[:3]``,
         ``J_R = J[3:]``.
 
         {params_q_returns}
-        ndarray, shape (6, 9)
+        ndarray, shape (6, nq)
             ``J``; ``J dq`` are the hand velocities [m/s, rad/s].
         """
         return self._k["hand_jacobian"](q)
@@ -207,7 +438,8 @@ class Model:
         return self._Dm.copy()
 
     def target_grasp_poses(self, qm: np.ndarray) -> np.ndarray:
-        """Grasp-point poses ``[gL, thm, gR, thm + pi]`` (6,) as the hands see them.
+        """Grasp-frame poses ``[g1, thm + ga1, g2, thm + ga2]`` (6,) as the hands see
+        them (the paper's ``[gL, thm, gR, thm + pi]``).
 
         {params_qm_returns}
         ndarray, shape (6,)
@@ -226,12 +458,13 @@ class Model:
 
     # ------------------------------------------------------------------ closure
     def closure_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r"""``(G_L, G_R)`` (3, 3 each) of Eq. (10), :math:`G_L\dot\theta_L = G_R\dot\theta_R`,
+        r"""``(G_L (3, N - 3), G_R (3, 3))`` of Eq. (10), :math:`G_L\dot\theta_L = G_R\dot\theta_R`,
         in the base frame.
 
         {params_q_returns}
         G_L, G_R : ndarray, shape (3, 3)
-            Closure Jacobians of the left and right arm (rows in [m, m, 1]).
+            Closure Jacobians of the independent joints (3, N - 3) and of the
+            second arm's last three (3, 3) (rows in [m, m, 1]).
         """
         return self._k["closure_jacobians"](q)
 
@@ -246,29 +479,38 @@ class Model:
 
     @property
     def reach(self) -> tuple[float, float]:
-        """``(|l4 - l5|, l4 + l5)``: the wrist distances the right arm can span [m]."""
+        """``(|l_{N-2} - l_{N-1}|, l_{N-2} + l_{N-1})``: the wrist distances the second
+        arm's links ``N - 2`` and ``N - 1`` can span (the paper's ``(|l4 - l5|, l4 +
+        l5)``) [m]."""
         return self._reach
 
     def _check_reach(self, r: float, qf) -> None:
         lo, hi = self._reach
         tol = 1e-12 * hi
         if not lo - tol <= r <= hi + tol:
-            th = np.degrees(np.asarray(qf, dtype=float)[3:6])
+            topo = self.topology
+            th = ", ".join(f"{v:.6g}" for v in np.degrees(np.asarray(qf, dtype=float)[3:]))
+            names = ", ".join(f"th{k}" for k in topo.independent_joints)
+            second = self.description.arm_names[1]
+            k1, k2, _ = topo.dependent_joints
+            at_shoulder = k1 == topo.arms[1][0]
+            start = "shoulder" if at_shoulder else f"joint {k1}"
+            spans = f"the {second} arm reaches" if at_shoulder else f"links {k1} and {k2} reach"
             raise ClosureError(
-                f"qf: left-arm pose thL = ({th[0]:.6g}, {th[1]:.6g}, {th[2]:.6g}) deg puts the "
-                f"right wrist {r:.6g} m from the right shoulder; the right arm reaches "
-                f"[{lo:.6g}, {hi:.6g}] m",
+                f"qf: pose ({names}) = ({th}) deg puts the {second} wrist {r:.6g} m from "
+                f"the {second} {start}; {spans} [{lo:.6g}, {hi:.6g}] m",
                 distance=float(r),
                 reach=self._reach,
             )
 
     def solve_closure(self, qf: np.ndarray) -> np.ndarray:
-        r"""Full robot configuration ``q`` (9,) of the closed chain, ``thR`` from the
-        closed-form angle solver (law of cosines, branch :math:`\theta_5 \ge 0`).
+        r"""Full robot configuration ``q`` (nq,) of the closed chain, the second arm's
+        last three joints from the closed-form angle solver (law of cosines, on the robot's
+        elbow branch; the paper's :math:`\theta_5 \ge 0`).
 
         {params_qf_returns}
-        ndarray, shape (9,)
-            ``q = [qf, th4, th5, th6]`` [m, rad].
+        ndarray, shape (nq,)
+            ``q = [qf, th(N-2), th(N-1), thN]`` [m, rad].
 
         {reach_raises}
         """
@@ -284,18 +526,18 @@ class Model:
         return values[0] if len(values) == 1 else tuple(values)
 
     def solver_jacobian(self, qf: np.ndarray) -> np.ndarray:
-        """``d thR / d thL`` (3, 3) of the closed-form solver (equals ``G_R^-1 G_L``).
+        """``d thR / d thL`` (3, N - 3) of the closed-form solver (equals ``G_R^-1 G_L``).
 
         {params_qf_returns}
         ndarray, shape (3, 3)
-            ``d thR / d thL`` [1].
+            ``d thR / d thL`` (3, N - 3) [1].
 
         {reach_raises}
         """
         return self._reached(qf, *self._k["solver_jacobian"](qf))
 
     def target_pose(self, qf: np.ndarray) -> np.ndarray:
-        """Pose ``[xm, ym, thm]`` (3,) of the grasped target, from the left hand (Eq. 9).
+        """Pose ``[xm, ym, thm]`` (3,) of the grasped target, from the first hand (Eq. 9).
 
         {params_qf_returns}
         ndarray, shape (3,)
@@ -305,16 +547,16 @@ class Model:
 
     # ------------------------------------------------------------------ closed chain
     def closed_chain(self, qf: np.ndarray, dqf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r"""``(Mbar (6, 6), hbar (6,))`` of :math:`\bar M\ddot q_f + \bar h = \bar\tau`.
+        r"""``(Mbar (nqf, nqf), hbar (nqf,))`` of :math:`\bar M\ddot q_f + \bar h = \bar\tau`.
 
         By the paper's projection, Eq. (16): :math:`\bar M = U D U^T + T_m^T D_m T_m`,
         :math:`\bar h = U(D\dot U^T\dot q_f + H\dot q) + T_m^T D_m\dot T_m\dot q_f`.
 
         {params_qf_dqf_returns}
-        Mbar : ndarray, shape (6, 6)
+        Mbar : ndarray, shape (nqf, nqf)
             Closed-chain inertia, symmetric positive definite [kg, kg m, kg m^2].
-        hbar : ndarray, shape (6,)
-            Closed-chain bias [N, N, N m x 4].
+        hbar : ndarray, shape (nqf,)
+            Closed-chain bias [N, N, N m x (N - 2)].
 
         {closure_raises}
         """
@@ -326,17 +568,17 @@ class Model:
         """``(Mbar, hbar)`` by Lagrange on the reduced kinetic energy (second derivation).
 
         {params_qf_dqf_returns}
-        Mbar : ndarray, shape (6, 6)
+        Mbar : ndarray, shape (nqf, nqf)
             Closed-chain inertia [kg, kg m, kg m^2].
-        hbar : ndarray, shape (6,)
-            Closed-chain bias [N, N, N m x 4].
+        hbar : ndarray, shape (nqf,)
+            Closed-chain bias [N, N, N m x (N - 2)].
 
         {closure_raises}
         """
         return self._reached(qf, *self._k["closed_chain_lagrange"](qf, dqf))
 
     def generalized_force(self, qf: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        r""":math:`\bar\tau = [0, 0, \tau_0, \tau_L + (G_R^{-1}G_L)^T\tau_R]` (6,), Eq. (17).
+        r""":math:`\bar\tau = [0, 0, \tau_0, \tau_L + (G_R^{-1}G_L)^T\tau_R]` (nqf,), Eq. (17).
 
         Parameters
         ----------
@@ -345,21 +587,21 @@ class Model:
 
         Returns
         -------
-        ndarray, shape (6,)
-            ``taubar`` [N, N, N m x 4] (no force on the base translation).
+        ndarray, shape (nqf,)
+            ``taubar`` [N, N, N m x (N - 2)] (no force on the base translation).
 
         {closure_raises}
         """
         return self._reached(qf, *self._k["generalized_force"](qf, tau))
 
     def velocity_maps(self, qf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r"""``(U^T (9, 6), T_m (3, 6))``: :math:`\dot q = U^T\dot q_f`,
+        r"""``(U^T (nq, nqf), T_m (3, nqf))``: :math:`\dot q = U^T\dot q_f`,
         :math:`\dot q_m = T_m\dot q_f`.
 
         {params_qf_returns}
-        Ut : ndarray, shape (9, 6)
+        Ut : ndarray, shape (nq, nqf)
             ``U^T``: robot rates ``dq = U^T dqf``.
-        Tm : ndarray, shape (3, 6)
+        Tm : ndarray, shape (3, nqf)
             ``T_m``: target rates ``dqm = T_m dqf``.
 
         {closure_raises}
@@ -367,7 +609,7 @@ class Model:
         return self._reached(qf, *self._k["velocity_maps"](qf))
 
     def forward_dynamics(self, qf: np.ndarray, dqf: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        r""":math:`\ddot q_f = \bar M^{-1}(\bar\tau - \bar h)` (6,) of the closed chain.
+        r""":math:`\ddot q_f = \bar M^{-1}(\bar\tau - \bar h)` (nqf,) of the closed chain.
 
         One compiled kernel: angle solver, closure Jacobians, projection, target inertia
         and a 6x6 solve.
@@ -380,7 +622,7 @@ class Model:
 
         Returns
         -------
-        ndarray, shape (6,)
+        ndarray, shape (nqf,)
             ``ddqf`` [m/s^2, rad/s^2].
 
         {closure_raises}
@@ -390,12 +632,12 @@ class Model:
     def closed_state(
         self, qf: np.ndarray, dqf: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(q (9), dq (9), qm (3), dqm (3))`` of the closed chain at ``(qf, dqf)``.
+        """``(q (nq), dq (nq), qm (3), dqm (3))`` of the closed chain at ``(qf, dqf)``.
 
         {params_qf_dqf_returns}
-        q : ndarray, shape (9,)
+        q : ndarray, shape (nq,)
             Robot coordinates [m, rad].
-        dq : ndarray, shape (9,)
+        dq : ndarray, shape (nq,)
             Robot rates [m/s, rad/s].
         qm : ndarray, shape (3,)
             Target pose [m, m, rad].
@@ -446,10 +688,12 @@ class Model:
         return self._k["mass_centre"](q, qm)
 
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
-        """Points for drawing the robot (2, 9) [m]: O0, O1, O2, O3, pL, O4, O5, O6, pR.
+        """Points for drawing the robot (2, nq) [m]: O0, the first arm's joints and
+        hand, the second arm's joints and hand (the paper's O0, O1, O2, O3, pL, O4, O5, O6,
+        pR).
 
         {params_q_returns}
-        ndarray, shape (2, 9)
+        ndarray, shape (2, nq)
             Row 0: x, row 1: y of each point [m].
         """
         return self._k["joint_positions"](q)
@@ -462,8 +706,8 @@ class Model:
 
         The same numbers as :func:`dualarm.capture` (which also checks the contact and
         returns the velocities): :math:`\dot q_f^+ = \bar M^{-1}(U D\dot q^- +
-        T_m^T D_m\dot q_m^-)` with the target held by the left hand, ``qm(q)``, and
-        ``U`` from ``G_R^-1 G_L`` at ``q`` (the right arm as given). On a closed pose it
+        T_m^T D_m\dot q_m^-)` with the target held by the first hand, ``qm(q)``, and
+        ``U`` from ``G_R^-1 G_L`` at ``q`` (the second arm as given). On a closed pose it
         is the impact map; elsewhere a smooth extension of it (no check).
 
         {params_impact_returns}
@@ -487,11 +731,11 @@ class Model:
             [J].
         base_rate : float
             [rad/s].
-        d_impulse : ndarray, shape (6, 9)
+        d_impulse : ndarray, shape (6, nq)
             ``d impulse / dq``.
-        d_energy_loss : ndarray, shape (9,)
+        d_energy_loss : ndarray, shape (nq,)
             ``d energy_loss / dq``.
-        d_base_rate : ndarray, shape (9,)
+        d_base_rate : ndarray, shape (nq,)
             ``d base_rate / dq``.
         """
         return self._k["capture_map_jacobian"](q, dq, dqm)
@@ -507,4 +751,4 @@ class Model:
         return "\n".join(lines)
 
 
-__all__ = ["ClosureError", "Model", "load_model", "PARAM_NAMES"]
+__all__ = ["ClosureError", "Model", "Robot", "load_model", "load_robot", "PARAM_NAMES"]

@@ -215,6 +215,60 @@ def _point(name: str, value: Any, size: int) -> tuple[float, ...]:
     return tuple(float(v) for v in arr)
 
 
+def check_parameters(topology: RobotTopology, values: Any,
+                     where: str = "params") -> dict[str, float]:  # fmt: skip
+    """Parameters of ``topology`` by name, checked as a robot file checks their fields.
+
+    Masses, inertias and lengths within :data:`~dualarm.model.params.PARAM_RANGES` of
+    their unit; shoulders, grasp positions and mass centres along a link (``c_k``)
+    within :data:`POSITION_MAX`; grasp angles finite.
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        Whose names (:attr:`RobotTopology.param_names`) the mapping may hold.
+    values : Mapping
+        Name -> value [kg, kg m^2, m, rad]; any subset of the names.
+    where : str
+        The mapping's name in the error messages.
+
+    Returns
+    -------
+    dict[str, float]
+        The given names, their values as floats, in the order given.
+
+    Raises
+    ------
+    TypeError
+        ``values`` is not a mapping, or a value is not a real number
+        (:class:`~dualarm.validate.ArgumentTypeError`).
+    ValueError
+        ``"<where>.<name>: ..."``: an unknown name, a value out of its range.
+    """
+    known = topology.param_names
+    if not isinstance(values, Mapping):
+        raise ArgumentTypeError(f"{where}: expected a mapping of parameter names ("
+                                f"{', '.join(known[:4])}, ...), got {show(values)}")  # fmt: skip
+    unknown = sorted(str(k) for k in values if k not in known)
+    if unknown:
+        raise ValueError(f"{where}.{unknown[0]}: unknown parameter of topology {topology.key} "
+                         f"(known: {', '.join(known)})")  # fmt: skip
+    out = {}
+    for name, value in values.items():
+        field, kind = f"{where}.{name}", _PARAMETER_KINDS.get(name.rstrip("0123456789"))
+        if kind is not None:
+            out[name] = _quantity(field, value, kind)
+        elif name.startswith("ga"):
+            out[name] = number(field, value)
+        else:  # a position in a frame: sx, sy, gx, gy, c
+            out[name] = number(field, value, -POSITION_MAX, False, POSITION_MAX)
+    return out
+
+
+#: The kind of each parameter checked by :func:`_quantity`, by its name's letters.
+_PARAMETER_KINDS = {"m": "mass", "mm": "mass", "I": "inertia", "Im": "inertia", "l": "length"}
+
+
 def _robot_name(value: Any) -> str:
     """A robot name: a non-empty printable string of at most :data:`NAME_MAX` characters."""
     if not isinstance(value, str):
@@ -443,6 +497,44 @@ class RobotDescription:
     def parameter_vector(self) -> np.ndarray:
         """:meth:`parameters` as a float array (``14 + 4 N``,)."""
         return np.fromiter(self.parameters().values(), dtype=float)
+
+    def with_parameters(self, values: Mapping[str, Any], where: str = "params") -> RobotDescription:
+        """This robot with some of its numbers replaced, by parameter name.
+
+        Parameters
+        ----------
+        values : Mapping
+            Some of :attr:`RobotTopology.param_names` -> value [kg, kg m^2, m, rad],
+            checked as a robot file's (:func:`check_parameters`).
+        where : str
+            The mapping's name in the error messages (``params.l3: ...``).
+
+        Returns
+        -------
+        RobotDescription
+            Of the same name, topology and arm names; :meth:`parameters` are this
+            description's with ``values`` replacing theirs.
+
+        Raises
+        ------
+        TypeError
+            ``values`` is not a mapping, or a value is not a number
+            (:class:`~dualarm.validate.ArgumentTypeError`).
+        ValueError
+            An unknown name, or a value out of its range, naming it (``params.m2``).
+        """
+        p = self.parameters() | check_parameters(self.topology, values, where)
+        first, second = self.topology.arms
+
+        def arm(i: int, joints: tuple[int, ...]) -> Arm:
+            links = tuple(Link(p[f"l{k}"], p[f"m{k}"], p[f"I{k}"], p[f"c{k}"]) for k in joints)
+            return Arm(self.arms[i - 1].name, (p[f"sx{i}"], p[f"sy{i}"]), links)
+
+        grasps = tuple((p[f"gx{i}"], p[f"gy{i}"], p[f"ga{i}"]) for i in (1, 2))
+        return RobotDescription(name=self.name, base=Body(p["m0"], p["I0"]),
+                                arms=(arm(1, first), arm(2, second)),
+                                target=Target(p["mm"], p["Im"], grasps),
+                                elbow=self.elbow)  # fmt: skip
 
     def to_mapping(self) -> dict[str, Any]:
         """The robot file's document: what :func:`read_robot` reads back to an equal

@@ -3,9 +3,10 @@ r"""The impact map: the moment of capture (paper Eqs. 3-14).
 The hands close on the grasp points in an instant: a perfectly plastic impact with a
 rigid grasp. Only internal impulses act (target on hands and back, Eq. 5), so the total
 momentum of robot + target is the same just after as just before, and the kinetic
-energy can only drop. After the impact the chain moves as one 6-DOF system in
-``qf = [x0, y0, th0, th1, th2, th3]``, with :math:`\dot q = U^T\dot q_f` and
-:math:`\dot q_m = T_m\dot q_f`.
+energy can only drop. After the impact the chain moves as one ``N``-DOF system in
+``qf = q[:N]`` (the paper's robot: ``[x0, y0, th0, th1, th2, th3]``), with
+:math:`\dot q = U^T\dot q_f` and :math:`\dot q_m = T_m\dot q_f`. Every size follows
+the model's robot (``model.nq = 3 + N``, ``model.nqf = N``).
 
 Integrating Eqs. (3)-(4) over the impact and projecting on the closed chain's velocity
 space (the paper's Eq. 14, generalized to the target's full inertia) gives
@@ -44,9 +45,10 @@ class CaptureResult:
 
     Attributes
     ----------
-    dqf : ndarray (6,)
-        Post-impact reduced velocity ``[dx0, dy0, dth0, dth1, dth2, dth3]`` [m/s, rad/s].
-    dq : ndarray (9,)
+    dqf : ndarray (nqf,)
+        Post-impact reduced velocity (the paper's ``[dx0, dy0, dth0, dth1, dth2, dth3]``)
+        [m/s, rad/s].
+    dq : ndarray (nq,)
         Post-impact robot velocity, ``U^T dqf``.
     dqm : ndarray (3,)
         Post-impact target velocity, ``T_m dqf``.
@@ -130,24 +132,26 @@ class CaptureResult:
 
 
 def _state(model, q, dq, qm, dqm) -> tuple[np.ndarray, ...]:
-    """Validated model (a :class:`Model`) and capture state: q, dq (9), qm, dqm (3)."""
-    instance("model", model, Model, "dualarm.Model (dualarm.load_model())")
+    """Validated model (a :class:`Model`) and capture state: q, dq (``model.nq``), qm,
+    dqm (3)."""
+    instance("model", model, Model, "dualarm.Model (dualarm.load_robot(...).model())")
+    nq = model.nq
     return (
-        array("q", q, (9,)), array("dq", dq, (9,)), array("qm", qm, (3,)),
+        array("q", q, (nq,)), array("dq", dq, (nq,)), array("qm", qm, (3,)),
         array("dqm", dqm, (3,)),
     )  # fmt: skip
 
 
 
 def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONTACT_TOL) -> None:
-    """Refuse a capture whose hands are not on the grasp points, or whose right arm is
+    """Refuse a capture whose hands are not on the grasp points, or whose second arm is
     not on the angle solver's branch (the closed chain could not continue from it).
 
     Parameters
     ----------
     model : Model
-    q : ndarray, shape (9,)
-        Robot coordinates ``[x0, y0, th0, th1..th6]`` at the capture [m, rad].
+    q : ndarray, shape (nq,)
+        Robot coordinates ``[x0, y0, th0, th1..thN]`` at the capture [m, rad].
     qm : ndarray, shape (3,)
         Target pose ``[xm, ym, thm]`` [m, m, rad].
     tol : float
@@ -157,11 +161,11 @@ def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONT
     Raises
     ------
     CaptureError
-        Hands farther than ``tol`` from the grasp points, or the right arm off the
+        Hands farther than ``tol`` from the grasp points, or the second arm off the
         solver branch or out of reach.
     """
     gap = model.hand_poses(q) - model.target_grasp_poses(qm)
-    gap[[2, 5]] = wrap(gap[[2, 5]])
+    gap[[2, 5]] = wrap(gap[[2, 5]])  # the hand angles of [x1, y1, phi1, x2, y2, phi2]
     dist = max(
         float(np.hypot(*gap[:2])), float(np.hypot(*gap[3:5])), float(np.abs(gap[[2, 5]]).max())
     )
@@ -170,25 +174,34 @@ def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONT
             f"q, qm: the hands are {dist:.3g} (m or rad) from the grasp points, more than the "
             f"contact tolerance {tol:g}: gap [xL, yL, phiL, xR, yR, phiR] = {np.round(gap, 9)}"
         )
+    nqf, topo = model.nqf, model.topology
     try:
-        q_solver = model.solve_closure(q[:6])
+        q_solver = model.solve_closure(q[:nqf])
     except ClosureError as exc:
         raise CaptureError(f"q: {exc}") from exc
-    off = np.abs(wrap(q_solver[6:] - q[6:])).max()
+    off = np.abs(wrap(q_solver[nqf:] - q[nqf:])).max()
     if off > max(tol, 1e-9) * 1e3:
+        k1, k2, k3 = topo.dependent_joints
+        arm = model.description.arm_names[1]
+        sign = ">=" if topo.elbow == "positive" else "<="
         raise CaptureError(
-            f"q: the right arm (th4..th6 = {np.degrees(q[6:]).round(6)} deg) is not on the "
-            f"angle solver's branch ({np.degrees(q_solver[6:]).round(6)} deg, theta5 >= 0)"
+            f"q: the {arm} arm (th{k1}..th{k3} = {np.degrees(q[nqf:]).round(6)} deg) is not on "
+            f"the angle solver's branch ({np.degrees(q_solver[nqf:]).round(6)} deg, "
+            f"theta{k2} {sign} 0)"
         )
 
 
 def _check_regular(model: Model, q: np.ndarray, qm: np.ndarray) -> None:
     _, G_R = model.closure_jacobians(q)
-    scale = max(model.params.l4, model.params.l5, model.params.l6) ** 2
+    dependent = model.topology.dependent_joints
+    values = model.description.parameters()
+    scale = max(values[f"l{k}"] for k in dependent) ** 2
     if abs(np.linalg.det(G_R)) < 1e-9 * scale:
+        k2 = dependent[1]
         raise CaptureError(
-            f"q: G_R is singular (det = {np.linalg.det(G_R):.3g}): the right arm is "
-            f"stretched or folded (theta5 = {math.degrees(q[7]):.6g} deg)"
+            f"q: G_R is singular (det = {np.linalg.det(G_R):.3g}): the "
+            f"{model.description.arm_names[1]} arm is stretched or folded "
+            f"(theta{k2} = {math.degrees(q[2 + k2]):.6g} deg)"
         )
     s = np.linalg.svd(model.target_jacobian(qm), compute_uv=False)
     if s[-1] < 1e-9 * s[0]:
@@ -212,7 +225,7 @@ def capture(
     ----------
     model : Model
     {q_contact}
-    dq : array_like (9,)
+    dq : array_like (nq,)
         Pre-impact robot velocity (need not satisfy the closure) [m/s, rad/s].
     {qm_dqm}
     tol : float
@@ -221,7 +234,7 @@ def capture(
     Raises
     ------
     CaptureError
-        Hands farther than ``tol`` from the grasp points, right arm off the solver
+        Hands farther than ``tol`` from the grasp points, second arm off the solver
         branch, singular ``G_R``, ``J_m`` or ``Mbar``.
     TypeError
         ``model`` not a :class:`Model`, a state not numbers (also a ``ValueError``).
@@ -232,7 +245,7 @@ def capture(
     tol = number("tol", tol, minimum=0.0)
     check_contact(model, q, qm, tol)
     _check_regular(model, q, qm)
-    qf = q[:6]
+    qf = q[: model.nqf]
     D = model.mass_matrix(q)
     Dm = model.target_mass_matrix()
     Ut, Tm = model.velocity_maps(qf)
@@ -265,7 +278,8 @@ def capture(
 
 
 def _impulse(model: Model, q, qm, robot_jump: np.ndarray, target_jump: np.ndarray) -> np.ndarray:
-    """``P`` from ``D Δdq = J^T P`` and ``D_m Δdqm = -J_m^T P`` (12 equations, rank 6)."""
+    """``P`` from ``D Δdq = J^T P`` and ``D_m Δdqm = -J_m^T P`` (``nq + 3`` equations,
+    rank 6)."""
     A = np.vstack([model.hand_jacobian(q).T, -model.target_jacobian(qm).T])
     P, *_ = np.linalg.lstsq(A, np.r_[robot_jump, target_jump], rcond=None)
     return P
@@ -277,7 +291,7 @@ def capture_kkt(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     r"""The same impact by Lagrange multipliers: an independent check of :func:`capture`.
 
-    Unknowns: post-impact velocities :math:`v^+ = [\dot q^+; \dot q_m^+]` (12) and the
+    Unknowns: post-impact velocities :math:`v^+ = [\dot q^+; \dot q_m^+]` (``nq + 3``) and the
     impulse :math:`P` (6), with the grasp constraint :math:`\Phi v = J\dot q - J_m\dot q_m
     = 0`:
 
@@ -289,13 +303,13 @@ def capture_kkt(
     ----------
     model : Model
     {q_contact}
-    dq : array_like (9,)
+    dq : array_like (nq,)
         Pre-impact robot velocity [m/s, rad/s].
     {qm_dqm}
 
     Returns
     -------
-    dq_plus (9,), dqm_plus (3,), impulse (6,)
+    dq_plus (nq,), dqm_plus (3,), impulse (6,)
         Post-impact robot and target velocities [m/s, rad/s] and the impulse
         ``[PxL, PyL, MzL, PxR, PyR, MzR]`` of the target on the hands [N s, N s, N m s].
 
@@ -307,10 +321,11 @@ def capture_kkt(
         Wrong shapes, NaN or inf.
     """
     q, dq, qm, dqm = _state(model, q, dq, qm, dqm)
-    M = np.zeros((12, 12))
-    M[:9, :9] = model.mass_matrix(q)
-    M[9:, 9:] = model.target_mass_matrix()
+    nq = model.nq
+    M = np.zeros((nq + 3, nq + 3))
+    M[:nq, :nq] = model.mass_matrix(q)
+    M[nq:, nq:] = model.target_mass_matrix()
     Phi = np.hstack([model.hand_jacobian(q), -model.target_jacobian(qm)])
     K = np.block([[M, -Phi.T], [Phi, np.zeros((6, 6))]])
     sol = np.linalg.solve(K, np.r_[M @ np.r_[dq, dqm], np.zeros(6)])
-    return sol[:9], sol[9:12], sol[12:]
+    return sol[:nq], sol[nq : nq + 3], sol[nq + 3 :]
