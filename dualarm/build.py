@@ -291,3 +291,54 @@ def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
     seconds["total"] = time.perf_counter() - t0
     return BuildReport(topology, directory, built=True, closed_loop=closed_loop,
                        seconds=seconds)
+
+
+def ensure_kernels(robot: Any, source: str | None = None, progress: bool = False) -> Any:
+    """A robot's kernels, built first when they are not (``dualarm run`` of a scenario
+    naming a robot whose topology has no kernel directory yet).
+
+    Parameters
+    ----------
+    robot : Robot
+        The robot (:func:`dualarm.load_robot`).
+    source : str, optional
+        How the user names the robot (a file's path, a packaged name), for the message
+        when the kernels cannot be built here; default the robot's name.
+    progress : bool
+        Show the build's progress bar on stderr.
+
+    Returns
+    -------
+    KernelLibrary
+        ``robot.kernels``.
+
+    Raises
+    ------
+    KernelError
+        Not built, and the ``[derive]`` extra or a C compiler is missing: one line
+        naming the command to run (``dualarm build ROBOT.toml``) and what it needs; or
+        the build failed.
+    """
+    from .model.model import Robot
+
+    if not isinstance(robot, Robot):
+        from .validate import ArgumentTypeError
+
+        raise ArgumentTypeError(f"robot: expected a dualarm.Robot, got {type(robot).__name__}")
+    try:
+        return robot.kernels
+    except KernelError as exc:
+        missing = "no kernels" in str(exc)
+        if not missing:
+            raise
+        name = robot.name if source is None else source
+        try:
+            check_requirements(robot.topology)
+        except KernelError:
+            raise KernelError(
+                f"robot {robot.name!r}: no kernels for topology {robot.topology.key} yet, and "
+                f"building them here needs SymPy and CasADi (pip install 'dualarm[derive]') "
+                f"and a C compiler; run `dualarm build {name}` where they are",
+                remedy=f"dualarm build {name}") from None
+    build_kernels(robot.description.to_mapping(), progress=progress)
+    return robot.kernels

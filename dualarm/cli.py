@@ -264,6 +264,22 @@ def _figure_process(wanted: bool) -> Iterator[Any]:
         yield process
 
 
+def _other_robot(scenario: Scenario, args: argparse.Namespace) -> None:
+    """A run of a robot that is not the paper's: no figures yet (they draw the paper's
+    robot); its kernels, built first when they are not (or one line naming the command)."""
+    from .build import ensure_kernels
+    from .model.robot import packaged_robots
+    from .progress import enabled
+
+    robot = scenario.robot
+    if not args.no_figures or args.animate:
+        raise ValueError(
+            f"--no-figures: the figures and the animation draw the paper's robot only so "
+            f"far; robot {robot.name!r} ({robot.topology.key}) runs with --no-figures")
+    source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
+    ensure_kernels(robot, source=source, progress=enabled(args.quiet))
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from .io.fsio import staged_directory
     from .io.rundir import new_run_id, replaceable
@@ -271,6 +287,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from .sim.scenario import Scenario
 
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
+    if not scenario.robot.is_paper:
+        _other_robot(scenario, args)
     out = args.out if args.out is not None else default_out(scenario)
     run_id = new_run_id()
     # Staged beside --out and published whole at the end; refused before the run. The

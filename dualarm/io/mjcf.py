@@ -206,6 +206,7 @@ def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -
         from ..sim.scenario import Scenario
 
         scenario = Scenario.paper()
+    scenario.require_paper_robot("export-mjcf")
     p = scenario.params
     qpos, qvel = captured_state(scenario, model)
     a, b = float(p.a), float(p.b)

@@ -13,6 +13,7 @@ The kernel ``closure_residual`` computes the same residual (a test holds them eq
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -46,6 +47,40 @@ def wrap(angle: Any) -> Any:
     """
     wrapped = (np.asarray(angle, dtype=float) + np.pi) % (2 * np.pi) - np.pi
     return float(wrapped) if wrapped.ndim == 0 else wrapped
+
+
+def chain_residual(topology: Any, values: Mapping[str, float], q: np.ndarray) -> np.ndarray:
+    """:func:`closure_residual` of any robot: how far the second hand is from its grasp
+    frame, the target held by the first hand, ``[dx, dy, dphi]`` in the base frame [m, m,
+    rad], angle wrapped (MODEL.md, "Any robot of a robot file").
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        Links per arm (:class:`dualarm.model.robot.RobotTopology`).
+    values : Mapping
+        The robot's parameters by name (``RobotTopology.param_names``: shoulders
+        ``sx1..sy2``, lengths ``l1..lN``, grasp frames ``gx1..ga2``) [m, rad].
+    q : array_like, shape (3 + N,)
+        Robot configuration ``[x0, y0, th0, th1..thN]`` [m, rad].
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        Zero where the chain closes.
+    """
+    q = np.asarray(q, dtype=float)
+    v = values
+    tips = []
+    for i, joints in enumerate(topology.arms, 1):
+        lengths = tuple(v[f"l{k}"] for k in joints)
+        tips.append(_arm_tip((v[f"sx{i}"], v[f"sy{i}"]), lengths, q[[k + 2 for k in joints]]))
+    (x1, y1, phi1), (x2, y2, phi2) = tips
+    thm = phi1 - v["ga1"]  # the target's attitude from the first hand
+    c, s = math.cos(thm), math.sin(thm)
+    xm, ym = x1 - (c * v["gx1"] - s * v["gy1"]), y1 - (s * v["gx1"] + c * v["gy1"])
+    gx, gy = xm + c * v["gx2"] - s * v["gy2"], ym + s * v["gx2"] + c * v["gy2"]
+    return np.array([x2 - gx, y2 - gy, wrap(phi2 - thm - v["ga2"])])
 
 
 def closure_residual(params: Params, q: np.ndarray) -> np.ndarray:

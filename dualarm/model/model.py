@@ -95,8 +95,19 @@ class Robot:
         """The robot's name (the robot file's ``name``)."""
         return self.description.name
 
+    @property
+    def is_paper(self) -> bool:
+        """Whether this is the paper's robot (its topology and numbers): its parameters
+        are then given as a :class:`Params` (the paper's 26 names)."""
+        return self._paper
+
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, topology {self.topology.key})"
+
+    def __reduce__(self) -> tuple[Any, tuple[RobotDescription]]:
+        # Pickled as its description (a scenario sent to a worker process): the
+        # receiving process finds its own kernels, one Robot per description.
+        return load_robot, (self.description,)
 
     @property
     def kernels(self) -> KernelLibrary:

@@ -68,6 +68,7 @@ adaptive law is integrated at the samples, :math:`W_i^+ = W_i + T_s\eta (e_i^T P
 from __future__ import annotations
 
 import itertools
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,9 +79,28 @@ from ..model.params import Params
 from ..validate import array, flag, instance, number, show, table
 from . import law
 
-#: Controlled coordinates: indices into qf, and their names.
+#: Controlled coordinates of the paper's robot: indices into qf, and their names (another
+#: robot's: :func:`controlled`).
 CONTROLLED = (2, 3, 4, 5)
 CONTROLLED_NAMES = ("th0", "th1", "th2", "th3")
+#: Joints ``N`` of the paper's robot (the default size of a :class:`ControllerConfig`).
+PAPER_JOINTS = 6
+
+
+def controlled(n_joints: int) -> tuple[int, ...]:
+    """Indices into ``qf`` of the subsystems of a robot of ``n_joints`` joints: ``th0``
+    and the independent joints, ``2 .. N - 1`` (:class:`~dualarm.sim.law.LawSizes`).
+
+    Parameters
+    ----------
+    n_joints : int
+        Joints ``N`` of the robot.
+
+    Returns
+    -------
+    tuple of int
+    """
+    return tuple(range(2, 2 + law.LawSizes(n_joints).n_subsystems))
 A_DI = np.array([[0.0, 1.0], [0.0, 0.0]])
 B_DI = np.array([[0.0], [1.0]])
 
@@ -104,10 +124,16 @@ def _flat(value: Any, n: int | None = None) -> bool:
 class ControllerConfig:
     """Gains and fuzzy system of the decentralized controller (all from the scenario).
 
+    Sized by ``joints`` (``N``, the robot's joints; the paper's 6): ``N - 2`` subsystems
+    (th0 and the independent joints th1..th(N-3)), ``N`` joint torques. The defaults per
+    subsystem are the paper's settings (the same gains for every subsystem, ``Z`` the
+    identity); an array of another length is refused naming the field.
+
     Attributes
     ----------
-    K : ndarray (4, 2)
-        ``[k_i1, k_i2]`` per subsystem (th0, th1, th2, th3), ``u_d = qdd_d + K e`` [1/s^2, 1/s].
+    K : ndarray (N - 2, 2)
+        ``[k_i1, k_i2]`` per subsystem (the paper: th0, th1, th2, th3), ``u_d = qdd_d + K e``
+        [1/s^2, 1/s]; default ``[4, 4]`` for every subsystem.
     lam : float
         ``lambda`` of the robust term ``u_h = -B^T P e / lambda`` and of Eq. (31).
     rho : float
@@ -125,18 +151,22 @@ class ControllerConfig:
         subsystem's desired value at the start of control [rad, rad/s, rad/s^2].
     widths : ndarray (3, 5)
         Membership widths ``b^k_j`` (> 0).
-    Z : ndarray (6, 6)
-        Symmetric positive definite weight of the torque distribution (39).
-    torque_limit : ndarray (7,) or None
+    Z : ndarray (N, N)
+        Symmetric positive definite weight of the torque distribution (39); default the
+        identity.
+    torque_limit : ndarray (N + 1,) or None
         Symmetric saturation ``|tau_k| <= limit_k`` [N m]; ``None`` for none. The law
         knows it: ``tau0`` is clipped, the arm torques are redistributed within their
         limits (:func:`dualarm.sim.law.bounded_distribute`), and a subsystem whose
         generalized force is not delivered does not adapt (anti-windup).
     use_fuzzy, use_robust : bool
         Switches for the ablation (PD only = both off).
-    nominal : Params
+    nominal : Params or dict
         The controller's own model (never the plant's): sets the input scale
-        ``m_i = Mbar_ii(q_d)`` and the kinematics of ``G_R^-1 G_L`` in ``Omega``.
+        ``m_i = Mbar_ii(q_d)`` and the kinematics of ``G_R^-1 G_L`` in ``Omega``. For the
+        paper's robot a :class:`Params` (default :meth:`Params.paper`); for another robot
+        a mapping of its parameter names (``RobotTopology.param_names``) replacing its
+        description's numbers (default ``{}``: the robot file's numbers).
     blend_time : float
         ``0``: the desired configuration is a constant from the controller start (the
         paper). ``T > 0``: a quintic reference from the state at the controller start to
@@ -146,9 +176,12 @@ class ControllerConfig:
         Sample period of the law [s]: it runs at the sample instants from the measured
         state and its torques are held until the next one. ``None``: the scenario's
         ``dt``; else a whole multiple of it (checked by the scenario).
+    joints : int
+        Joints ``N`` of the robot the settings are sized for (default 6, the paper's;
+        the scenario passes its robot's). Not a setting of the file.
     """
 
-    K: np.ndarray = field(default_factory=lambda: np.array([[4.0, 4.0]] * 4))
+    K: np.ndarray | None = None
     lam: float = 0.5
     rho: float = 1.0
     Q: np.ndarray = field(default_factory=lambda: 10.0 * np.eye(2))
@@ -160,17 +193,26 @@ class ControllerConfig:
         )
     )
     widths: np.ndarray = field(default_factory=lambda: np.full((3, 5), 0.3))
-    Z: np.ndarray = field(default_factory=lambda: np.eye(6))
+    Z: np.ndarray | None = None
     torque_limit: np.ndarray | None = None
     use_fuzzy: bool = True
     use_robust: bool = True
-    nominal: Params = field(default_factory=Params.paper)
+    nominal: Params | dict[str, float] | None = None
     blend_time: float = 0.0
     period: float | None = None
+    joints: int = PAPER_JOINTS
 
     def __post_init__(self) -> None:
-        K = _matrix("controller.K", self.K, (4, 2))
-        for i, name in enumerate(CONTROLLED_NAMES):
+        sizes = law.LawSizes(self.joints)
+        n, n_sub = sizes.n_joints, sizes.n_subsystems
+        object.__setattr__(self, "joints", n)
+        if self.K is None:
+            object.__setattr__(self, "K", np.array([[4.0, 4.0]] * n_sub))
+        if self.Z is None:
+            object.__setattr__(self, "Z", np.eye(n))
+        K = _matrix("controller.K", self.K, (n_sub, 2))
+        names = ("th0", *(f"th{k}" for k in range(1, n_sub)))
+        for i, name in enumerate(names):
             for j in range(2):
                 if K[i, j] <= 0:
                     raise ValueError(
@@ -203,17 +245,17 @@ class ControllerConfig:
                 f"controller.widths: must be > 0, got widths[{k}][{j}] = {widths[k, j]!r}"
             )
         object.__setattr__(self, "widths", widths)
-        Z = _matrix("controller.Z", self.Z, (6, 6))
+        Z = _matrix("controller.Z", self.Z, (n, n))
         _check_spd("controller.Z", Z)
         object.__setattr__(self, "Z", Z)
         if self.torque_limit is not None:
-            lim = _matrix("controller.torque_limit", self.torque_limit, (7,))
+            lim = _matrix("controller.torque_limit", self.torque_limit, (n + 1,))
             if np.any(lim <= 0):
                 raise ValueError(f"controller.torque_limit: must be > 0, got {lim.tolist()}")
             object.__setattr__(self, "torque_limit", lim)
         for name in ("use_fuzzy", "use_robust"):
             object.__setattr__(self, name, flag(f"controller.{name}", getattr(self, name)))
-        instance("controller.nominal", self.nominal, Params, "a parameter table (dualarm.Params)")
+        self._check_nominal()
         blend = number("controller.blend_time", self.blend_time, 0.0, strict=False)
         object.__setattr__(self, "blend_time", blend)
         if self.period is not None:
@@ -222,18 +264,41 @@ class ControllerConfig:
                 raise ValueError(f"controller.period: must be > 0 s, got {period!r}")
             object.__setattr__(self, "period", period)
 
+    def _check_nominal(self) -> None:
+        """The nominal model: a :class:`Params` for the paper's size, else a mapping of
+        the robot's parameter names (checked against the robot by the scenario)."""
+        if self.nominal is None:
+            paper = self.joints == PAPER_JOINTS
+            object.__setattr__(self, "nominal", Params.paper() if paper else {})
+        elif isinstance(self.nominal, Mapping) and not isinstance(self.nominal, Params):
+            nominal = dict(self.nominal)
+            for name, value in nominal.items():
+                nominal[name] = number(f"controller.nominal.{name}", value)
+            object.__setattr__(self, "nominal", nominal)
+        else:
+            instance("controller.nominal", self.nominal, Params,
+                     "a parameter table (dualarm.Params, or a mapping of a robot's "
+                     "parameter names)")  # fmt: skip
+
     # ------------------------------------------------------------------ TOML
     @classmethod
-    def from_mapping(cls, data: dict[str, Any]) -> ControllerConfig:
+    def from_mapping(cls, data: dict[str, Any], joints: int = PAPER_JOINTS,
+                     paper_names: bool = True) -> ControllerConfig:  # fmt: skip
         """Build from a ``[controller]`` TOML table; unknown keys are refused.
 
-        ``K`` may be one pair ``[k1, k2]`` for all subsystems or four pairs; ``Z`` a 6x6
-        matrix or its diagonal; ``nominal`` a table of parameter overrides.
+        ``K`` may be one pair ``[k1, k2]`` for all subsystems or one pair per subsystem
+        (``N - 2``); ``Z`` an N x N matrix or its diagonal; ``nominal`` a table of
+        parameter overrides.
 
         Parameters
         ----------
         data : dict
             The table: keys are the attributes above, in the units given there.
+        joints : int
+            Joints ``N`` of the robot (default 6, the paper's).
+        paper_names : bool
+            ``nominal`` holds the paper's 26 names (a :class:`Params`), else the robot's
+            general names (``RobotTopology.param_names``, checked by the scenario).
 
         Returns
         -------
@@ -244,15 +309,19 @@ class ControllerConfig:
         ValueError
             Naming the unknown key or the field whose value does not validate.
         """
-        table("controller", data, sorted(f.name for f in cls.__dataclass_fields__.values()))
+        table("controller", data,
+              sorted(f.name for f in cls.__dataclass_fields__.values() if f.name != "joints"))
+        sizes = law.LawSizes(joints)
         kw = dict(data)
         if "K" in kw and _flat(kw["K"], 2):
-            kw["K"] = [list(kw["K"])] * 4
+            kw["K"] = [list(kw["K"])] * sizes.n_subsystems
         if "Z" in kw and _flat(kw["Z"]):
-            kw["Z"] = np.diag(array("controller.Z", kw["Z"], (6,)))
-        if "nominal" in kw:
+            kw["Z"] = np.diag(array("controller.Z", kw["Z"], (sizes.n_joints,)))
+        if "nominal" in kw and paper_names:
             kw["nominal"] = Params.from_mapping(kw["nominal"], where="controller.nominal")
-        return cls(**kw)
+        elif "nominal" in kw and not isinstance(kw["nominal"], dict):
+            raise ValueError(f"controller.nominal: expected a table, got {show(kw['nominal'])}")
+        return cls(**kw, joints=sizes.n_joints)
 
     def as_mapping(self) -> dict[str, Any]:
         """The settings as plain data (SI units), the inverse of :meth:`from_mapping`.
@@ -275,7 +344,8 @@ class ControllerConfig:
             "Z": self.Z.tolist(),
             "use_fuzzy": self.use_fuzzy,
             "use_robust": self.use_robust,
-            "nominal": self.nominal.as_dict(),
+            "nominal": (self.nominal.as_dict() if isinstance(self.nominal, Params)
+                        else dict(self.nominal)),
             "blend_time": self.blend_time,
         }
         if self.torque_limit is not None:
@@ -444,7 +514,8 @@ def distribute_torques(S: np.ndarray, taubar_b: np.ndarray, Z: np.ndarray) -> np
 @dataclass
 class ControlOutput:
     """One sample of the law: applied torques, the signals behind them and the next
-    adaptive weights."""
+    adaptive weights (the paper robot's sizes below; a robot of ``N`` joints has ``N + 1``
+    torques, ``N`` generalized forces and ``N - 2`` subsystems)."""
 
     tau: np.ndarray  # (7,) [N m], within the limits
     taubar: np.ndarray  # (6,) commanded generalized force on qf [N m]
@@ -456,7 +527,7 @@ class ControlOutput:
     z_next: np.ndarray  # (4 N,) adaptive weights of the next sample [rad/s^2]
 
 
-def reduced_inertia(Mbar: np.ndarray) -> np.ndarray:
+def reduced_inertia(Mbar: np.ndarray, n_joints: int = PAPER_JOINTS) -> np.ndarray:
     r"""The inertia that the controlled coordinates see when the base translation moves
     freely: the Schur complement of ``Mbar`` eliminating ``x0, y0``.
 
@@ -464,15 +535,17 @@ def reduced_inertia(Mbar: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    Mbar : ndarray, shape (6, 6)
+    Mbar : ndarray, shape (N, N)
         Closed-chain inertia [kg, kg m, kg m^2].
+    n_joints : int
+        Joints ``N`` of the robot (default 6, the paper's).
 
     Returns
     -------
-    ndarray, shape (4, 4)
+    ndarray, shape (N - 2, N - 2)
         Symmetric positive definite [kg m^2].
     """
-    a, u = list(CONTROLLED), [0, 1]
+    a, u = list(controlled(n_joints)), [0, 1]
     M_aa, M_au, M_uu = Mbar[np.ix_(a, a)], Mbar[np.ix_(a, u)], Mbar[np.ix_(u, u)]
     M_s = M_aa - M_au @ np.linalg.solve(M_uu, M_au.T)
     return 0.5 * (M_s + M_s.T)
@@ -485,26 +558,41 @@ class FuzzyHinfController:
     Parameters
     ----------
     config : ControllerConfig
-    qf_desired : ndarray (6,)
+    qf_desired : ndarray (N,)
         Constant desired configuration (the capture configuration by default).
     period : float, optional
         Sample period of the law [s]; default ``config.period``, else 0.001 s (the
         scenario passes its own: ``config.period`` or its ``dt``).
+    robot : Robot, optional
+        Whose nominal model (default the paper's); ``config.joints`` must be its ``N``.
     """
 
     def __init__(
-        self, config: ControllerConfig, qf_desired: np.ndarray, period: float | None = None
-    ) -> None:
-        from ..model.model import load_model
+        self, config: ControllerConfig, qf_desired: np.ndarray, period: float | None = None,
+        robot: Any = None,
+    ) -> None:  # fmt: skip
+        from ..model.model import Robot, load_robot
 
         self.config = instance("config", config, ControllerConfig, "dualarm.ControllerConfig")
-        self.qf_desired = array("qf_desired", qf_desired, (6,))
+        robot = load_robot("paper") if robot is None else instance(
+            "robot", robot, Robot, "dualarm.Robot")  # fmt: skip
+        n = robot.topology.n
+        if config.joints != n:
+            raise ValueError(
+                f"controller: sized for {config.joints} joints, robot {robot.name!r} has {n} "
+                f"(ControllerConfig(joints={n}, ...))")  # fmt: skip
+        self.controlled = controlled(n)
+        n_sub = len(self.controlled)
+        self.qf_desired = array("qf_desired", qf_desired, (n,))
         if period is None:
             period = config.period if config.period is not None else 1e-3
         self.period = number("controller.period", period, 0.0)
-        self.nominal = load_model(config.nominal)  # the controller's own model
-        Mbar, _ = self.nominal.closed_chain(self.qf_desired, np.zeros(6))
-        self.input_scale = reduced_inertia(Mbar)
+        nominal = config.nominal
+        if not isinstance(nominal, Params):  # checked with its field's name
+            robot.description.with_parameters(nominal, where="controller.nominal")
+        self.nominal = robot.model(nominal)  # the controller's own model
+        Mbar, _ = self.nominal.closed_chain(self.qf_desired, np.zeros(n))
+        self.input_scale = reduced_inertia(Mbar, n)
         solved: dict[tuple[float, float], np.ndarray] = {}  # one solve per distinct gain pair
         for k1, k2 in config.K:
             if (k1, k2) not in solved:
@@ -512,10 +600,11 @@ class FuzzyHinfController:
         self.P = np.array([solved[k1, k2] for k1, k2 in config.K])
         self.basis = FuzzyBasis(config.centres, config.widths, config.rules)
         self.n_rules = self.basis.n_rules
-        self.n_states = 4 * self.n_rules
-        self._goal = self.qf_desired[list(CONTROLLED)]
+        self.n_states = n_sub * self.n_rules
+        self._sizes = law.LawSizes(n)
+        self._goal = self.qf_desired[list(self.controlled)]
         self._z_root = law.z_root(config.Z)
-        self.start(0.0, self.qf_desired, np.zeros(6))
+        self.start(0.0, self.qf_desired, np.zeros(n))
 
     def start(self, t0: float, qf: np.ndarray, dqf: np.ndarray) -> None:
         """Switch on at ``t0`` [s] from ``(qf, dqf)``: where a blended reference begins.
@@ -528,11 +617,12 @@ class FuzzyHinfController:
         {dqf}
         """
         self._t0 = float(t0)
-        self._q0 = np.array(qf, dtype=float)[list(CONTROLLED)]
-        self._dq0 = np.array(dqf, dtype=float)[list(CONTROLLED)]
+        self._q0 = np.array(qf, dtype=float)[list(self.controlled)]
+        self._dq0 = np.array(dqf, dtype=float)[list(self.controlled)]
 
     def reference(self, t: float | None) -> np.ndarray:
-        """``(4, 3)``: ``[q_d, dq_d, ddq_d]`` of th0..th3 at ``t`` (``None``: the goal).
+        """``(N - 2, 3)``: ``[q_d, dq_d, ddq_d]`` of the subsystems (the paper's
+        th0..th3) at ``t`` (``None``: the goal).
 
         Parameters
         ----------
@@ -541,23 +631,24 @@ class FuzzyHinfController:
 
         Returns
         -------
-        ndarray, shape (4, 3)
+        ndarray, shape (N - 2, 3)
             One row per subsystem [rad, rad/s, rad/s^2].
         """
+        n_sub = len(self.controlled)
         if t is None:
-            return np.column_stack([self._goal, np.zeros(4), np.zeros(4)])
+            return np.column_stack([self._goal, np.zeros(n_sub), np.zeros(n_sub)])
         T = self.config.blend_time
         return np.array(
             [law.reference(law.NumpyOps, t, self._q0[i], self._dq0[i], self._goal[i],
-                           self._t0, T) for i in range(4)]  # fmt: skip
+                           self._t0, T) for i in range(n_sub)]  # fmt: skip
         )
 
     def initial_state(self) -> np.ndarray:
-        """Adaptive weights ``W_i`` (all zero at the start), flattened (4 N,)."""
+        """Adaptive weights ``W_i`` (all zero at the start), flattened ((N - 2) rules,)."""
         return np.zeros(self.n_states)
 
     def desired_history(self, t: np.ndarray, n_free: int) -> np.ndarray:
-        """``qf_desired`` (n, 6) on the time grid ``t``: the goal, and from sample
+        """``qf_desired`` (n, N) on the time grid ``t``: the goal, and from sample
         ``n_free`` on (controller on) the reference of the controlled coordinates.
 
         Parameters
@@ -569,13 +660,13 @@ class FuzzyHinfController:
 
         Returns
         -------
-        ndarray, shape (n, 6)
+        ndarray, shape (n, N)
             Desired closed-chain coordinates [m, rad].
         """
-        out = np.broadcast_to(self.qf_desired, (len(t), 6)).copy()
+        out = np.broadcast_to(self.qf_desired, (len(t), len(self.qf_desired))).copy()
         if self.config.blend_time > 0 and n_free < len(t):
             tt = t[n_free:]
-            for i, idx in enumerate(CONTROLLED):
+            for i, idx in enumerate(self.controlled):
                 out[n_free:, idx] = law.reference(
                     law.VectorOps, tt, self._q0[i], self._dq0[i], self._goal[i], self._t0,
                     self.config.blend_time,
@@ -596,10 +687,11 @@ class FuzzyHinfController:
             What :func:`dualarm.sim.law.control_terms` takes as ``k``.
         """
         cfg = self.config
-        limit = cfg.torque_limit if cfg.torque_limit is not None else np.full(7, 1e300)
+        limit = (cfg.torque_limit if cfg.torque_limit is not None
+                 else np.full(self._sizes.n_torques, 1e300))  # fmt: skip
         return {
             "gains": [[cfg.K[i, 0], cfg.K[i, 1], self.P[i, 0, 0], self.P[i, 0, 1],
-                       self.P[i, 1, 1]] for i in range(4)],
+                       self.P[i, 1, 1]] for i in range(len(self.controlled))],
             "input_scale": self.input_scale.tolist(),
             "goal": list(self._goal), "q0": list(self._q0), "dq0": list(self._dq0),
             "lam": cfg.lam, "eta": cfg.eta,
@@ -635,10 +727,11 @@ class FuzzyHinfController:
         qf = np.asarray(qf, dtype=float)
         dqf = np.asarray(dqf, dtype=float)
         terms = self._terms(qf, dqf, z, t)
-        taubar = np.zeros(6)
-        taubar[list(CONTROLLED)] = terms["taubar"]
+        idx = list(self.controlled)
+        taubar = np.zeros(len(qf))
+        taubar[idx] = terms["taubar"]
         ref = np.array(terms["ref"])
-        e = np.stack([ref[:, 0] - qf[list(CONTROLLED)], ref[:, 1] - dqf[list(CONTROLLED)]], axis=1)
+        e = np.stack([ref[:, 0] - qf[idx], ref[:, 1] - dqf[idx]], axis=1)
         return ControlOutput(
             tau=np.array(terms["tau"], dtype=float), taubar=taubar, v=np.array(terms["v"]),
             e=e, xi=np.array(terms["xi"]), delivered=np.array(terms["delivered"], dtype=float),

@@ -7,8 +7,12 @@ split once; :func:`to_dataset` and :func:`from_dataset` both read them, so the f
 round-trips every array exactly.
 
 Dimensions: ``time`` (s, the coordinate variable), ``xy`` (``x``, ``y``), ``joint``
-(``th1..th6``), ``left_joint`` (``th1..th3``), ``actuator`` (``tau0..tau6``),
-``weight`` (``W0_0..W3_{N-1}``: subsystem, rule), ``hand`` (``left``, ``right``).
+(``th1..th6``), ``left_joint`` (``th1..th3``: the independent joints of the closed
+chain), ``actuator`` (``tau0..tau6``), ``weight`` (``W0_0..W3_{R-1}``: subsystem,
+rule), ``hand`` (``left``, ``right``); for a robot of ``N`` joints (:func:`labels`)
+``joint`` is ``th1..thN``, ``left_joint`` its independent joints
+(``RobotTopology.independent_joints``), ``actuator`` ``tau0..tauN`` and ``weight``
+``W0_0..W(N-3)_{R-1}``.
 """
 
 from __future__ import annotations
@@ -37,6 +41,27 @@ LABELS: dict[str, list[str]] = {
     "actuator": [f"tau{i}" for i in range(7)],
     "hand": ["left", "right"],
 }
+
+
+def labels(topology: Any) -> dict[str, list[str]]:
+    """The label coordinates of a robot's file (the paper's: :data:`LABELS`).
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        The robot's topology.
+
+    Returns
+    -------
+    dict of str to list of str
+    """
+    return {
+        "xy": ["x", "y"],
+        "joint": [f"th{i}" for i in range(1, topology.n + 1)],
+        "left_joint": [f"th{i}" for i in topology.independent_joints],
+        "actuator": list(topology.actuator_names),
+        "hand": ["left", "right"],
+    }
 
 
 @dataclass(frozen=True)
@@ -72,10 +97,10 @@ _XY, _TH = slice(0, 2), 2
 SERIES: tuple[Variable, ...] = (
     Variable("base_position", "q", _XY, ("xy",), "m", "base mass-centre position x0, y0"),
     Variable("base_attitude", "q", _TH, (), "rad", "base attitude th0"),
-    Variable("joint_angle", "q", slice(3, 9), ("joint",), "rad", "joint angles th1..th6"),
+    Variable("joint_angle", "q", slice(3, None), ("joint",), "rad", "joint angles th1..th6"),
     Variable("base_velocity", "dqf", _XY, ("xy",), "m/s", "base mass-centre velocity"),
     Variable("base_rate", "dqf", _TH, (), "rad/s", "base attitude rate"),
-    Variable("left_joint_rate", "dqf", slice(3, 6), ("left_joint",), "rad/s",
+    Variable("left_joint_rate", "dqf", slice(3, None), ("left_joint",), "rad/s",
              "left-arm joint rates (the closed chain's coordinates)"),
     Variable("target_position", "qm", _XY, ("xy",), "m", "target mass-centre position"),
     Variable("target_attitude", "qm", _TH, (), "rad", "target attitude thm"),
@@ -84,7 +109,7 @@ SERIES: tuple[Variable, ...] = (
     Variable("desired_base_position", "qf_desired", _XY, ("xy",), "m",
              "desired base position"),
     Variable("desired_base_attitude", "qf_desired", _TH, (), "rad", "desired base attitude"),
-    Variable("desired_left_joint_angle", "qf_desired", slice(3, 6), ("left_joint",), "rad",
+    Variable("desired_left_joint_angle", "qf_desired", slice(3, None), ("left_joint",), "rad",
              "desired left-arm joint angles"),
     Variable("linear_momentum", "momentum", _XY, ("xy",), "N s",
              "linear momentum of robot + target"),
@@ -123,7 +148,7 @@ CAPTURE: tuple[Variable, ...] = (
         "dq_before", "dq",
         ("base_velocity", _XY, ("xy",), "m/s", "base velocity just {} the impact"),
         ("base_rate", _TH, (), "rad/s", "base attitude rate just {} the impact"),
-        ("joint_rate", slice(3, 9), ("joint",), "rad/s", "joint rates just {} the impact"),
+        ("joint_rate", slice(3, None), ("joint",), "rad/s", "joint rates just {} the impact"),
     ),
     *_before_and_after(
         "dqm_before", "dqm",
@@ -204,11 +229,13 @@ def file_layout(
     Raises
     ------
     ValueError
-        If ``result.qf`` is not the first six columns of ``result.q`` (the file stores
+        If ``result.qf`` is not the first ``N`` columns of ``result.q`` (the file stores
         them once).
     """
-    if not np.array_equal(result.q[:, :6], result.qf):
-        raise ValueError("result: qf differs from q[:, :6]; cannot store it once")
+    topology = result.scenario.robot.topology
+    n = topology.nqf
+    if not np.array_equal(result.q[:, :n], result.qf):
+        raise ValueError(f"result: qf differs from q[:, :{n}]; cannot store it once")
     data_vars = []
     for v in SERIES:
         values = _take(np.asarray(getattr(result, v.source), dtype=float), v.cols)
@@ -220,12 +247,15 @@ def file_layout(
             value = _impulse_columns(v.name, value)
         values = _take(np.asarray(value, dtype=float), v.cols)
         data_vars.append(FileVariable(v.name, v.dims, values, _var_attrs(v)))
-    n_rules = result.weights.shape[1] // 4
-    labels = {**LABELS, "weight": [f"W{i}_{k}" for i in range(4) for k in range(n_rules)]}
+    n_sub = topology.n - 2
+    n_rules = result.weights.shape[1] // n_sub
+    names = {**labels(topology),
+             "weight": [f"W{i}_{k}" for i in range(n_sub) for k in range(n_rules)]}  # fmt: skip
     time_attrs = {"units": "s", "long_name": "time since the impact", "standard_name": "time",
                   "axis": "T"}  # fmt: skip
     coords = [FileVariable("time", ("time",), np.asarray(result.t, dtype=float), time_attrs)]
-    coords += [FileVariable(d, (d,), np.array(names, dtype=str), {}) for d, names in labels.items()]
+    coords += [FileVariable(d, (d,), np.array(values, dtype=str), {})
+               for d, values in names.items()]  # fmt: skip
     dims = {c.name: c.values.shape[0] for c in coords}
     global_attrs = {
         "Conventions": CONVENTIONS,
@@ -264,7 +294,7 @@ def to_dataset(result: Result, attrs: dict[str, Any] | None = None) -> xr.Datase
     Raises
     ------
     ValueError
-        If ``result.qf`` is not the first six columns of ``result.q`` (the file stores
+        If ``result.qf`` is not the first ``N`` columns of ``result.q`` (the file stores
         them once).
     """
     import xarray as xr
@@ -329,10 +359,12 @@ def from_dataset(ds: xr.Dataset) -> Result:
     if missing:
         raise ValueError(f"variable {missing[0]!r} missing")
     scenario = Scenario.from_mapping(tomllib.loads(str(ds.attrs["scenario_toml"])))
-    arrays = _assemble(ds, SERIES, {"time": ds.sizes["time"]})
-    arrays["qf"] = arrays["q"][:, :6].copy()
-    cap_arrays = _assemble(ds, CAPTURE, {})
-    cap_arrays["dqf"] = cap_arrays["dq"][:6].copy()
+    topology = scenario.robot.topology
+    n = topology.nqf
+    arrays = _assemble(ds, SERIES, {"time": ds.sizes["time"]}, topology)
+    arrays["qf"] = arrays["q"][:, :n].copy()
+    cap_arrays = _assemble(ds, CAPTURE, {}, topology)
+    cap_arrays["dqf"] = cap_arrays["dq"][:n].copy()
     cap = CaptureResult(
         **{k: v for k, v in cap_arrays.items() if not k.startswith("energy")},
         **{k: float(v) for k, v in cap_arrays.items() if k.startswith("energy")},
@@ -342,13 +374,18 @@ def from_dataset(ds: xr.Dataset) -> Result:
     )
 
 
-_WIDTHS = {"q": 9, "dqf": 6, "qm": 3, "qf_desired": 6, "momentum": 3, "dqm_before": 3,
-           "dqm": 3, "momentum_before": 3, "momentum_after": 3, "dq": 9,
-           "dq_before": 9}  # fmt: skip
+def _widths(topology: Any) -> dict[str, int]:
+    """Columns of each source array split over several variables, for a robot."""
+    nq, nqf = topology.nq, topology.nqf
+    return {"q": nq, "dqf": nqf, "qm": 3, "qf_desired": nqf, "momentum": 3, "dqm_before": 3,
+            "dqm": 3, "momentum_before": 3, "momentum_after": 3, "dq": nq,
+            "dq_before": nq}  # fmt: skip
 
 
-def _assemble(ds: xr.Dataset, variables: tuple[Variable, ...], lead: dict[str, int]):
+def _assemble(ds: xr.Dataset, variables: tuple[Variable, ...], lead: dict[str, int],
+              topology: Any):  # fmt: skip
     """The source arrays of `variables`, put back together from their columns."""
+    widths = _widths(topology)
     out: dict[str, np.ndarray] = {}
     shape0 = tuple(lead.values())
     for v in variables:
@@ -363,7 +400,7 @@ def _assemble(ds: xr.Dataset, variables: tuple[Variable, ...], lead: dict[str, i
         if v.cols is None:
             out[v.source] = value
             continue
-        arr = out.setdefault(v.source, np.zeros((*shape0, _WIDTHS[v.source])))
+        arr = out.setdefault(v.source, np.zeros((*shape0, widths[v.source])))
         arr[..., v.cols] = value
     if "impulse" in out:
         out["impulse"] = out["impulse"].reshape(6)

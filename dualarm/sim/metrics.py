@@ -1,8 +1,9 @@
 r"""How well a run tracks: the one place the tracking error and its derived numbers are
 computed (summary, figures, studies, sweeps).
 
-The controlled coordinates are ``th0, th1, th2, th3`` (``qf[2:6]``); the tracking error
-is :math:`e = q_{f,d} - q_f` on them [rad].
+The controlled coordinates are ``th0, th1, th2, th3`` (``qf[2:6]``; for a robot of ``N``
+joints th0 and its independent joints, ``qf[2:]``); the tracking error is
+:math:`e = q_{f,d} - q_f` on them [rad].
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from ..validate import number
 if TYPE_CHECKING:
     from .simulate import Result
 
-#: Columns of ``qf`` under control: th0, th1, th2, th3.
-CONTROLLED = slice(2, 6)
+#: Columns of ``qf`` under control: th0, th1, th2, th3 (any robot: th0 and the
+#: independent joints, every column after x0, y0).
+CONTROLLED = slice(2, None)
 #: Default threshold of :func:`settle_time` [rad].
 SETTLE_TOLERANCE = 1e-3
 

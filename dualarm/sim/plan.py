@@ -818,6 +818,7 @@ def plan_capture(
     """
     t0 = time.perf_counter()
     instance("scenario", scenario, Scenario, "dualarm.Scenario")
+    scenario.require_paper_robot("plan")
     objective = choice("objective", objective, tuple(OBJECTIVES))
     zero_rate = flag("zero_base_rotation", zero_base_rotation)
     margin = _check_margin(elbow_margin)

@@ -25,6 +25,10 @@ __all__ = ["Result", "check_result"]
 class Result:
     """A simulated run, sampled every ``dt`` from ``t = 0`` (just after the impact).
 
+    The shapes are the paper robot's; a robot of ``N`` joints has ``qf``, ``dqf``,
+    ``qf_desired`` (n, N), ``q`` (n, 3 + N), ``tau`` (n, N + 1) and ``weights``
+    (n, (N - 2) R) for ``R`` fuzzy rules.
+
     Attributes
     ----------
     t : (n,) [s]

@@ -38,6 +38,7 @@ import tomli_w
 from ..model.params import Params, read_toml
 from ..validate import array, instance, number, show, table, whole
 from .control import ControllerConfig, FuzzyBasis
+from .law import LawSizes
 
 DEG = math.pi / 180.0
 #: How closely ``q_capture`` must close the chain [m, rad].
@@ -52,37 +53,44 @@ ANGULAR = {
 SIZES = {"q_capture": 9, "dq_robot": 9, "dq_target": 3, "qf_desired": 6}
 #: Keys every scenario file holds (``*_deg`` variants for the vectors).
 REQUIRED = ("q_capture", "dq_robot", "dq_target", "t_control", "t_end", "dt")
-#: Floats a run records per sample besides the adaptive weights: the arrays of
-#: :class:`dualarm.simulate.Result` (t 1, qf 6, dqf 6, q 9, qm 3, tau 7, qf_desired 6,
-#: momentum 3, energy 1, closure 1, mass_centre 2).
+#: Floats a run of the paper's robot records per sample besides the adaptive weights: the
+#: arrays of :class:`dualarm.simulate.Result` (t 1, qf 6, dqf 6, q 9, qm 3, tau 7,
+#: qf_desired 6, momentum 3, energy 1, closure 1, mass_centre 2); ``15 + 5 N`` for a
+#: robot of ``N`` joints.
 RECORD_FLOATS = 45
 #: Largest result a scenario may ask for [bytes] (the paper's run: 6.8 MB).
 MAX_RESULT_BYTES = 4 * 2**30
 
 
-def bytes_per_sample(controller: ControllerConfig | None) -> int:
-    """Memory of one recorded sample of a run [bytes]: :data:`RECORD_FLOATS` float64
-    values plus the controller's adaptive weights (4 per fuzzy rule).
+def bytes_per_sample(controller: ControllerConfig | None, n_joints: int = 6) -> int:
+    """Memory of one recorded sample of a run [bytes]: ``15 + 5 N`` float64 values
+    (:data:`RECORD_FLOATS` for the paper's ``N = 6``) plus the controller's adaptive
+    weights (``N - 2`` per fuzzy rule).
 
     Parameters
     ----------
     controller : ControllerConfig or None
+    n_joints : int
+        Joints ``N`` of the robot (default 6, the paper's).
 
     Returns
     -------
     int
     """
+    sizes = LawSizes(n_joints)
+    floats = RECORD_FLOATS + 5 * (sizes.n_joints - 6)
     if controller is None:
-        return 8 * RECORD_FLOATS
+        return 8 * floats
     rules = FuzzyBasis(controller.centres, controller.widths, controller.rules).n_rules
-    return 8 * (RECORD_FLOATS + 4 * rules)
+    return 8 * (floats + sizes.n_subsystems * rules)
 
 
-def _check_steps(t_end: float, dt: float, controller: ControllerConfig | None) -> None:
+def _check_steps(t_end: float, dt: float, controller: ControllerConfig | None,
+                 n_joints: int = 6) -> None:  # fmt: skip
     """Refuse a run whose result would not fit in :data:`MAX_RESULT_BYTES`, before
     anything is allocated."""
     steps = t_end / dt
-    per = bytes_per_sample(controller)
+    per = bytes_per_sample(controller, n_joints)
     limit = MAX_RESULT_BYTES // per - 1
     if not steps <= limit:  # also inf
         raise ValueError(
@@ -97,6 +105,66 @@ def _vector(name: str, value: Any, n: int) -> np.ndarray:
     return array(name, value, (n,), readonly=True)
 
 
+def vector_sizes(n_joints: int) -> dict[str, int]:
+    """Lengths of the scenario's vectors for a robot of ``n_joints`` joints (the paper's:
+    :data:`SIZES`).
+
+    Parameters
+    ----------
+    n_joints : int
+        Joints ``N`` of the robot.
+
+    Returns
+    -------
+    dict of str to int
+        ``q_capture``, ``dq_robot``: ``3 + N``; ``dq_target``: 3; ``qf_desired``: ``N``.
+    """
+    return {"q_capture": 3 + n_joints, "dq_robot": 3 + n_joints, "dq_target": 3,
+            "qf_desired": n_joints}  # fmt: skip
+
+
+def angular(key: str, n_joints: int) -> tuple[int, ...]:
+    """Which entries of a scenario vector are angles (the paper's: :data:`ANGULAR`).
+
+    Parameters
+    ----------
+    key : str
+        ``q_capture``, ``dq_robot``, ``dq_target`` or ``qf_desired``.
+    n_joints : int
+        Joints ``N`` of the robot.
+
+    Returns
+    -------
+    tuple of int
+        Indices into the vector (converted from degrees for its ``*_deg`` key).
+    """
+    return (2,) if key == "dq_target" else tuple(range(2, vector_sizes(n_joints)[key]))
+
+
+def _robot(value: Any, base: Path | None = None) -> Any:
+    """The scenario's robot: a :class:`~dualarm.model.model.Robot`, a robot file's path
+    (relative to ``base``, the scenario file's directory), a packaged robot's name, a
+    robot file's document (an inline ``[robot]`` table) or a description."""
+    import os
+
+    from ..model.model import Robot, load_robot
+    from ..model.robot import RobotDescription, read_robot
+
+    if value is None:
+        return load_robot("paper")
+    if isinstance(value, Robot):
+        return value
+    instance("robot", value, (str, os.PathLike, dict, RobotDescription),
+             "a dualarm.Robot, a robot file's path, a packaged robot's name or a [robot] "
+             "table")  # fmt: skip
+    if isinstance(value, dict):
+        return load_robot(read_robot(value, where="robot"))
+    if isinstance(value, (str, os.PathLike)) and base is not None:
+        path = Path(value)
+        if not (isinstance(value, str) and value.isidentifier()) and not path.is_absolute():
+            value = base / path
+    return load_robot(value)
+
 #: Default velocity scale of the smoothed Coulomb friction,
 #: ``coulomb tanh(dq / coulomb_velocity)`` [rad/s].
 COULOMB_VELOCITY = 1e-3
@@ -104,12 +172,12 @@ COULOMB_VELOCITY = 1e-3
 MAX_SEED = 2**63 - 1
 
 
-def _per_joint(name: str, value: Any, unit: str) -> np.ndarray:
-    """One value or six (th1..th6), each >= 0, as a read-only (6,) array."""
+def _per_joint(name: str, value: Any, unit: str, n: int = 6) -> np.ndarray:
+    """One value or ``n`` (th1..thN), each >= 0, as a read-only (n,) array."""
     if isinstance(value, (list, tuple, np.ndarray)):
-        arr = array(name, value, (6,))
+        arr = array(name, value, (n,))
     else:
-        arr = np.full(6, number(name, value))
+        arr = np.full(n, number(name, value))
     if np.any(arr < 0):
         j = int(np.argmax(arr < 0))
         single = bool(np.all(arr == arr[0]))
@@ -150,21 +218,28 @@ class Disturbance:
     seed : int
         Seed of the noise: ``numpy.random.Generator(numpy.random.PCG64(seed))``; the
         same seed gives the same run bit for bit.
+    joints : int
+        Joints ``N`` of the robot (default 6, the paper's): the friction arrays hold
+        ``N`` values (th1..thN), the noise acts on the ``N - 2`` subsystems' signals.
+        Not a setting of the file (the scenario passes its robot's).
     """
 
-    joint_viscous: np.ndarray = field(default_factory=lambda: np.zeros(6))
-    joint_coulomb: np.ndarray = field(default_factory=lambda: np.zeros(6))
+    joint_viscous: np.ndarray = 0.0
+    joint_coulomb: np.ndarray = 0.0
     coulomb_velocity: float = COULOMB_VELOCITY
     base_torque: float = 0.0
     sensor_noise: np.ndarray = field(default_factory=lambda: np.zeros(2))
     seed: int = 0
+    joints: int = 6
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
+        n = LawSizes(self.joints).n_joints
+        set_(self, "joints", n)
         set_(self, "joint_viscous",
-             _per_joint("disturbance.joint_viscous", self.joint_viscous, "N m s/rad"))
+             _per_joint("disturbance.joint_viscous", self.joint_viscous, "N m s/rad", n))
         set_(self, "joint_coulomb",
-             _per_joint("disturbance.joint_coulomb", self.joint_coulomb, "N m"))
+             _per_joint("disturbance.joint_coulomb", self.joint_coulomb, "N m", n))
         v_s = number("disturbance.coulomb_velocity", self.coulomb_velocity)
         if v_s <= 0:
             raise ValueError(f"disturbance.coulomb_velocity: must be > 0 rad/s, got {v_s!r}")
@@ -202,11 +277,12 @@ class Disturbance:
                  + self.joint_coulomb * np.tanh(dq / self.coulomb_velocity))  # fmt: skip
 
     def measurement_noise(self, n_samples: int) -> np.ndarray:
-        """The noise of ``n_samples`` samples, (n_samples, 8): row ``j`` is added at the
-        ``j``-th sample of the law to ``[th0..th3 (rad), their rates (rad/s)]``.
+        """The noise of ``n_samples`` samples, (n_samples, 2 (N - 2)) (the paper: 8): row
+        ``j`` is added at the ``j``-th sample of the law to ``[th0..th3 (rad), their rates
+        (rad/s)]`` (another robot: its subsystems' coordinates, then their rates).
 
-        Drawn as ``Generator(PCG64(seed)).standard_normal((n_samples, 8))``, scaled per
-        column by ``sensor_noise``; zeros (no draw) without noise.
+        Drawn as ``Generator(PCG64(seed)).standard_normal((n_samples, 2 (N - 2)))``, scaled
+        per column by ``sensor_noise``; zeros (no draw) without noise.
 
         Parameters
         ----------
@@ -215,22 +291,25 @@ class Disturbance:
 
         Returns
         -------
-        ndarray, shape (n_samples, 8)
+        ndarray, shape (n_samples, 2 (N - 2))
         """
+        sizes = LawSizes(self.joints)
         if not self.noisy:
-            return np.zeros((n_samples, 8))
+            return np.zeros((n_samples, sizes.n_measured))
         rng = np.random.Generator(np.random.PCG64(self.seed))
-        scale = np.repeat(self.sensor_noise, 4)
-        return rng.standard_normal((n_samples, 8)) * scale
+        scale = np.repeat(self.sensor_noise, sizes.n_subsystems)
+        return rng.standard_normal((n_samples, sizes.n_measured)) * scale
 
     @classmethod
-    def from_mapping(cls, data: dict[str, Any]) -> Disturbance:
+    def from_mapping(cls, data: dict[str, Any], joints: int = 6) -> Disturbance:
         """Build from a ``[disturbance]`` TOML table; unknown keys are refused.
 
         Parameters
         ----------
         data : dict
             The table: keys are the attributes above, in their units.
+        joints : int
+            Joints ``N`` of the robot (default 6, the paper's).
 
         Returns
         -------
@@ -241,8 +320,8 @@ class Disturbance:
         ValueError
             Naming the unknown key or the field whose value does not validate.
         """
-        table("disturbance", data, [f.name for f in dataclasses.fields(cls)])
-        return cls(**data)
+        table("disturbance", data, [f.name for f in dataclasses.fields(cls) if f.name != "joints"])
+        return cls(**data, joints=joints)
 
     def as_mapping(self) -> dict[str, Any]:
         """The settings as plain data (SI units), the inverse of :meth:`from_mapping`."""
@@ -268,14 +347,21 @@ def _paper_q() -> np.ndarray:
 class Scenario:
     """A capture and what follows it.
 
+    Every vector is sized by the robot's ``N`` joints (the paper's: ``N = 6``).
+
     Attributes
     ----------
-    params : Params
-        The plant: robot and target (the controller has its own nominal model).
-    q_capture : ndarray (9,)
+    params : Params or dict
+        The plant: robot and target (the controller has its own nominal model). For the
+        paper's robot a :class:`Params` (the paper's 26 names; default
+        :meth:`Params.paper`); for another robot a mapping of its parameter names
+        (``RobotTopology.param_names``) replacing its description's numbers (default
+        ``{}``: the robot file's), checked by
+        :func:`~dualarm.model.robot.check_parameters`.
+    q_capture : ndarray (3 + N,)
         Robot configuration at the capture [m, rad]; the target pose follows from the
-        left hand (grasp points on the hands).
-    dq_robot : ndarray (9,)
+        first (left) hand (grasp points on the hands).
+    dq_robot : ndarray (3 + N,)
         Robot velocity just before the impact [m/s, rad/s].
     dq_target : ndarray (3,)
         Target velocity ``[dxm, dym, dthm]`` just before the impact [m/s, rad/s].
@@ -287,16 +373,20 @@ class Scenario:
         RK4 step [s]; ``t_end`` must be a whole number of steps.
     controller : ControllerConfig or None
         ``None``: zero torques throughout.
-    qf_desired : ndarray (6,) or None
+    qf_desired : ndarray (N,) or None
         Desired configuration of the controller; ``None``: the capture configuration.
     name : str
     disturbance : Disturbance or None
         Friction, external base torque and sensor noise; ``None``: none.
+    robot : Robot
+        The robot (:func:`dualarm.load_robot`); given as a :class:`Robot`, a robot file's
+        path, a packaged robot's name, a robot file's document or a description; default
+        the paper's. The capture configuration of the defaults is the paper's.
     """
 
-    params: Params = field(default_factory=Params.paper)
+    params: Params | dict[str, float] | None = None
     q_capture: np.ndarray = field(default_factory=_paper_q)
-    dq_robot: np.ndarray = field(default_factory=lambda: np.zeros(9))
+    dq_robot: np.ndarray | None = None
     dq_target: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.35]))
     t_control: float = 2.0
     t_end: float = 15.0
@@ -305,18 +395,39 @@ class Scenario:
     qf_desired: np.ndarray | None = None
     name: str = "custom"
     disturbance: Disturbance | None = None
+    robot: Any = None
 
     def __post_init__(self) -> None:
-        instance("params", self.params, Params, "dualarm.Params")
+        from ..model.robot import check_parameters
+
+        robot = _robot(self.robot)
+        object.__setattr__(self, "robot", robot)
+        n = robot.topology.n
+        if robot.is_paper:
+            if self.params is None:
+                object.__setattr__(self, "params", Params.paper())
+            instance("params", self.params, Params, "dualarm.Params")
+        else:
+            params = {} if self.params is None else self.params
+            if isinstance(params, Params):
+                raise ValueError(
+                    f"params: a dualarm.Params holds the paper robot's 26 parameters; robot "
+                    f"{robot.name!r} takes its own names "
+                    f"({', '.join(robot.topology.param_names[:4])}, ...)")  # fmt: skip
+            object.__setattr__(self, "params", check_parameters(robot.topology, params))
+        if self.dq_robot is None:
+            object.__setattr__(self, "dq_robot", np.zeros(3 + n))
+        sizes = vector_sizes(n)
         for key in ("q_capture", "dq_robot", "dq_target"):
-            object.__setattr__(self, key, _vector(key, getattr(self, key), SIZES[key]))
+            object.__setattr__(self, key, _vector(key, getattr(self, key), sizes[key]))
         if self.qf_desired is not None:
-            object.__setattr__(self, "qf_desired", _vector("qf_desired", self.qf_desired, 6))
+            object.__setattr__(self, "qf_desired", _vector("qf_desired", self.qf_desired, n))
         instance("controller", self.controller, ControllerConfig, "dualarm.ControllerConfig",
                  optional=True)  # fmt: skip
         instance("name", self.name, str, "a string")
         instance("disturbance", self.disturbance, Disturbance, "dualarm.Disturbance",
                  optional=True)  # fmt: skip
+        self._check_robot_sizes(robot)
         self._check_times()
         self._check_period()
         self._check_capture_pose()
@@ -333,7 +444,7 @@ class Scenario:
         t_control = number("t_control", self.t_control)
         if t_control < 0:
             raise ValueError(f"t_control: must be >= 0 s, got {t_control!r}")
-        _check_steps(t_end, dt, self.controller)
+        _check_steps(t_end, dt, self.controller, self.robot.topology.n)
         steps = round(t_end / dt)
         if abs(steps * dt - t_end) > 1e-9 * max(1.0, t_end):
             raise ValueError(f"t_end: must be a whole number of steps dt = {dt!r}, got {t_end!r}")
@@ -359,22 +470,55 @@ class Scenario:
                 f"runs every so many RK4 steps), got {period!r} s"
             )
 
-    def _check_capture_pose(self) -> None:
-        """The right arm must close the chain on MODEL.md's elbow branch (closed form,
-        no kernel: building or reading a scenario computes nothing heavy)."""
-        from ..model.geometry import closure_residual
+    def _check_robot_sizes(self, robot: Any) -> None:
+        """The controller and the disturbance sized for the robot's joints; a nominal
+        model given by name checked against the robot."""
+        n = robot.topology.n
+        for key, value in (("controller", self.controller), ("disturbance", self.disturbance)):
+            if value is not None and value.joints != n:
+                kind = type(value).__name__
+                raise ValueError(
+                    f"{key}: sized for {value.joints} joints, robot {robot.name!r} has {n} "
+                    f"(dualarm.{kind}(..., joints={n}))")  # fmt: skip
+        if self.controller is not None:
+            nominal = self.controller.nominal
+            if robot.is_paper != isinstance(nominal, Params):
+                raise ValueError(
+                    "controller.nominal: the paper's robot takes a dualarm.Params, another "
+                    f"robot a mapping of its parameter names; robot {robot.name!r} got "
+                    f"{type(nominal).__name__}")  # fmt: skip
+            if not robot.is_paper:
+                robot.description.with_parameters(nominal, where="controller.nominal")
 
-        residual = closure_residual(self.params, self.q_capture)
+    def _check_capture_pose(self) -> None:
+        """The second (right) arm must close the chain on the robot's elbow branch
+        (closed form, no kernel: building or reading a scenario computes nothing
+        heavy)."""
+        from ..model.geometry import chain_residual, closure_residual
+
+        topo = self.robot.topology
+        if self.robot.is_paper:
+            residual = closure_residual(self.params, self.q_capture)
+        else:
+            values = self.robot.description.with_parameters(self.params).parameters()
+            residual = chain_residual(topo, values, self.q_capture)
+        second = [k + 2 for k in topo.arms[1]]
+        names = f"th{topo.arms[1][0]}..th{topo.n}"
         if np.abs(residual).max() > CLOSURE_TOLERANCE:
             raise ValueError(
-                f"q_capture: the right arm th4..th6 = {np.degrees(self.q_capture[6:]).round(6)} "
-                f"deg does not close the chain on the target held by the left hand "
-                f"(residual [dx, dy, dphi] = {show(residual.tolist())} m, m, rad)"
+                f"q_capture: the right arm {names} = "
+                f"{np.degrees(self.q_capture[second]).round(6)} deg does not close the chain "
+                f"on the target held by the left hand (residual [dx, dy, dphi] = "
+                f"{show(residual.tolist())} m, m, rad; a pose out of the right arm's reach "
+                "closes none)"
             )
-        if self.q_capture[7] < 0:
+        elbow = topo.dependent_joints[1]
+        sign = 1.0 if topo.elbow == "positive" else -1.0
+        if sign * self.q_capture[elbow + 2] < 0:
             raise ValueError(
-                f"q_capture: th5 = {math.degrees(self.q_capture[7]):.6g} deg is the other "
-                "elbow branch; MODEL.md's right arm has th5 >= 0"
+                f"q_capture: th{elbow} = {math.degrees(self.q_capture[elbow + 2]):.6g} deg is "
+                f"the other elbow branch; the robot's right arm has th{elbow} "
+                f"{'>=' if sign > 0 else '<='} 0"
             )
 
     # ------------------------------------------------------------------ derived
@@ -399,12 +543,32 @@ class Scenario:
 
     @property
     def desired(self) -> np.ndarray:
-        """The controller's desired ``qf`` (6,): ``qf_desired`` or the capture configuration."""
-        return np.array(self.q_capture[:6] if self.qf_desired is None else self.qf_desired)
+        """The controller's desired ``qf`` (N,): ``qf_desired`` or the capture configuration."""
+        n = self.robot.topology.nqf
+        return np.array(self.q_capture[:n] if self.qf_desired is None else self.qf_desired)
 
     def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
         return dataclasses.replace(self, **changes)
+
+    def require_paper_robot(self, what: str) -> None:
+        """Refuse, for what handles the paper's robot only so far (figures, animation,
+        planning, studies, MJCF export), a scenario of another robot.
+
+        Parameters
+        ----------
+        what : str
+            What refuses it, first in the message (``"figures"``, ``"plan"``...).
+
+        Raises
+        ------
+        ValueError
+            One line naming the robot.
+        """
+        if not self.robot.is_paper:
+            raise ValueError(
+                f"{what}: handles the paper's robot only so far; scenario {self.name!r} "
+                f"names robot {self.robot.name!r} ({self.robot.topology.key})")
 
     # ------------------------------------------------------------------ constructors
     @classmethod
@@ -414,7 +578,7 @@ class Scenario:
         return cls(name="paper", controller=ControllerConfig())
 
     @classmethod
-    def from_mapping(cls, data: dict[str, Any]) -> Scenario:
+    def from_mapping(cls, data: dict[str, Any], base: str | Path | None = None) -> Scenario:
         """Build from a parsed TOML document, validated field by field.
 
         Parameters
@@ -422,7 +586,11 @@ class Scenario:
         data : dict
             The document (see the module docstring): SI values, or ``*_deg`` keys with
             their angular entries in degrees; ``params``, ``controller`` and
-            ``disturbance`` tables.
+            ``disturbance`` tables; ``robot``, a robot file's path or a packaged robot's
+            name, or an inline ``[robot]`` table (default the paper's robot).
+        base : str or Path, optional
+            The directory a relative ``robot`` path is read from (the scenario file's);
+            default the working directory.
 
         Returns
         -------
@@ -437,14 +605,16 @@ class Scenario:
         if not isinstance(data, dict):
             raise ValueError(f"scenario: expected a table, got {show(data)}")
         data = dict(data)
-        kw: dict[str, Any] = {}
+        robot = _robot(data.pop("robot", None), None if base is None else Path(base))
+        n = robot.topology.n
+        kw: dict[str, Any] = {"robot": robot}
         for key in ("q_capture", "dq_robot", "dq_target", "qf_desired"):
             deg_key = f"{key}_deg"
             if key in data and deg_key in data:
                 raise ValueError(f"{deg_key}: give either {key} or {deg_key}, not both")
             if deg_key in data:
-                arr = _vector(deg_key, data.pop(deg_key), SIZES[key]).copy()
-                arr[list(ANGULAR[key])] *= DEG
+                arr = _vector(deg_key, data.pop(deg_key), vector_sizes(n)[key]).copy()
+                arr[list(angular(key, n))] *= DEG
                 kw[key] = arr
             elif key in data:
                 kw[key] = data.pop(key)
@@ -454,12 +624,15 @@ class Scenario:
         missing = [k for k in REQUIRED if k not in kw]
         if missing:
             raise ValueError(f"{missing[0]}: missing (a scenario needs {', '.join(REQUIRED)})")
-        if "params" in data:
+        if "params" in data and robot.is_paper:
             kw["params"] = Params.from_mapping(data.pop("params"), where="params")
+        elif "params" in data:
+            kw["params"] = data.pop("params")
         if "controller" in data:
-            kw["controller"] = ControllerConfig.from_mapping(data.pop("controller"))
+            kw["controller"] = ControllerConfig.from_mapping(
+                data.pop("controller"), joints=n, paper_names=robot.is_paper)
         if "disturbance" in data:
-            kw["disturbance"] = Disturbance.from_mapping(data.pop("disturbance"))
+            kw["disturbance"] = Disturbance.from_mapping(data.pop("disturbance"), joints=n)
         if data:
             key = sorted(data)[0]
             raise ValueError(f"{key}: unknown key in the scenario")
@@ -490,10 +663,11 @@ class Scenario:
                 f"scenario file {path}: empty (no keys; a scenario needs "
                 f"{', '.join(REQUIRED)})"
             )
-        return cls.from_mapping(data)
+        return cls.from_mapping(data, base=Path(path).parent)
 
     def as_mapping(self) -> dict[str, Any]:
-        """The scenario as plain data (SI units), the inverse of :meth:`from_mapping`."""
+        """The scenario as plain data (SI units), the inverse of :meth:`from_mapping`
+        (a robot that is not the paper's as an inline ``robot`` table)."""
         out: dict[str, Any] = {
             "name": self.name,
             "t_control": self.t_control,
@@ -505,7 +679,11 @@ class Scenario:
         }
         if self.qf_desired is not None:
             out["qf_desired"] = self.qf_desired.tolist()
-        out["params"] = self.params.as_dict()
+        if self.robot.is_paper:
+            out["params"] = self.params.as_dict()
+        else:
+            out["robot"] = self.robot.description.to_mapping()
+            out["params"] = dict(self.params)
         if self.controller is not None:
             out["controller"] = self.controller.as_mapping()
         if self.disturbance is not None:

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..model.kernels import KernelError
 from ..model.layout import Layout
-from ..model.model import ClosureError, Model, load_model
+from ..model.model import ClosureError, Model
 from ..validate import ArgumentTypeError, choice, function, instance, whole
 from . import law
 from .control import ControllerConfig, FuzzyHinfController
@@ -50,7 +50,8 @@ def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
     """
     if scenario.controller is None:
         return None
-    return FuzzyHinfController(scenario.controller, scenario.desired, scenario.control_period)
+    return FuzzyHinfController(scenario.controller, scenario.desired, scenario.control_period,
+                               robot=scenario.robot)
 
 
 ENGINES = ("auto", "compiled", "numpy")
@@ -80,7 +81,8 @@ def simulate(
     ----------
     scenario : Scenario
     model : Model, optional
-        The plant; default ``load_model(scenario.params)``.
+        The plant, a model of the scenario's robot; default
+        ``scenario.robot.model(scenario.params)``.
     engine : {"auto", "compiled", "numpy"}
         ``"compiled"``: each phase (free motion, control) is one C loop over the
         closed-loop RK4 kernel traced from :mod:`dualarm.law`; ``"numpy"``: the readable
@@ -106,7 +108,10 @@ def simulate(
     compilable = _compilable(scenario, engine)
     function("progress", progress)
     instance("model", model, Model, "dualarm.Model", optional=True)
-    plant = load_model(scenario.params) if model is None else model
+    if model is not None and model.topology != scenario.robot.topology:
+        raise ValueError(f"model: of topology {model.topology.key}, the scenario's robot "
+                         f"{scenario.robot.name!r} is {scenario.robot.topology.key}")
+    plant = scenario.robot.model(scenario.params) if model is None else model
     cap = _capture_state(scenario, plant)
     controller = make_controller(scenario)
     if engine != "numpy" and compilable:
@@ -128,7 +133,7 @@ def _compilable(scenario: Scenario, engine: str) -> bool:
 def _capture_state(scenario: Scenario, plant: Model) -> CaptureResult:
     """The impact at ``t = 0``: the target, spinning, grasped at the capture pose."""
     q0 = np.array(scenario.q_capture)
-    qm0 = plant.target_pose(q0[:6])
+    qm0 = plant.target_pose(q0[: plant.nqf])
     return capture(plant, q0, scenario.dq_robot, qm0, scenario.dq_target)
 
 
@@ -144,7 +149,8 @@ class _StepLayouts:
 
 def _step_layouts(plant: Model) -> _StepLayouts:
     """The layouts of ``closed_loop_step``'s ports, from the manifest; the controller
-    constants it reads must be the law's own (:data:`dualarm.sim.law.CONSTANTS`).
+    constants it reads must be the law's own (:func:`dualarm.sim.law.constants_layout` of
+    the robot's sizes; the paper's :data:`dualarm.sim.law.CONSTANTS`).
 
     Raises
     ------
@@ -154,11 +160,12 @@ def _step_layouts(plant: Model) -> _StepLayouts:
     ports = plant.kernels.port_layouts("closed_loop_step")
     lay = _StepLayouts(ports["x"], ports["u"], ports["p"], ports["record"])
     compiled = plant.kernels.layout(lay.params.field("controller").layout or "")
-    if not compiled.matches(law.CONSTANTS):
+    own = law.constants_layout(law.LawSizes.of(plant.topology))
+    if not compiled.matches(own):
         raise KernelError(
             "the compiled closed-loop step reads the controller constants as "
             f"{compiled.describe('c')}, dualarm.sim.law packs them as "
-            f"{law.CONSTANTS.describe('c')}: generated/ is stale"
+            f"{own.describe('c')}: {plant.kernels.gen_dir} is stale"
         )
     return lay
 
@@ -168,7 +175,7 @@ def _desired(
 ) -> np.ndarray:
     """``qf_desired`` on the time grid ``t`` (the constant goal without a controller)."""
     if controller is None:
-        return np.broadcast_to(scenario.desired, (len(t), 6)).copy()
+        return np.broadcast_to(scenario.desired, (len(t), len(scenario.desired))).copy()
     return controller.desired_history(t, n_free)
 
 
@@ -187,14 +194,16 @@ def _samples(scenario: Scenario) -> tuple[int, int, np.ndarray]:
     n, n_free, m = scenario.n_steps, _free_steps(scenario), scenario.period_steps
     n_samples = 0 if scenario.controller is None else (n - n_free) // m + 1
     dist = scenario.disturbance
-    noise = np.zeros((n_samples, law.N_MEASURED)) if dist is None else dist.measurement_noise(
+    measured = law.LawSizes.of(scenario.robot.topology).n_measured
+    noise = np.zeros((n_samples, measured)) if dist is None else dist.measurement_noise(
         n_samples)  # fmt: skip
     return n_free, m, noise
 
 
 def _measured(qf: np.ndarray, dqf: np.ndarray, noise: np.ndarray) -> tuple[np.ndarray, ...]:
-    """What the controller measures: ``qf``, ``dqf`` with ``noise`` (8) on th0..th3."""
-    n_sub = law.N_SUBSYSTEMS
+    """What the controller measures: ``qf``, ``dqf`` with ``noise`` (``2 (N - 2)``) on the
+    subsystems' coordinates (the paper's th0..th3) and rates."""
+    n_sub = len(noise) // 2
     return qf + np.r_[0.0, 0.0, noise[:n_sub]], dqf + np.r_[0.0, 0.0, noise[n_sub:]]
 
 
@@ -261,10 +270,10 @@ def _numpy_loop(
     dt, n = scenario.dt, scenario.n_steps
     n_free, m, noise = _samples(scenario)
     tick = _progress_every(progress, n)
-    qf = np.array(scenario.q_capture[:6])
+    qf = np.array(scenario.q_capture[: plant.nqf])
     dqf = cap.dqf.copy()
     z = controller.initial_state() if controller is not None else np.zeros(0)
-    tau = np.zeros(7)
+    tau = np.zeros(plant.ntau)
     for k in range(n + 1):
         _record_sample(plant, out, k, t[k], qf, dqf, z)
         z_next = z
@@ -373,12 +382,13 @@ def _simulate_compiled(
     lay = _step_layouts(plant)
     # Without a controller the constants are still needed to keep the (switched-off)
     # law finite; the default settings serve.
-    law_ctrl = controller or FuzzyHinfController(ControllerConfig(), scenario.desired)
+    law_ctrl = controller or FuzzyHinfController(
+        ControllerConfig(joints=plant.topology.n), scenario.desired, robot=scenario.robot)
     pc = step_parameters(plant, lay, law_ctrl, scenario.disturbance)
     step = plant.kernels.bind("closed_loop_step", pc)
     n, dt = scenario.n_steps, scenario.dt
     n_free = _free_steps(scenario) if controller is not None else n
-    x0 = initial_step_state(lay, scenario.q_capture[:6], cap.dqf)
+    x0 = initial_step_state(lay, scenario.q_capture[: plant.nqf], cap.dqf)
     t = np.arange(n + 1) * dt
     try:
         rows = _compiled_phases(step, lay, x0, law_ctrl, pc, scenario, n_free, progress)
@@ -412,7 +422,8 @@ def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfControll
     ndarray
     """
     return lay.params.pack(
-        plant=plant.params.as_vector(), nominal=law_ctrl.config.nominal.as_vector(),
+        plant=np.fromiter(plant.parameters.values(), float),
+        nominal=np.fromiter(law_ctrl.nominal.parameters.values(), float),
         controller=law_ctrl.constants(), disturbance=_disturbance_parts(plant, lay, dist),
     )  # fmt: skip
 
@@ -425,7 +436,7 @@ def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray) -> np
     ----------
     lay : _StepLayouts
         The step's port layouts (:func:`_step_layouts`).
-    qf, dqf : ndarray, shape (6,)
+    qf, dqf : ndarray, shape (N,)
         Closed-chain coordinates and rates.
 
     Returns
@@ -439,7 +450,7 @@ def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray) -> np
 def _disturbance_parts(plant: Model, lay: _StepLayouts, dist: Disturbance | None) -> np.ndarray:
     """The ``disturbance`` part of the closed-loop parameters, packed by field name (zeros,
     and the default velocity scale, without a disturbance)."""
-    d = dist if dist is not None else Disturbance()
+    d = dist if dist is not None else Disturbance(joints=plant.topology.n)
     layout = plant.kernels.layout(lay.params.field("disturbance").layout or "")
     return layout.pack(viscous=d.joint_viscous, coulomb=d.joint_coulomb,
                        coulomb_velocity=d.coulomb_velocity, base_torque=d.base_torque)
@@ -452,7 +463,8 @@ def _control_inputs(lay: _StepLayouts, scenario: Scenario, n_free: int) -> np.nd
     n, dt = scenario.n_steps, scenario.dt
     _, m, noise = _samples(scenario)
     if m == 1 and not np.any(noise):
-        return lay.input.pack(active=1.0, dt=dt, sample=1.0, noise=np.zeros(law.N_MEASURED))
+        return lay.input.pack(active=1.0, dt=dt, sample=1.0,
+                              noise=np.zeros(lay.input.field("noise").shape))
     U = np.zeros((n - n_free + 1, lay.input.size))
     U[:, lay.input["active"]] = 1.0
     U[:, lay.input["dt"]] = dt
@@ -468,7 +480,8 @@ def _compiled_phases(
     """``(X, R)`` of both phases (free motion, control) on the run's grid; on divergence
     the raised error carries ``rows``: both phases up to the last good state."""
     n, dt = scenario.n_steps, scenario.dt
-    free = lay.input.pack(active=0.0, dt=dt, sample=0.0, noise=np.zeros(law.N_MEASURED))
+    free = lay.input.pack(active=0.0, dt=dt, sample=0.0,
+                          noise=np.zeros(lay.input.field("noise").shape))
     if n_free < n and law_ctrl.config.blend_time == 0:
         # The reference is the constant goal, whatever the state at switch-on: both
         # phases in one C loop, one input row per step (cheaper than joining two runs).

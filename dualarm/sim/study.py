@@ -730,7 +730,8 @@ def _scenario_document(source: str, base_dir: Path) -> dict:
         return Scenario.paper().as_mapping()
     path = base_dir / source
     doc = read_toml(path, "scenario file")
-    Scenario.from_mapping(doc)  # the file itself must be a valid scenario
+    # The file itself must be a valid scenario, of the paper's robot so far.
+    Scenario.from_mapping(doc, base=path.parent).require_paper_robot("scenario")
     return doc
 
 

@@ -489,6 +489,7 @@ def animate(
     from ..sim.result import check_result
 
     check_result(result)
+    result.scenario.require_paper_robot("animate")
     instance("model", model, Model, "dualarm.Model", optional=True)
     flag("progress", progress)
     instance("metadata", metadata, Mapping, "a mapping of str to str", optional=True)

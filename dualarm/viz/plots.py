@@ -941,6 +941,7 @@ def write_figures(
     from ..model.model import Model
 
     check_result(result)
+    result.scenario.require_paper_robot("figures")
     instance("model", model, Model, "dualarm.Model", optional=True)
     out_dir = file_path("out_dir", out_dir)
     flag("progress", progress)
