@@ -189,16 +189,24 @@ def test_result_file_round_trips(scenario, tmp_path):
 
 
 @pytest.mark.slow
-def test_cli_runs_the_scenario(kernel_root, tmp_path):
-    out = tmp_path / "out"
-    env = {**os.environ, K.KERNELS_ENV: str(kernel_root)}
-    done = subprocess.run([sys.executable, "-m", "dualarm", "run", str(SCENARIO), "--no-figures",
-                           "--out", str(out)], capture_output=True, text=True, env=env,
-                          cwd=REPO)  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    assert "scenario: four_three" in done.stdout
-    back = dualarm.load_result(out / "result.nc")
-    assert back.q.shape[1] == 3 + N and back.scenario.robot.name == "four_three"
+def test_cli_builds_the_kernels_first_and_runs_the_scenario(tmp_path):
+    """`dualarm run scenarios/four_three.toml --no-figures` with no kernels built: it
+    builds them (the [derive] extra and a compiler are here), then runs; a second run
+    finds them built."""
+    pytest.importorskip("sympy")
+    pytest.importorskip("casadi")
+    root = tmp_path / "kernels"
+    env = {**os.environ, K.KERNELS_ENV: str(root)}
+    for k in range(2):
+        out = tmp_path / f"out{k}"
+        done = subprocess.run([sys.executable, "-m", "dualarm", "run", str(SCENARIO),
+                               "--no-figures", "--out", str(out)], capture_output=True,
+                              text=True, env=env, cwd=REPO)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        assert "scenario: four_three" in done.stdout
+        assert (root / "4+3-positive").is_dir()
+        back = dualarm.load_result(out / "result.nc")
+        assert back.q.shape[1] == 3 + N and back.scenario.robot.name == "four_three"
 
 
 # --------------------------------------------------------------------------- bad input
