@@ -214,6 +214,45 @@ def pinocchio_peer(bench: Bench) -> None:
     bench.table.add(what, bench.ours_dyn, "us", peer, pin_us, "<= 0.5x")
 
 
+def robot_file_peer(bench: Bench, robot_name: str = "four_three") -> None:
+    """``mass_matrix`` + ``bias`` of a robot that is not the paper's (``robots/
+    four_three.toml``: a 4-link left arm beside the paper's right arm, 10 DOF) against
+    Pinocchio's ``crba`` + ``nonLinearEffects`` of the same description; its kernels are
+    built first if they are not (``dualarm build``, once, into the per-user cache)."""
+    from types import SimpleNamespace
+
+    from dualarm.build import ensure_kernels
+
+    robot = dualarm.load_robot(robot_name)
+    topo = robot.topology
+    what = f"`mass_matrix` + `bias`, {topo.n_left} + {topo.n_right} robot, {topo.nq} DOF"
+    ensure_kernels(robot)
+    model = robot.model()
+    rng = np.random.default_rng(3)
+    q = np.r_[0.3, 0.3, 0.1, rng.uniform(-1.5, 1.5, topo.n)]
+    dq = rng.normal(size=topo.nq)
+    ours = per_call_us(lambda: (model.mass_matrix(q), model.bias(q, dq)))
+    bench.figures[f"{robot_name}_mass_matrix+bias_us"] = ours
+    try:
+        import oracles
+        import pinocchio as pin
+    except ImportError as exc:
+        bench.table.add(what, ours, "us", f"Pinocchio ({exc})", None)
+        return
+    desc = SimpleNamespace(n_left=topo.n_left, n_right=topo.n_right,
+                           params=robot.description.parameters())  # fmt: skip
+    pm, pd = oracles.pinocchio_robot_general(desc)
+
+    def pin_dyn() -> None:
+        pin.crba(pm, pd, q)
+        pin.nonLinearEffects(pm, pd, q, dq)
+
+    theirs = per_call_us(pin_dyn)
+    bench.figures[f"{robot_name}_pinocchio_us"] = theirs
+    bench.table.add(what, ours, "us", "Pinocchio `crba` + `nonLinearEffects`, same robot",
+                    theirs, "<= 0.5x")  # fmt: skip
+
+
 def mujoco_forward_peer(bench: Bench) -> None:
     """``forward_dynamics`` against MuJoCo's ``mj_forward``; keeps the MuJoCo model."""
     what = "`forward_dynamics`, closed chain"
@@ -268,6 +307,7 @@ def per_call_peers(bench: Bench) -> None:
     bench.ours_dyn = per_call_us(lambda: (model.mass_matrix(q), model.bias(q, dq)))
     bench.figures["mass_matrix+bias_us"] = bench.ours_dyn
     pinocchio_peer(bench)
+    robot_file_peer(bench)
     bench.ours_fd = per_call_us(lambda: model.forward_dynamics(QF0, dqf, tau))
     bench.figures["forward_dynamics_us"] = bench.ours_fd
     mujoco_forward_peer(bench)
