@@ -365,18 +365,27 @@ def cmd_animate(args: argparse.Namespace) -> int:
 
 
 def cmd_export_mjcf(args: argparse.Namespace) -> int:
-    """``dualarm export-mjcf [SCENARIO.toml] --out model.xml``: the MuJoCo model."""
+    """``dualarm export-mjcf [SCENARIO.toml] --out model.xml``: the MuJoCo model of the
+    scenario's robot (its kernels, for the capture, built first when they are not)."""
+    from .build import ensure_kernels
     from .io.mjcf import check_mjcf_path, write_mjcf
+    from .model.robot import packaged_robots
+    from .progress import enabled
     from .sim.scenario import Scenario
 
     out = _output_file(args.out, check_mjcf_path)
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
+    robot = scenario.robot
+    if not robot.is_paper:
+        source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
+        ensure_kernels(robot, source=source, progress=enabled(False))
     try:
         write_mjcf(scenario, out)
     except OSError as exc:
         reason = exc.strerror or str(exc)
         raise ValueError(f"--out {out}: cannot write the model ({reason})") from None
-    print(f"wrote {out}: MuJoCo model of scenario {scenario.name!r} (timestep {scenario.dt:g} s, "
+    print(f"wrote {out}: MuJoCo model of scenario {scenario.name!r}, robot {robot.name!r} "
+          f"({robot.topology.key}; timestep {scenario.dt:g} s, "
           "keyframe 'captured'); view it with `python -m mujoco.viewer --mjcf="
           f"{out}`")  # fmt: skip
     return 0
@@ -487,26 +496,67 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_inspect(args: argparse.Namespace) -> int:
-    from .model.kernels import generated_dir
-    from .model.model import load_model
-    from .model.params import UNITS, Params
+def _topology_lines(robot: Any) -> list[str]:
+    """The robot's name, topology key, arms (links, joints), elbow and vector sizes."""
+    topo, names = robot.topology, robot.description.arm_names
+    arms = "; ".join(f"arm {name!r} {len(joints)} links (th{joints[0]}..th{joints[-1]})"
+                     for name, joints in zip(names, topo.arms, strict=True))  # fmt: skip
+    elbow = topo.dependent_joints[1]
+    return [f"robot: {robot.name} (topology {topo.key}): {arms}; elbow th{elbow} {topo.elbow}",
+            f"  q ({topo.nq}): {', '.join(topo.q_names)}",
+            f"  qf ({topo.nqf}): {', '.join(topo.qf_names)}",
+            f"  tau ({topo.n_actuators}): tau0 (base), tau1..tau{topo.n} (joints) [N m]"]
 
-    params = Params.paper() if args.params is None else Params.from_toml(args.params)
-    model = load_model(params)
-    manifest = model.kernels.manifest
-    gen = generated_dir()
-    print(f"generated: {gen} (by `{manifest.get('generated_by', 'make derive')}`, "
-          f"tools {manifest['tools']})")
-    print(f"equations: {gen / 'equations.md'}")
-    print(f"compiled kernels: {model.kernels.shared} (verified against its build record)")
-    print()
-    print(model.summary())
+
+def cmd_inspect(args: argparse.Namespace) -> int:
+    """``dualarm inspect [--params PARAMS.toml] [--robot ROBOT.toml]``: a robot's
+    topology, its kernels (or the command that builds them) and its parameters."""
+    from .model.kernels import KernelError, generated_dir, kernel_dir
+    from .model.model import load_model, load_robot
+    from .model.params import UNITS, Params, read_toml
+    from .model.robot import parameter_unit
+
+    if args.robot is None:
+        params = Params.paper() if args.params is None else Params.from_toml(args.params)
+        model = load_model(params)
+        manifest = model.kernels.manifest
+        gen = generated_dir()
+        print("\n".join(_topology_lines(model.robot)))
+        print(f"generated: {gen} (by `{manifest.get('generated_by', 'make derive')}`, "
+              f"tools {manifest['tools']})")
+        print(f"equations: {gen / 'equations.md'}")
+        print(f"compiled kernels: {model.kernels.shared} (verified against its build record)")
+        print()
+        print(model.summary())
+        print()
+        print("parameters:")
+        for name, value in params.as_dict().items():
+            print(f"  {name:3s} = {value:10.6g} {UNITS[name]}")
+        print(f"  b   = {params.b:10.6g} m (sqrt(d0^2 - a^2))")
+        return 0
+    robot = load_robot(args.robot)
+    values: dict[str, Any] = {}
+    if args.params is not None:
+        values = read_toml(args.params, "params file")
+        if set(values) == {"params"}:
+            values = values["params"]
+    description = robot.description.with_parameters(values, where="params")
+    print("\n".join(_topology_lines(robot)))
+    try:
+        lib = robot.kernels
+    except KernelError as exc:
+        print(f"kernels: not available in {kernel_dir(robot.topology)} ({one_line(str(exc))}); "
+              f"build them with `dualarm build {args.robot}`")  # fmt: skip
+    else:
+        print(f"kernels: {lib.gen_dir} (compiled: {lib.shared}, verified against its build "
+              "record)")  # fmt: skip
+        print(f"equations: {lib.gen_dir / 'equations.md'}")
+        print()
+        print(robot.model(values).summary())
     print()
     print("parameters:")
-    for name, value in params.as_dict().items():
-        print(f"  {name:3s} = {value:10.6g} {UNITS[name]}")
-    print(f"  b   = {params.b:10.6g} m (sqrt(d0^2 - a^2))")
+    for name, value in description.parameters().items():
+        print(f"  {name:3s} = {value:10.6g} {parameter_unit(name)}")
     return 0
 
 
@@ -646,8 +696,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", type=Path,
                     help="output directory (default: out/<scenario name>-plan)")
     pl.set_defaults(func=cmd_plan)
-    ins = sub.add_parser("inspect", help="print the kernels, parameters and equations file")
-    ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's)")
+    ins = sub.add_parser("inspect", help="print a robot's topology, kernels, parameters and "
+                         "equations file")
+    ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's; "
+                     "with --robot: some of the robot's parameter names, e.g. m1, l2, mm)")
+    ins.add_argument("--robot", help="robot TOML file, or a packaged robot's name (default: "
+                     "the paper's, with its 26 parameters)")
     ins.set_defaults(func=cmd_inspect)
     bld = sub.add_parser("build", help="derive, generate and compile the kernels of a "
                          "robot's topology (kept in the per-user cache; reused)")

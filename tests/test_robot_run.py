@@ -2,10 +2,11 @@
 
 The 4 + 3 robot of robots/four_three.toml in scenarios/four_three.toml: the compiled and
 the NumPy engines agree over a controlled run, the momentum balance and the closure hold
-over a torque-free drift, the result file round-trips, ``dualarm run`` runs it. Its
-kernels (``closed_loop_step`` included) are built once per module into a temporary
-``DUALARM_KERNELS``; the tests that take them share one xdist group. Bad input (sizes,
-parameter names, reach) needs no kernels.
+over a torque-free drift, the result file round-trips, ``dualarm run`` runs it,
+``dualarm export-mjcf`` writes a MuJoCo model that follows it (issue 19, step 6) and
+``dualarm inspect --robot`` prints it. Its kernels (``closed_loop_step`` included) are
+built once per module into a temporary ``DUALARM_KERNELS``; the tests that take them
+share one xdist group. Bad input (sizes, parameter names, reach) needs no kernels.
 """
 
 from __future__ import annotations
@@ -188,6 +189,72 @@ def test_result_file_round_trips(scenario, tmp_path):
     assert len(summary["state_at_t_control"]["qf"]) == len(summary["post_impact_dqf"]) == N
 
 
+#: MuJoCo from ``captured`` vs ``simulate`` without a controller, over 2 s (qpos: m and
+#: rad; qvel: m/s and rad/s), as tests/test_mjcf.py for the paper's robot. Measured
+#: 2.4e-11 (qpos).
+MJCF_DRIFT_TOL = 1e-6
+
+
+def test_export_mjcf_of_the_4_3_robot_follows_simulate_for_2_s(scenario, tmp_path, capsys):
+    """`dualarm export-mjcf` of the 4 + 3 scenario: joints, motors, bodies from the robot
+    file; MuJoCo from the keyframe `captured`, torque-free, follows `simulate`."""
+    mujoco = pytest.importorskip("mujoco")
+    from dualarm.io import mjcf
+
+    out = tmp_path / "model.xml"
+    assert cli_main(["export-mjcf", str(SCENARIO), "--out", str(out)]) == 0
+    assert "robot 'four_three' (4+3-positive" in capsys.readouterr().out
+    model = mujoco.MjModel.from_xml_path(str(out))
+    topo = scenario.robot.topology
+    names = mjcf.joint_names(topo)
+    assert names == ("x0", "y0", "th0", *(f"th{k}" for k in range(1, N + 1)), "xm", "ym", "thm")
+    assert (model.nq, model.nv, model.nu, model.neq) == (6 + N, 6 + N, N + 1, 2)
+    assert [model.joint(i).name for i in range(model.njnt)] == list(names)
+    assert [model.actuator(i).name for i in range(model.nu)] == list(mjcf.motor_names(topo))
+    driven = [model.joint(model.actuator_trnid[i, 0]).name for i in range(model.nu)]
+    assert driven == [f"th{k}" for k in range(N + 1)]
+    assert model.opt.timestep == scenario.dt
+    np.testing.assert_array_equal(model.opt.gravity, 0.0)
+    p = scenario.robot.model(scenario.params).parameters
+    bodies = [f"left{k}" for k in range(1, 5)] + [f"right{k}" for k in range(1, 4)]
+    for k, body in enumerate(bodies, start=1):
+        b = model.body(body)
+        assert (b.mass[0], b.inertia[2], b.ipos[0]) == (p[f"m{k}"], p[f"I{k}"], p[f"c{k}"])
+    assert (model.body("target").mass[0], model.body("target").inertia[2]) == (p["mm"], p["Im"])
+    qpos, qvel = mjcf.captured_state(scenario)
+    np.testing.assert_array_equal(model.key(mjcf.KEYFRAME).qpos, qpos)
+    np.testing.assert_array_equal(model.key(mjcf.KEYFRAME).qvel, qvel)
+
+    run = dualarm.simulate(scenario.replace(controller=None, t_control=2.0, t_end=2.0))
+    np.testing.assert_array_equal(run.tau, 0.0)
+    plant = scenario.robot.model(scenario.params)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(mjcf.KEYFRAME).id)
+    eq = ev = 0.0
+    for k in range(len(run.t) - 1):
+        mujoco.mj_step(model, data)
+        Ut, Tm = plant.velocity_maps(run.qf[k + 1])
+        eq = max(eq, np.abs(data.qpos - np.r_[run.q[k + 1], run.qm[k + 1]]).max())
+        ev = max(ev, np.abs(data.qvel - np.r_[Ut @ run.dqf[k + 1], Tm @ run.dqf[k + 1]]).max())
+    assert eq < MJCF_DRIFT_TOL and ev < MJCF_DRIFT_TOL, (eq, ev)
+    assert np.abs(run.q[-1, 2:] - run.q[0, 2:]).max() > 1e-2  # it moved, far above the tol
+
+
+def test_inspect_prints_the_robot_its_kernels_and_parameters(scenario, kernel_root, tmp_path,
+                                                              capsys):  # fmt: skip
+    params = tmp_path / "p.toml"
+    params.write_text("mm = 80.0\nga2 = 3.0\n")
+    assert cli_main(["inspect", "--robot", "four_three", "--params", str(params)]) == 0
+    out = capsys.readouterr().out
+    assert "robot: four_three (topology 4+3-positive): arm 'left' 4 links (th1..th4); arm " \
+        "'right' 3 links (th5..th7); elbow th6 positive" in out
+    assert f"kernels: {kernel_root / '4+3-positive'}" in out
+    assert "closed_loop_step" in out and "mass_matrix              q(10,), p(42,)" in out
+    assert "  l2  =          1 m\n" in out and "  c2  =        0.5 m\n" in out
+    assert "  I0  =         50 kg m^2\n" in out and "  mm  =         80 kg\n" in out
+    assert "  ga2 =          3 rad\n" in out
+
+
 @pytest.mark.slow
 def test_cli_builds_the_kernels_first_and_runs_the_scenario(tmp_path):
     """`dualarm run scenarios/four_three.toml --no-figures` with no kernels built: it
@@ -302,8 +369,38 @@ def test_run_without_kernels_says_what_to_run(no_kernels, monkeypatch, capsys):
 
 
 def test_paper_only_tools_refuse_another_robot_in_one_line(no_kernels, tmp_path, capsys):
-    for argv in (["plan", str(SCENARIO), "--out", str(tmp_path / "p")],
-                 ["export-mjcf", str(SCENARIO), "--out", str(tmp_path / "m.xml")]):
+    for argv in (["plan", str(SCENARIO), "--out", str(tmp_path / "p")],):
         assert cli_main(argv) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "the paper's robot only" in err, err
+
+
+def test_inspect_without_kernels_names_the_build_command(no_kernels, tmp_path, capsys):
+    robot = REPO / "robots" / "four_three.toml"
+    assert cli_main(["inspect", "--robot", str(robot)]) == 0
+    out = capsys.readouterr().out
+    assert "topology 4+3-positive" in out and "  m4  =          5 kg\n" in out
+    assert f"kernels: not available in {tmp_path / 'kernels' / '4+3-positive'}" in out
+    assert f"build them with `dualarm build {robot}`" in out
+    assert not (tmp_path / "kernels").exists()
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--robot", "no_such_robot"], "no_such_robot"),
+    (["--robot", "four_three", "--params", "{dir}/p.toml"], "params.d0"),
+    (["--robot", "four_three", "--params", "{dir}/missing.toml"], "missing.toml"),
+])  # fmt: skip
+def test_inspect_refuses_bad_input_in_one_line(no_kernels, tmp_path, capsys, argv, field):
+    (tmp_path / "p.toml").write_text("d0 = 1.0\n")  # a Params name, not the robot's
+    argv = [a.format(dir=tmp_path) for a in argv]
+    assert cli_main(["inspect", *argv]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1, captured
+    assert captured.err.startswith("dualarm: error: ") and field in captured.err
+
+
+def test_export_mjcf_refuses_bad_output_before_building(no_kernels, tmp_path, capsys):
+    assert cli_main(["export-mjcf", str(SCENARIO), "--out", str(tmp_path / "m.txt")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "unknown suffix '.txt'" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == []

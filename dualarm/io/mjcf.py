@@ -18,22 +18,28 @@ State map (``qpos`` and ``qvel`` share the indices; every joint is planar)::
 so ``qpos = [q, qm]`` of the package (:data:`JOINTS`). Actuators (``ctrl``, 7, named
 :data:`MOTORS`): ``tau0`` on the base hinge ``th0``, then ``tau1..tau6`` on the arm
 joints, gear 1, unlimited: ``data.ctrl[:] = result.tau[k]`` applies the package's
-torques. The keyframe ``captured`` (:data:`KEYFRAME`) holds the state just after the
-impact, ``qpos = [q_capture, qm]``, ``qvel = [dq+, dqm+]`` of :func:`dualarm.capture`,
-zero controls.
+torques. Any robot of a robot file (the scenario's robot) is written the same way:
+``qpos = [x0, y0, th0, th1..thN, xm, ym, thm]`` (:func:`joint_names`), motors
+``tau0..tauN`` (:func:`motor_names`), the shoulders at their base-frame points, each link
+with its length, mass centre ``c_k``, mass and inertia, the grasp sites at the target's
+grasp frames (position and angle). The keyframe ``captured`` (:data:`KEYFRAME`) holds
+the state just after the impact, ``qpos = [q_capture, qm]``, ``qvel = [dq+, dqm+]`` of
+:func:`dualarm.capture`, zero controls.
 
 Choices
 -------
 - Zero gravity, ``integrator="RK4"``, ``timestep = dt``, contacts disabled (flag, and
   ``contype = conaffinity = 0``), joints without damping, armature, friction loss,
   stiffness or limits; the Newton solver to a tolerance of :data:`SOLVER_TOLERANCE`.
-- Inertias: ``Izz = Ik`` about the mass centre (the link midpoint). MuJoCo rejects a
+- Inertias: ``Izz = Ik`` about the mass centre (at ``c_k`` along the link; the
+  paper's: the midpoint). MuJoCo rejects a
   diagonal inertia that breaks the triangle inequality ``Ixx + Iyy >= Izz``, so
   ``Ixx = Iyy = Izz`` is used: with every hinge axis along z the angular velocities
   stay along z, and ``Ixx, Iyy`` never enter the motion.
-- Welds are site to site: hand sites at the tips of links 3 and 6 (aligned with the
-  link), grasp sites on the target at ``(-dL, 0)`` (aligned: ``phiL = thm``) and at
-  ``(+dR, 0)`` turned by pi about z (``phiR = thm + pi``).
+- Welds are site to site: hand sites at the tips of each arm's last link (aligned with
+  the link; the paper's links 3 and 6), grasp sites on the target at its grasp frames
+  ``(gx, gy)`` turned by ``ga`` about z (the paper's: ``(-dL, 0)``, aligned: ``phiL =
+  thm``, and ``(+dR, 0)`` turned by pi: ``phiR = thm + pi``).
 - Weld stiffness: ``solimp`` (:data:`WELD_SOLIMP`) pins the impedance at MuJoCo's
   ceiling ``mjMAXIMP = 0.9999`` whatever the violation, and ``solref = (2 dt, 1)``
   (:func:`weld_solref`) is the shortest time constant MuJoCo accepts with its
@@ -44,6 +50,8 @@ Choices
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 from xml.sax.saxutils import quoteattr
@@ -56,7 +64,7 @@ from .fsio import atomic_write_text
 
 if TYPE_CHECKING:
     from ..model.model import Model
-    from ..model.params import Params
+    from ..model.robot import RobotTopology
     from ..sim.scenario import Scenario
 
 __all__ = [
@@ -67,7 +75,9 @@ __all__ = [
     "WELDS",
     "captured_state",
     "check_mjcf_path",
+    "joint_names",
     "mjcf_text",
+    "motor_names",
     "weld_solref",
     "write_mjcf",
 ]
@@ -129,24 +139,22 @@ def captured_state(scenario: Scenario, model: Model | None = None) -> tuple[np.n
     scenario : dualarm.Scenario
         The capture scenario.
     model : dualarm.Model, optional
-        The plant model; default ``dualarm.load_model(scenario.params)``.
+        The plant model; default ``scenario.robot.model(scenario.params)``.
 
     Returns
     -------
-    qpos : numpy.ndarray, shape (12,)
-        ``[x0, y0, th0, th1..th6, xm, ym, thm]`` [m, rad].
-    qvel : numpy.ndarray, shape (12,)
+    qpos : numpy.ndarray, shape (6 + N,)
+        ``[x0, y0, th0, th1..thN, xm, ym, thm]`` [m, rad] (:func:`joint_names`).
+    qvel : numpy.ndarray, shape (6 + N,)
         Their post-impact rates [m/s, rad/s].
     """
     from ..sim.impact import capture
 
     _check_scenario_model(scenario, model)
     if model is None:
-        from ..model.model import load_model
-
-        model = load_model(scenario.params)
+        model = scenario.robot.model(scenario.params)
     q = np.array(scenario.q_capture, dtype=float)
-    qm = np.asarray(model.target_pose(q[:6]), dtype=float)
+    qm = np.asarray(model.target_pose(q[: model.nqf]), dtype=float)
     cap = capture(model, q, scenario.dq_robot, qm, scenario.dq_target)
     return np.r_[q, qm], np.r_[cap.dq, cap.dqm]
 
@@ -161,19 +169,65 @@ def _check_scenario_model(scenario: Any, model: Any, optional: bool = False) -> 
     instance("model", model, Model, "dualarm.Model", optional=True)
 
 
-def _arm(side: str, joints: tuple[int, int, int], p: Params, hand: str, rgba: str) -> str:
-    """Nested bodies of one three-link arm; the innermost carries the hand site."""
-    lengths = [float(getattr(p, f"l{j}")) for j in joints]
-    masses = [float(getattr(p, f"m{j}")) for j in joints]
-    inertias = [float(getattr(p, f"I{j}")) for j in joints]
-    xml = f'<site name="{hand}" pos="{_vec(lengths[2], 0, 0)}" size="0.05"/>'
-    for k in (2, 1, 0):
-        lk, mk, ik = lengths[k], masses[k], inertias[k]
+def joint_names(topology: RobotTopology) -> tuple[str, ...]:
+    """Joint names in ``qpos`` / ``qvel`` order for a robot: ``[q, qm]`` of the package.
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        The robot's topology (``N`` joints).
+
+    Returns
+    -------
+    tuple of str
+        ``x0, y0, th0, th1..thN, xm, ym, thm`` (:data:`JOINTS` for the paper's robot).
+    """
+    return (*topology.q_names, "xm", "ym", "thm")
+
+
+def motor_names(topology: RobotTopology) -> tuple[str, ...]:
+    """Motor names in ``ctrl`` order (the package's ``tau``): ``tau0..tauN``.
+
+    Parameters
+    ----------
+    topology : RobotTopology
+        The robot's topology (``N`` joints).
+
+    Returns
+    -------
+    tuple of str
+        :data:`MOTORS` for the paper's robot; motor ``tauk`` drives joint ``thk``.
+    """
+    return tuple(f"tau{k}" for k in range(topology.n + 1))
+
+
+def _quat_z(angle: float) -> str:
+    """A ``quat`` attribute turning by ``angle`` about z (none for 0); the half angle's
+    cosine and sine within round-off of 0 or 1 are written as such (pi: ``0 0 0 1``)."""
+    if float(angle) == 0.0:
+        return ""
+    half = (math.cos(angle / 2), math.sin(angle / 2))
+    parts = []
+    for x in half:
+        snapped = round(x)
+        parts.append(str(snapped) if abs(x - snapped) < 1e-15 else _f(x))
+    return f' quat="{parts[0]} 0 0 {parts[1]}"'
+
+
+def _arm(side: str, joints: tuple[int, ...], p: Mapping[str, float], hand: str,
+         rgba: str) -> str:  # fmt: skip
+    """Nested bodies of one arm (links along x, mass centres at ``c_k``); the innermost
+    carries the hand site."""
+    lengths = [float(p[f"l{j}"]) for j in joints]
+    xml = f'<site name="{hand}" pos="{_vec(lengths[-1], 0, 0)}" size="0.05"/>'
+    for k in reversed(range(len(joints))):
+        j = joints[k]
+        lk, ck, mk, ik = lengths[k], float(p[f"c{j}"]), float(p[f"m{j}"]), float(p[f"I{j}"])
         pos = "0 0 0" if k == 0 else _vec(lengths[k - 1], 0, 0)
         xml = (
             f'<body name="{side}{k + 1}" pos="{pos}">'
-            f'<joint name="th{joints[k]}" type="hinge" axis="0 0 1"/>'
-            f'<inertial pos="{_vec(lk / 2, 0, 0)}" mass="{_f(mk)}" '
+            f'<joint name="th{j}" type="hinge" axis="0 0 1"/>'
+            f'<inertial pos="{_vec(ck, 0, 0)}" mass="{_f(mk)}" '
             f'diaginertia="{_vec(ik, ik, ik)}"/>'
             f'<geom type="capsule" fromto="{_vec(0, 0, 0, lk, 0, 0)}" size="0.06" '
             f'rgba="{rgba}"/>'
@@ -185,16 +239,20 @@ def _arm(side: str, joints: tuple[int, int, int], p: Params, hand: str, rgba: st
 def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -> str:
     """MJCF of the captured system: robot, target, two grasp welds, motors, keyframe.
 
+    Any robot of a robot file (the scenario's :attr:`~dualarm.Scenario.robot`): the
+    shoulders at their base-frame points, each link with its length, mass centre
+    ``c_k``, mass and inertia, the target with both grasp frames (position and angle).
     Writing it needs no MuJoCo; see the module docstring for the state map, the names
     and the weld settings.
 
     Parameters
     ----------
     scenario : dualarm.Scenario, optional
-        Parameters, ``dt`` (the timestep) and the capture (the keyframe
+        Robot, parameters, ``dt`` (the timestep) and the capture (the keyframe
         ``captured``); default ``dualarm.Scenario.paper()``.
     model : dualarm.Model, optional
-        The plant model for the capture; default ``dualarm.load_model(scenario.params)``.
+        The plant model for the capture; default
+        ``scenario.robot.model(scenario.params)``.
 
     Returns
     -------
@@ -206,26 +264,32 @@ def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -
         from ..sim.scenario import Scenario
 
         scenario = Scenario.paper()
-    scenario.require_paper_robot("export-mjcf")
-    p = scenario.params
+    if model is None:
+        model = scenario.robot.model(scenario.params)
+    topology, p = model.topology, model.parameters
     qpos, qvel = captured_state(scenario, model)
-    a, b = float(p.a), float(p.b)
-    dL, dR = float(p.dL), float(p.dR)
-    left = _arm("left", (1, 2, 3), p, "hand_left", "0.12 0.47 0.71 1")
-    right = _arm("right", (4, 5, 6), p, "hand_right", "1 0.5 0.05 1")
+    arm1, arm2 = topology.arms
+    names = scenario.robot.description.arm_names
+    a = max(abs(p["sx1"]), abs(p["sx2"]))
+    b = max(abs(p["sy1"]), abs(p["sy2"]), 0.1)
+    g1, g2 = (p["gx1"], p["gy1"], p["ga1"]), (p["gx2"], p["gy2"], p["ga2"])
+    left = _arm(names[0], arm1, p, "hand_left", "0.12 0.47 0.71 1")
+    right = _arm(names[1], arm2, p, "hand_right", "1 0.5 0.05 1")
     solref, solimp = _vec(*weld_solref(scenario.dt)), _vec(*WELD_SOLIMP)
     motors = "\n    ".join(
         f'<motor name="{m}" joint="{j}" gear="1" ctrllimited="false"/>'
-        for m, j in zip(MOTORS, ACTUATED, strict=True)
+        for m, j in zip(motor_names(topology), topology.q_names[2:], strict=True)
     )
-    reach = a + sum(float(getattr(p, f"l{j}")) for j in (1, 2, 3)) + dL + dR
-    centre = qpos[9:11]
+    reach = abs(p["sx1"]) + sum(float(p[f"l{j}"]) for j in arm1) + abs(g1[0]) + abs(g2[0])
+    centre = qpos[-3:-1]
+    box = (abs(g2[0] - g1[0]) / 2 or 0.15, (g1[0] + g2[0]) / 2, (g1[1] + g2[1]) / 2)
+    arm_joints, motor_joints = f"th1..th{topology.n}", f"tau1..tau{topology.n}"
     from .._version import __version__
 
     return f"""<mujoco model={quoteattr(f"dualarm capture: {scenario.name}")}>
   <!-- Written by dualarm {__version__} (dualarm.io.mjcf). qpos = qvel indices:
-       [x0, y0, th0, th1..th6, xm, ym, thm] (the package's [q, qm]); ctrl: tau0 (base),
-       tau1..tau6 (joints) [N m]; keyframe "captured": the state just after the impact. -->
+       [x0, y0, th0, {arm_joints}, xm, ym, thm] (the package's [q, qm]); ctrl: tau0 (base),
+       {motor_joints} (joints) [N m]; keyframe "captured": the state just after the impact. -->
   <compiler angle="radian" autolimits="false"/>
   <option timestep="{_f(scenario.dt)}" integrator="RK4" gravity="0 0 0" solver="Newton"
           iterations="100" tolerance="{_f(SOLVER_TOLERANCE)}">
@@ -247,20 +311,20 @@ def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -
       <joint name="x0" type="slide" axis="1 0 0"/>
       <joint name="y0" type="slide" axis="0 1 0"/>
       <joint name="th0" type="hinge" axis="0 0 1"/>
-      <inertial pos="0 0 0" mass="{_f(p.m0)}" diaginertia="{_vec(p.I0, p.I0, p.I0)}"/>
+      <inertial pos="0 0 0" mass="{_f(p["m0"])}" diaginertia="{_vec(p["I0"], p["I0"], p["I0"])}"/>
       <geom type="box" size="{_vec(a, b, 0.1)}" rgba="0.69 0.77 0.87 1"/>
-      <frame pos="{_vec(-a, b, 0)}">{left}</frame>
-      <frame pos="{_vec(a, b, 0)}">{right}</frame>
+      <frame pos="{_vec(p["sx1"], p["sy1"], 0)}">{left}</frame>
+      <frame pos="{_vec(p["sx2"], p["sy2"], 0)}">{right}</frame>
     </body>
     <body name="target">
       <joint name="xm" type="slide" axis="1 0 0"/>
       <joint name="ym" type="slide" axis="0 1 0"/>
       <joint name="thm" type="hinge" axis="0 0 1"/>
-      <inertial pos="0 0 0" mass="{_f(p.mm)}" diaginertia="{_vec(p.Im, p.Im, p.Im)}"/>
-      <geom type="box" size="{_vec((dL + dR) / 2, 0.15, 0.1)}" pos="{_vec((dR - dL) / 2, 0, 0)}"
+      <inertial pos="0 0 0" mass="{_f(p["mm"])}" diaginertia="{_vec(p["Im"], p["Im"], p["Im"])}"/>
+      <geom type="box" size="{_vec(box[0], 0.15, 0.1)}" pos="{_vec(box[1], box[2], 0)}"
             rgba="0.84 0.15 0.16 1"/>
-      <site name="grasp_left" pos="{_vec(-dL, 0, 0)}" size="0.04"/>
-      <site name="grasp_right" pos="{_vec(dR, 0, 0)}" quat="0 0 0 1" size="0.04"/>
+      <site name="grasp_left" pos="{_vec(g1[0], g1[1], 0)}"{_quat_z(g1[2])} size="0.04"/>
+      <site name="grasp_right" pos="{_vec(g2[0], g2[1], 0)}"{_quat_z(g2[2])} size="0.04"/>
     </body>
   </worldbody>
   <equality>
@@ -274,7 +338,7 @@ def mjcf_text(scenario: Scenario | None = None, *, model: Model | None = None) -
   </actuator>
   <keyframe>
     <key name="{KEYFRAME}" time="0" qpos="{_vec(*qpos)}"
-         qvel="{_vec(*qvel)}" ctrl="{_vec(*np.zeros(len(MOTORS)))}"/>
+         qvel="{_vec(*qvel)}" ctrl="{_vec(*np.zeros(topology.n + 1))}"/>
   </keyframe>
 </mujoco>
 """
@@ -330,7 +394,7 @@ def write_mjcf(
         The file, ending in ``.xml`` or ``.mjcf``, in an existing directory (replaced if
         it exists).
     model : dualarm.Model, optional
-        The plant model; default ``dualarm.load_model(scenario.params)``.
+        The plant model; default ``scenario.robot.model(scenario.params)``.
 
     {returns_written}
 

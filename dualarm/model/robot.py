@@ -188,6 +188,36 @@ class RobotTopology:
         return f"{self.n_left}+{self.n_right}-{self.elbow}"
 
 
+def parameter_unit(name: str) -> str:
+    """The unit of a parameter of :attr:`RobotTopology.param_names`.
+
+    Parameters
+    ----------
+    name : str
+        ``m0, I0, sx1, ..., l_k, c_k, m_k, I_k, ..., mm, Im, gx1, ..., ga2``.
+
+    Returns
+    -------
+    str
+        ``"kg"`` (masses), ``"kg m^2"`` (inertias), ``"rad"`` (grasp angles ``ga1``,
+        ``ga2``), ``"m"`` (shoulders, lengths, mass centres, grasp positions).
+
+    Raises
+    ------
+    ValueError
+        ``name`` is none of these.
+    """
+    if re.fullmatch(r"m(0|m|[1-9][0-9]*)", name):
+        return "kg"
+    if re.fullmatch(r"I(0|m|[1-9][0-9]*)", name):
+        return "kg m^2"
+    if re.fullmatch(r"ga[12]", name):
+        return "rad"
+    if re.fullmatch(r"s[xy][12]|g[xy][12]|[lc][1-9][0-9]*", name):
+        return "m"
+    raise ValueError(f"name: not a robot parameter, got {show(name)}")
+
+
 # --------------------------------------------------------------------------------------
 # The description
 # --------------------------------------------------------------------------------------
