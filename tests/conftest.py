@@ -4,6 +4,7 @@ takes ``derivation`` or ``derived_kernels``)."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -133,6 +134,26 @@ def write_generated(out_dir: Path, derivation, kernels) -> dict:
     from derive import codegen
 
     return codegen.write_generated(out_dir, derivation=derivation, kernels=kernels)
+
+
+def built_kernel_root(tmp_path_factory, *robots, closed_loop: bool | None = None
+                      ) -> Iterator[Path]:  # fmt: skip
+    """A fresh kernel root, named by ``DUALARM_KERNELS`` while the caller's module fixture
+    lives, holding the kernels of ``robots`` (robot sources for
+    :func:`dualarm.build.build_kernels`), with no robot held from another root."""
+    pytest.importorskip("sympy")
+    pytest.importorskip("casadi")
+    from dualarm.build import build_kernels
+    from dualarm.model import kernels, model
+
+    root = tmp_path_factory.mktemp("kernels")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv(kernels.KERNELS_ENV, str(root))
+        mp.setattr(model, "_ROBOTS", {})
+        for source in robots:
+            report = build_kernels(source, closed_loop=closed_loop)
+            assert report.closed_loop == (closed_loop is not False)
+        yield root
 
 
 @pytest.fixture

@@ -15,6 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from conftest import built_kernel_root
 
 import dualarm
 from dualarm.model import kernels as K
@@ -52,16 +53,7 @@ ROBOTS = {"paper": "paper", "four_three": "four_three", "two_five": TWO_FIVE}
 def kernel_root(tmp_path_factory):
     """The 4 + 3 and 2 + 5 kernels (model only), built into a fresh kernel root that
     ``DUALARM_KERNELS`` names for the module's tests."""
-    pytest.importorskip("sympy")
-    pytest.importorskip("casadi")
-    from dualarm.build import build_kernels
-
-    root = tmp_path_factory.mktemp("kernels")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(K.KERNELS_ENV, str(root))
-        for source in ("four_three", TWO_FIVE):
-            build_kernels(source, closed_loop=False)
-        yield root
+    yield from built_kernel_root(tmp_path_factory, "four_three", TWO_FIVE, closed_loop=False)
 
 
 @pytest.fixture(scope="module", params=list(ROBOTS))

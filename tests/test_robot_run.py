@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import built_kernel_root
 
 import dualarm
 from dualarm.cli import main as cli_main
@@ -40,17 +41,7 @@ def _fresh_robots(mp: pytest.MonkeyPatch) -> None:
 def kernel_root(tmp_path_factory):
     """The 4 + 3 kernels, closed-loop step included, in a fresh kernel root that
     ``DUALARM_KERNELS`` names for the module's tests."""
-    pytest.importorskip("sympy")
-    pytest.importorskip("casadi")
-    from dualarm.build import build_kernels
-
-    root = tmp_path_factory.mktemp("kernels")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv(K.KERNELS_ENV, str(root))
-        _fresh_robots(mp)
-        report = build_kernels("four_three")
-        assert report.closed_loop
-        yield root
+    yield from built_kernel_root(tmp_path_factory, "four_three")
 
 
 @pytest.fixture(scope="module")

@@ -99,13 +99,7 @@ def closure_residual(params: Params, q: np.ndarray) -> np.ndarray:
     ndarray, shape (3,)
         Zero where the chain closes.
     """
-    q = np.asarray(q, dtype=float)
-    p = params
-    xl, yl, phil = _arm_tip((-p.a, p.b), (p.l1, p.l2, p.l3), q[3:6])
-    xr, yr, phir = _arm_tip((p.a, p.b), (p.l4, p.l5, p.l6), q[6:9])
-    span = p.dL + p.dR
-    return np.array([
-        xr - (xl + span * math.cos(phil)),
-        yr - (yl + span * math.sin(phil)),
-        wrap(phir - phil - math.pi),
-    ])  # fmt: skip
+    from .robot import RobotTopology
+
+    # The paper's robot as the general one: one closure formula (chain_residual).
+    return chain_residual(RobotTopology(3, 3, "positive"), params.kernel_parameters(), q)
