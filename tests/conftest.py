@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,6 +17,26 @@ DEG = np.pi / 180.0
 #: The paper's capture configuration (MODEL.md), q (9).
 Q_CAPTURE = np.array([0.3, 0.3, 0.0, 120 * DEG, -60 * DEG, -60 * DEG, 60 * DEG, 60 * DEG, 60 * DEG])
 
+
+#: A 2 + 5 robot that is not the paper's: shoulders at different heights and distances,
+#: mass centres off the links' middles, grasp frames off the target's axis and tilted.
+TWO_FIVE = {
+    "name": "two_five",
+    "base": {"mass": 150.0, "inertia": 40.0},
+    "arm": [
+        {"name": "left", "shoulder": [-0.9, 0.4],
+         "links": [{"length": 2.2, "mass": 18.0, "inertia": 8.0, "com": 0.9},
+                   {"length": 2.4, "mass": 9.0, "inertia": 3.0, "com": 1.5}]},
+        {"name": "right", "shoulder": [1.1, 0.25], "elbow": "positive",
+         "links": [{"length": 0.8, "mass": 6.0, "inertia": 0.6, "com": 0.3},
+                   {"length": 0.9, "mass": 6.5, "inertia": 0.7, "com": 0.5},
+                   {"length": 1.8, "mass": 15.0, "inertia": 5.0, "com": 0.7},
+                   {"length": 1.7, "mass": 14.0, "inertia": 4.5, "com": 1.0},
+                   {"length": 0.6, "mass": 4.0, "inertia": 1.5, "com": 0.25}]},
+    ],
+    "target": {"mass": 45.0, "inertia": 9.0,
+               "grasp": {"left": [-0.55, 0.12, 0.1], "right": [0.45, -0.1, 3.0]}},
+}  # fmt: skip
 
 #: pytest cache key (.pytest_cache) of the seconds each test took in the last runs.
 DURATIONS_KEY = "dualarm/durations"
@@ -232,3 +253,33 @@ def kill_all(procs: set[tuple[int, int]]) -> None:
             os.kill(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def mujoco_follow_error(scenario: dualarm.Scenario, xml: Path) -> tuple[float, float, Any]:
+    """MuJoCo of the exported model ``xml``, stepped from its keyframe ``captured``, against
+    ``simulate`` of ``scenario`` (both torque-free: the scenario must have no controller).
+
+    Returns
+    -------
+    qpos_error, qvel_error : float
+        Largest ``|qpos - [q, qm]|`` [m, rad] and ``|qvel - [dq, dqm]|`` [m/s, rad/s] over
+        the run's samples (``dq``, ``dqm`` from ``dqf`` through ``Model.velocity_maps``).
+    run : dualarm.Result
+        The simulated run.
+    """
+    mujoco = pytest.importorskip("mujoco")
+    from dualarm.io import mjcf
+
+    assert scenario.controller is None
+    run = dualarm.simulate(scenario)
+    model = mujoco.MjModel.from_xml_path(str(xml))
+    plant = scenario.robot.model(scenario.params)
+    data = mujoco.MjData(model)
+    mujoco.mj_resetDataKeyframe(model, data, model.key(mjcf.KEYFRAME).id)
+    eq = ev = 0.0
+    for k in range(len(run.t) - 1):
+        mujoco.mj_step(model, data)
+        Ut, Tm = plant.velocity_maps(run.qf[k + 1])
+        eq = max(eq, np.abs(data.qpos - np.r_[run.q[k + 1], run.qm[k + 1]]).max())
+        ev = max(ev, np.abs(data.qvel - np.r_[Ut @ run.dqf[k + 1], Tm @ run.dqf[k + 1]]).max())
+    return eq, ev, run

@@ -15,7 +15,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from conftest import built_kernel_root
+from conftest import TWO_FIVE, built_kernel_root
 
 import dualarm
 from dualarm.model import kernels as K
@@ -27,25 +27,6 @@ except ModuleNotFoundError:  # ... or a package.
     from tests import oracles
 
 N_STATES = 10
-#: A 2 + 5 robot that is not the paper's: shoulders at different heights and distances,
-#: mass centres off the links' middles, grasp frames off the target's axis and tilted.
-TWO_FIVE = {
-    "name": "two_five",
-    "base": {"mass": 150.0, "inertia": 40.0},
-    "arm": [
-        {"name": "left", "shoulder": [-0.9, 0.4],
-         "links": [{"length": 2.2, "mass": 18.0, "inertia": 8.0, "com": 0.9},
-                   {"length": 2.4, "mass": 9.0, "inertia": 3.0, "com": 1.5}]},
-        {"name": "right", "shoulder": [1.1, 0.25], "elbow": "positive",
-         "links": [{"length": 0.8, "mass": 6.0, "inertia": 0.6, "com": 0.3},
-                   {"length": 0.9, "mass": 6.5, "inertia": 0.7, "com": 0.5},
-                   {"length": 1.8, "mass": 15.0, "inertia": 5.0, "com": 0.7},
-                   {"length": 1.7, "mass": 14.0, "inertia": 4.5, "com": 1.0},
-                   {"length": 0.6, "mass": 4.0, "inertia": 1.5, "com": 0.25}]},
-    ],
-    "target": {"mass": 45.0, "inertia": 9.0,
-               "grasp": {"left": [-0.55, 0.12, 0.1], "right": [0.45, -0.1, 3.0]}},
-}  # fmt: skip
 ROBOTS = {"paper": "paper", "four_three": "four_three", "two_five": TWO_FIVE}
 
 
