@@ -211,10 +211,9 @@ def _write_outputs(
     if pending is not None:
         names += [png.name for png in _write(out, "the figures", lambda: _drawn(pending))]
     elif figures:
-        from .model.model import load_model
         from .viz.plots import write_figures
 
-        model = load_model(result.scenario.params)
+        model = result.scenario.robot.model(result.scenario.params)
         pngs = _write(out, "the figures",
                       lambda: write_figures(result, model, stage, progress, run_id=run_id))
         names += [png.name for png in pngs]
@@ -265,17 +264,13 @@ def _figure_process(wanted: bool) -> Iterator[Any]:
 
 
 def _other_robot(scenario: Scenario, args: argparse.Namespace) -> None:
-    """A run of a robot that is not the paper's: no figures yet (they draw the paper's
-    robot); its kernels, built first when they are not (or one line naming the command)."""
+    """A run (or a video) of a robot that is not the paper's: its kernels, built first
+    when they are not (or one line naming the command)."""
     from .build import ensure_kernels
     from .model.robot import packaged_robots
     from .progress import enabled
 
     robot = scenario.robot
-    if not args.no_figures or args.animate:
-        raise ValueError(
-            f"--no-figures: the figures and the animation draw the paper's robot only so "
-            f"far; robot {robot.name!r} ({robot.topology.key}) runs with --no-figures")
     source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
     ensure_kernels(robot, source=source, progress=enabled(args.quiet))
 
@@ -352,6 +347,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
     out = _output_file(args.out, check_output)
     frame_times(0.0, 0.0, args.speed, args.fps)  # refuse bad numbers before reading
     result = load_result(args.run)
+    if not result.scenario.robot.is_paper:
+        _other_robot(result.scenario, args)
     try:
         info = animate(result, out, speed=args.speed, fps=args.fps,
                        progress=enabled(args.quiet))  # fmt: skip

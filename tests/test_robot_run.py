@@ -340,8 +340,8 @@ def test_scenario_file_reads_its_robot_relative_to_itself(no_kernels, tmp_path):
 
 
 def test_run_without_kernels_says_what_to_run(no_kernels, monkeypatch, capsys):
-    """Without the [derive] extra (or a compiler) one line naming `dualarm build`; the
-    figures of another robot are refused before anything runs."""
+    """Without the [derive] extra (or a compiler) one line naming `dualarm build`, with
+    or without the figures and the video."""
     from dualarm import build
 
     def missing(topology):
@@ -352,9 +352,9 @@ def test_run_without_kernels_says_what_to_run(no_kernels, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("dualarm: error: ")
     assert "dualarm build four_three" in err and "4+3-positive" in err
-    assert cli_main(["run", str(SCENARIO), "--out", "x"]) == 2
+    assert cli_main(["run", str(SCENARIO), "--animate", "--out", "x"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "--no-figures" in err
+    assert err.count("\n") == 1 and "dualarm build four_three" in err
     with pytest.raises(K.KernelError, match="dualarm build"):
         dualarm.simulate(Scenario.from_toml(SCENARIO))
 

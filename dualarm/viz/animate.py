@@ -4,10 +4,11 @@
 time apart (:func:`frame_times`): the robot and the target in the plane (the robot
 drawing of :func:`dualarm.viz.plots.plot_capture_geometry`, the configuration at
 ``t = 0`` in grey), the grasp points, the impulse on each hand as arrows during the
-first second of video (the impact is at ``t = 0``), a clock, and the seven torques
-``tau0..tau6`` as bars (symmetric-log scale: the switch-on transient and the rest of the
-run fit on one axis). The state between two samples of the run is interpolated
-linearly (angles unwrapped first); the torques are held over each step, as applied.
+first second of video (the impact is at ``t = 0``), a clock, and the torques
+``tau0..tauN`` as bars, one per actuator of the run's robot (the paper's seven;
+symmetric-log scale: the switch-on transient and the rest of the run fit on one axis).
+The state between two samples of the run is interpolated linearly (angles unwrapped
+first); the torques are held over each step, as applied.
 
 Frames are rendered with the Agg canvas (no backend is chosen, no pyplot): the static
 part once, then only the moving artists each frame. They are streamed to the ffmpeg that
@@ -46,6 +47,8 @@ from .plots import (
     _legend_below,
     _move_robot,
     _plane_axes,
+    _plant,
+    _sub,
 )
 
 if TYPE_CHECKING:
@@ -74,8 +77,12 @@ _CRF = 18
 _DEG = 180.0 / math.pi
 #: The numbers of the clock panel, one per line: t [s], th0 and thm [deg].
 _NUMBERS = ("     {:9.3f}", "     {:+9.3f}", "     {:+9.3f}")
-#: Bar colours of tau0..tau6: the base, then each arm in its colour in the drawing.
-_TAU_COLOURS = ("k", "C0", "C0", "C0", "C1", "C1", "C1")
+
+
+def _tau_colours(n_left: int, n_right: int) -> list[str]:
+    """Bar colours of ``tau0..tauN``: the base, then each arm in its colour in the
+    drawing (the paper's ``k, C0 x 3, C1 x 3``)."""
+    return ["k", *["C0"] * n_left, *["C1"] * n_right]
 
 
 @dataclass(frozen=True)
@@ -288,8 +295,9 @@ class _Frames:
         top = 1.25 * max(peak, 1.0)
         ax_tau.set_yscale("symlog", linthresh=max(1.0, 1e-3 * top))
         ax_tau.set_ylim(-top, top)
-        ax_tau.set_xlim(-0.6, 6.6)
-        ax_tau.set_xticks(range(7), [rf"$\tau_{j}$" for j in range(7)])
+        n = tau.shape[1]
+        ax_tau.set_xlim(-0.6, n - 0.4)
+        ax_tau.set_xticks(range(n), [rf"$\tau_{_sub(j)}$" for j in range(n)])
         ax_tau.axhline(0.0, color="0.4", linewidth=0.8)
         ax_tau.set_ylabel("torque [N m] (symmetric log)")
         ax_tau.set_title("Applied torques", fontsize="medium")
@@ -357,8 +365,10 @@ class _Frames:
         (self.grasp,) = ax.plot([], [], "D", color="gold", markeredgecolor="k",
                                 markersize=5, zorder=7)  # fmt: skip
         self.impulses = _draw_impulses(ax, self.result, self.model, self.scale)
-        self.bars = list(self.ax_tau.bar(range(7), np.zeros(7), color=_TAU_COLOURS,
-                                         width=0.7))  # fmt: skip
+        topo = self.model.topology
+        n = topo.n_actuators
+        colours = _tau_colours(topo.n_left, topo.n_right)
+        self.bars = list(self.ax_tau.bar(range(n), np.zeros(n), color=colours, width=0.7))
 
     def draw(self, i: int, t: float) -> memoryview:
         """Frame ``i`` (simulated time ``t``) as RGBA bytes, row by row from the top."""
@@ -456,7 +466,8 @@ def animate(
         The file to write (replaced if it exists), in an existing directory; written
         under a temporary name beside it and renamed when complete.
     model : dualarm.Model, optional
-        The plant model; default ``dualarm.load_model(result.scenario.params)``.
+        The plant model, of the run's robot; default
+        ``result.scenario.robot.model(result.scenario.params)``.
     speed : float
         Seconds of simulated time per second of video (> 0).
     fps : float
@@ -481,7 +492,7 @@ def animate(
         An argument of the wrong type (also a ``ValueError``), naming it.
     ValueError
         Unknown suffix, missing directory, bad ``speed``, ``fps`` or ``width``, too
-        many frames.
+        many frames, ``model`` of another robot (topology) than the run's.
     OSError
         When ffmpeg cannot write the file; nothing is left behind.
     """
@@ -489,7 +500,6 @@ def animate(
     from ..sim.result import check_result
 
     check_result(result)
-    result.scenario.require_paper_robot("animate")
     instance("model", model, Model, "dualarm.Model", optional=True)
     flag("progress", progress)
     instance("metadata", metadata, Mapping, "a mapping of str to str", optional=True)
@@ -504,10 +514,7 @@ def animate(
     if fmt == "gif" and fps > GIF_MAX_FPS:
         raise ValueError(f"fps: a GIF plays at most {GIF_MAX_FPS:g} frames/s, got {fps:g}")
     size = _frame_size(width, fmt)
-    if model is None:
-        from ..model.model import load_model
-
-        model = load_model(result.scenario.params)
+    model = _plant(result, model)
     start = time.perf_counter()
     frames = _Frames(result, model, _states_at(result, times), size, float(speed), fps)
 

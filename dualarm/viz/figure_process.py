@@ -37,12 +37,11 @@ def _prepare(parent: int) -> None:
 
 
 def _write(result: Result, out_dir: Path, progress: bool, run_id: str | None) -> list[Path]:
-    """:func:`dualarm.viz.plots.write_figures` in the helper."""
-    from ..model.model import load_model
+    """:func:`dualarm.viz.plots.write_figures` in the helper (the plant model of the
+    run's robot)."""
     from .plots import write_figures
 
-    return write_figures(result, load_model(result.scenario.params), out_dir, progress,
-                         run_id=run_id)  # fmt: skip
+    return write_figures(result, None, out_dir, progress, run_id=run_id)
 
 
 class FigureProcess:

@@ -18,6 +18,11 @@ never pulls in matplotlib.
 
 Angles are drawn in degrees, everything else in SI units. Every time plot of a run with
 a controller carries a dashed vertical line at ``t_control`` ("controller on").
+
+Every figure is sized by the run's robot (``result.scenario.robot.topology``): ``N =
+nL + nR`` joints, the left (first) arm's ``th1..th(nL)``, the right (second) arm's
+``th(nL+1)..thN``, the torques ``tau0..tauN``; the robot is drawn from its model's
+``joint_positions`` kernel and the target's grasp frames from its ``target_grasp_poses``.
 """
 
 from __future__ import annotations
@@ -72,6 +77,42 @@ _Panel = tuple[Sequence[_Series], str, str]
 # ----------------------------------------------------------------------------- helpers
 def _has_controller(result: Result) -> bool:
     return result.scenario.controller is not None
+
+
+def _arms(result: Result) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """Joint numbers of the left (first) and the right (second) arm of the run's robot
+    (joint ``k`` is column ``k + 2`` of ``q``, and of ``qf`` when it is independent)."""
+    return result.scenario.robot.topology.arms
+
+
+def _sub(k: int) -> str:
+    """``k`` as a TeX subscript: ``1`` -> ``1``, ``12`` -> ``{12}``."""
+    return str(k) if k < 10 else f"{{{k}}}"
+
+
+def _span(symbol: str, numbers: Sequence[int]) -> str:
+    r"""TeX of the Greek letter ``symbol`` over consecutive ``numbers``: ``_span("theta",
+    (1, 2, 3))`` is ``$\theta_1..\theta_3$`` (one number: ``$\theta_1$``)."""
+    first, last = numbers[0], numbers[-1]
+    if first == last:
+        return rf"$\{symbol}_{_sub(first)}$"
+    return rf"$\{symbol}_{_sub(first)}..\{symbol}_{_sub(last)}$"
+
+
+def _plant(result: Result, model: Model | None) -> Model:
+    """``model``, checked to be of the run's robot (its topology), or by default the run's
+    plant model ``result.scenario.robot.model(result.scenario.params)``."""
+    from ..model.model import Model
+
+    instance("model", model, Model, "dualarm.Model", optional=True)
+    robot = result.scenario.robot
+    if model is None:
+        return robot.model(result.scenario.params)
+    if model.topology != robot.topology:
+        raise ValueError(
+            f"model: a model of robot {model.robot.name!r} ({model.topology.key}); the run's "
+            f"robot {robot.name!r} is {robot.topology.key}")  # fmt: skip
+    return model
 
 
 def _mark_control(ax: Axes, result: Result) -> None:
@@ -202,8 +243,9 @@ def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray
 def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     """Joint angles of both arms against time.
 
-    Top: left arm ``theta_1..theta_3``; bottom: right arm ``theta_4..theta_6``; each
-    unwrapped, in degrees, against ``t`` [s].
+    Top: the left arm's ``theta_1..theta_nL``; bottom: the right arm's
+    ``theta_(nL+1)..theta_N`` (the paper's ``theta_1..theta_3`` and ``theta_4..theta_6``),
+    one line per joint, each unwrapped, in degrees, against ``t`` [s].
 
     Parameters
     ----------
@@ -216,14 +258,11 @@ def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     numpy.ndarray of matplotlib.axes.Axes, shape (2,)
     """
     check_result(result)
-    q = np.unwrap(result.q[:, 3:9], axis=0) * _DEG
+    q = np.unwrap(result.q[:, 3:], axis=0) * _DEG
     panels = [
-        ([(q[:, j], f"C{j % 3}", rf"$\theta_{j + 1}$") for j in joints],
-         "joint angle [deg]", title)
-        for joints, title in (
-            (range(3), r"Left arm $\theta_1..\theta_3$"),
-            (range(3, 6), r"Right arm $\theta_4..\theta_6$"),
-        )
+        ([(q[:, k - 1], f"C{i}", rf"$\theta_{_sub(k)}$") for i, k in enumerate(joints)],
+         "joint angle [deg]", f"{side} arm {_span('theta', joints)}")
+        for side, joints in zip(("Left", "Right"), _arms(result), strict=True)
     ]  # fmt: skip
     return _time_panels(
         result, ax, panels, what="plot_joint_angles", title="Joint angles", figsize=(9, 7)
@@ -297,23 +336,26 @@ def plot_attitude_errors(result: Result, ax: Axes | None = None) -> Axes:
     )  # fmt: skip
 
 
-def _joint_series(errors: np.ndarray, first: int) -> list[_Series]:
-    return [(errors[:, j], f"C{j}", rf"$e_{{\theta_{j + first}}}$") for j in range(3)]
+def _joint_series(errors: np.ndarray, joints: Sequence[int]) -> list[_Series]:
+    """One error curve [deg] per joint: column ``i`` of ``errors`` is joint ``joints[i]``."""
+    return [(errors[:, i], f"C{i}", rf"$e_{{\theta_{_sub(k)}}}$") for i, k in enumerate(joints)]
 
 
 @shared_docs
 def plot_left_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
     """The paper's Fig. 4: joint tracking errors of the left arm.
 
-    ``e_thetaj = theta_j,desired - theta_j`` for ``j = 1, 2, 3``, in degrees, against
-    ``t`` [s], with a zero line.
+    ``e_thetaj = theta_j,desired - theta_j`` for each joint ``j = 1..nL`` of the left arm
+    (the paper's ``1, 2, 3``), in degrees, against ``t`` [s], with a zero line.
 
     {error_plot_params}
     """
     check_result(result)
-    errors = (result.qf_desired[:, 3:6] - result.qf[:, 3:6]) * _DEG
+    left = _arms(result)[0]
+    cols = [k + 2 for k in left]
+    errors = (result.qf_desired[:, cols] - result.qf[:, cols]) * _DEG
     return _error_panel(
-        result, ax, _joint_series(errors, 1), "plot_left_arm_errors", "Fig. 4",
+        result, ax, _joint_series(errors, left), "plot_left_arm_errors", "Fig. 4",
         "Joint tracking errors of the left arm",
     )  # fmt: skip
 
@@ -322,17 +364,27 @@ def plot_left_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
 def plot_right_arm_errors(result: Result, ax: Axes | None = None) -> Axes:
     """The paper's Fig. 5: joint tracking errors of the right arm.
 
-    The right arm's angles follow from the closure, so its errors are taken with respect
-    to its angles at ``t = 0``: ``e_thetaj = theta_j(0) - theta_j`` for ``j = 4, 5, 6``,
-    in degrees, against ``t`` [s], with a zero line.
+    The right arm's last three angles follow from the closure, so their errors are taken
+    with respect to their angles at ``t = 0``: ``e_thetaj = theta_j(0) - theta_j`` for
+    ``j = N - 2, N - 1, N`` (the paper's ``4, 5, 6``); its other joints (``nR > 3``) are
+    controlled and tracked, ``e_thetaj = theta_j,desired - theta_j``. In degrees, against
+    ``t`` [s], with a zero line.
 
     {error_plot_params}
     """
     check_result(result)
-    errors = (result.q[0, 6:9] - result.q[:, 6:9]) * _DEG
+    right = _arms(result)[1]
+    tracked, held = right[:-3], right[-3:]
+    errors = np.concatenate([
+        result.qf_desired[:, [k + 2 for k in tracked]] - result.qf[:, [k + 2 for k in tracked]],
+        result.q[0, [k + 2 for k in held]] - result.q[:, [k + 2 for k in held]],
+    ], axis=1) * _DEG  # fmt: skip
+    note = "w.r.t. angles at t = 0"
+    if tracked:
+        note = f"{_span('theta', tracked)} tracked, {_span('theta', held)} {note}"
     return _error_panel(
-        result, ax, _joint_series(errors, 4), "plot_right_arm_errors", "Fig. 5",
-        "Joint tracking errors of the right arm (w.r.t. angles at t = 0)",
+        result, ax, _joint_series(errors, right), "plot_right_arm_errors", "Fig. 5",
+        f"Joint tracking errors of the right arm ({note})",
     )  # fmt: skip
 
 
@@ -366,7 +418,8 @@ def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     (right column).
 
     Rows: the base attitude torque ``tau_0``, the left-arm joint torques
-    ``tau_1..tau_3``, the right-arm joint torques ``tau_4..tau_6``, all in N m against
+    ``tau_1..tau_nL``, the right-arm joint torques ``tau_(nL+1)..tau_N`` (the paper's
+    ``tau_1..tau_3`` and ``tau_4..tau_6``), one line per torque, all in N m against
     ``t`` [s], drawn as steps (each held from ``t[k]`` to ``t[k+1]``). The onset transient
     is usually far larger than the rest of the run; a left panel is then scaled to the run
     after the transient (its peak printed in the panel) and the right column shows the
@@ -386,10 +439,11 @@ def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     check_result(result)
     t, tau = result.t, result.tau
     tc = float(result.scenario.t_control)
+    left, right = _arms(result)
     groups = (
         ((0,), r"Base attitude torque $\tau_0$"),
-        ((1, 2, 3), r"Left-arm joint torques $\tau_1..\tau_3$"),
-        ((4, 5, 6), r"Right-arm joint torques $\tau_4..\tau_6$"),
+        (left, f"Left-arm joint torques {_span('tau', left)}"),
+        (right, f"Right-arm joint torques {_span('tau', right)}"),
     )
     t_last = float(t[-1]) if t.size else 0.0
     zoom = (max(float(t[0]) if t.size else 0.0, tc - 0.02), min(t_last, tc + 0.2))
@@ -406,7 +460,8 @@ def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
         for i, j in enumerate(cols):
             color = "k" if j == 0 else f"C{i}"
             for a in (main, axz):
-                a.plot(t, tau[:, j], color=color, drawstyle="steps-post", label=rf"$\tau_{j}$")
+                a.plot(t, tau[:, j], color=color, drawstyle="steps-post",
+                       label=rf"$\tau_{_sub(j)}$")  # fmt: skip
         _finish_time_axes(main, result, "torque [N m]", title)
         _clip_to_run(main, tau[:, list(cols)], after)
         if has_zoom:
@@ -550,26 +605,40 @@ def _geometry_at(result: Result, model: Model, k: int) -> dict[str, np.ndarray]:
     return _geometry(model, result.q[k], result.qm[k], result.mass_centre[k])
 
 
-def _geometry(
-    model: Model, q: np.ndarray, qm: np.ndarray, rc: np.ndarray
-) -> dict[str, np.ndarray]:
+def _hand_points(model: Model) -> tuple[int, int]:
+    """Columns of the left and the right hand in ``model.joint_positions`` (2, nq): O0,
+    the left arm's ``nL`` joints and hand, the right arm's ``nR`` joints and hand."""
+    return 1 + model.topology.n_left, model.topology.nq - 1
+
+
+def _geometry(model: Model, q: np.ndarray, qm: np.ndarray, rc: np.ndarray) -> dict[str, np.ndarray]:
     """Points (2, m) of the base polygon, both arms and the target bar of the robot at
-    ``q`` (9,) holding the target at ``qm`` (3,); ``rc`` (2,) the system mass centre
-    (also of a state between samples: :mod:`dualarm.viz.animate` draws one per frame)."""
-    p = model.params
+    ``q`` (nq,) holding the target at ``qm`` (3,); ``rc`` (2,) the system mass centre
+    (also of a state between samples: :mod:`dualarm.viz.animate` draws one per frame).
+
+    The arms are the model's ``joint_positions`` [m]: ``"left"`` (2, nL + 1) from the
+    left shoulder through each joint to the hand, ``"right"`` (2, nR + 1) likewise; the
+    base polygon has the shoulders ``(sx1, sy1)``, ``(sx2, sy2)`` (base frame) as its top
+    corners and their mirror images in the base's x axis as the bottom ones (the paper's
+    ``2a x 2b`` rectangle); ``"bar"`` (2, 2) joins the target's grasp points
+    (``target_grasp_poses``, the robot description's grasp frames).
+    """
+    v = model.parameters
     q = np.asarray(q, dtype=float)
-    pts = np.asarray(model.joint_positions(q), dtype=float).reshape(2, 9)
+    pts = np.asarray(model.joint_positions(q), dtype=float).reshape(2, model.topology.nq)
     x0, y0, th0 = q[0], q[1], q[2]
     c, s = np.cos(th0), np.sin(th0)
-    corners = np.array([[-p.a, p.b], [p.a, p.b], [p.a, -p.b], [-p.a, -p.b]]).T
+    corners = np.array([[v["sx1"], v["sy1"]], [v["sx2"], v["sy2"]],
+                        [v["sx2"], -v["sy2"]], [v["sx1"], -v["sy1"]]]).T  # fmt: skip
     base = np.array([[c, -s], [s, c]]) @ corners + np.array([[x0], [y0]])
     qm = np.asarray(qm, dtype=float)
     g = np.asarray(model.target_grasp_poses(qm))
+    left_hand, _ = _hand_points(model)
     return {
         "base": base,
         "O0": pts[:, 0],
-        "left": pts[:, 1:5],
-        "right": pts[:, 5:9],
+        "left": pts[:, 1 : left_hand + 1],
+        "right": pts[:, left_hand + 1 :],
         "bar": np.array([[g[0], g[3]], [g[1], g[4]]]),
         "Om": qm[:2].copy(),
         "rc": np.asarray(rc, dtype=float),
@@ -637,7 +706,7 @@ def _draw_impulses(ax: Axes, result: Result, model: Model, scale: float) -> list
     longest = max(float(np.hypot(*v)) for v in vecs)
     artists: list[Any] = []
     if longest > 0:
-        for j, (col, v) in enumerate(((4, vecs[0]), (8, vecs[1]))):
+        for j, (col, v) in enumerate(zip(_hand_points(model), vecs, strict=True)):
             d = v / longest * scale
             artists.append(ax.annotate(
                 "", xy=(pts[0, col] + d[0], pts[1, col] + d[1]), xytext=(pts[0, col], pts[1, col]),
@@ -719,7 +788,8 @@ def plot_capture_geometry(
         One Axes per instant (spare ones are turned off); default: a new figure,
         :data:`GEOMETRY_COLUMNS` panels a row.
     model : dualarm.Model, optional
-        The plant model; default ``dualarm.load_model(result.scenario.params)``.
+        The plant model, of the run's robot; default
+        ``result.scenario.robot.model(result.scenario.params)``.
     instants : int, optional
         How many instants to draw, 1 to :data:`MAX_SNAPSHOTS`, from ``t[0]`` to
         ``t[-1]`` (default :data:`N_SNAPSHOTS`; fewer if two fall on the same sample).
@@ -735,18 +805,12 @@ def plot_capture_geometry(
         An argument of the wrong type (also a ``ValueError`` for ``result``, ``model``
         and ``instants``).
     ValueError
-        ``ax`` holds fewer Axes than there are instants to draw, or ``instants`` out of
-        range.
+        ``ax`` holds fewer Axes than there are instants to draw, ``instants`` out of
+        range, or ``model`` of another robot (topology) than the run's.
     """
-    from ..model.model import Model
-
     check_result(result)
-    instance("model", model, Model, "dualarm.Model", optional=True)
+    model = _plant(result, model)
     instants = whole("instants", instants, 1, MAX_SNAPSHOTS)
-    if model is None:
-        from ..model.model import load_model
-
-        model = load_model(result.scenario.params)
     idx = _snapshot_indices(result, instants)
     geos = [_geometry_at(result, model, int(k)) for k in idx]
     if ax is None:
@@ -894,8 +958,14 @@ def _thin_to_pixels(line: Any, columns: float, view: tuple[float, float]) -> Non
     index = np.minimum(np.arange(runs_n * per).reshape(runs_n, per), n - 1)
     runs = y[index]
     rows = np.arange(runs_n)
-    keep = np.concatenate([index[:, 0], index[rows, runs.argmin(axis=1)],
-                           index[rows, runs.argmax(axis=1)], index[:, -1]])
+    keep = np.concatenate(
+        [
+            index[:, 0],
+            index[rows, runs.argmin(axis=1)],
+            index[rows, runs.argmax(axis=1)],
+            index[:, -1],
+        ]
+    )
     keep = np.unique(keep)
     line.set_data(x[keep], y[keep])
 
@@ -923,8 +993,9 @@ def write_figures(
     ----------
     {run}
     model : dualarm.Model or None
-        The plant model, ``dualarm.load_model(result.scenario.params)`` (``None``: that);
-        used to draw the robot and the target.
+        The plant model, of the run's robot (``None``:
+        ``result.scenario.robot.model(result.scenario.params)``); used to draw the robot
+        and the target.
     out_dir : str or pathlib.Path
         Output directory; created if missing (once the arguments are checked).
     progress : bool
@@ -937,14 +1008,18 @@ def write_figures(
     -------
     list of pathlib.Path
         The written files, in the order above.
-    """
-    from ..model.model import Model
 
+    Raises
+    ------
+    TypeError
+        An argument of the wrong type (also a ``ValueError``).
+    ValueError
+        ``model`` of another robot (topology) than the run's.
+    """
     check_result(result)
-    result.scenario.require_paper_robot("figures")
-    instance("model", model, Model, "dualarm.Model", optional=True)
     out_dir = file_path("out_dir", out_dir)
     flag("progress", progress)
+    model = _plant(result, model)
     out_dir.mkdir(parents=True, exist_ok=True)
     ctrl = _has_controller(result)
     todo = [(name, plot) for name, plot, needs in _figures(model) if ctrl or not needs]
@@ -1001,4 +1076,3 @@ def _render_shared(name: str) -> Path:
     assert _SHARED is not None
     result, plots, out_dir, run_id = _SHARED
     return _render(result, plots[name], out_dir / name, run_id)
-
