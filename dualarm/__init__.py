@@ -20,9 +20,10 @@ from .io.results import ResultError, load_result, save_result
 from .model.kernels import KernelError
 from .model.model import ClosureError, Model, Robot, load_model, load_robot
 from .model.params import PARAM_NAMES, Params
+from .sim.contact import ContactPhase
 from .sim.control import ControllerConfig, FuzzyHinfController
 from .sim.impact import CaptureError, CaptureResult, capture, capture_kkt
-from .sim.scenario import Disturbance, Scenario
+from .sim.scenario import CaptureConfig, Disturbance, Scenario
 from .sim.simulate import Result, simulate, simulate_many
 
 #: Names whose modules are imported when first used (PEP 562): the planner and the
@@ -45,8 +46,10 @@ def __dir__() -> list[str]:
 
 __all__ = [
     "PARAM_NAMES",
+    "CaptureConfig",
     "CaptureError",
     "CaptureResult",
+    "ContactPhase",
     "CapturePlan",
     "ControllerConfig",
     "FuzzyHinfController",

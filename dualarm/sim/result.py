@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..validate import instance, number
+from .contact import ContactPhase
 from .impact import CaptureResult
 from .scenario import Scenario
 
@@ -23,7 +24,10 @@ __all__ = ["Result", "check_result"]
 
 @dataclass(frozen=True, eq=False)
 class Result:
-    """A simulated run, sampled every ``dt`` from ``t = 0`` (just after the impact).
+    """A simulated run, sampled every ``dt`` from ``t = 0`` (just after the impact; for
+    a compliant capture, the first contact: until ``capture.duration`` the samples are
+    the contact phase's free robot and target, ``closure`` their largest separation
+    ``|delta|``, and the closed chain starts at the lock).
 
     The shapes are the paper robot's; a robot of ``N`` joints has ``qf``, ``dqf``,
     ``qf_desired`` (n, N), ``q`` (n, 3 + N), ``tau`` (n, N + 1) and ``weights``
@@ -43,7 +47,13 @@ class Result:
     mass_centre : (n, 2) mass centre of robot + target [m]
     weights : (n, 4 N) adaptive weights ``W_i`` (empty without controller)
     capture : CaptureResult
+        The impact; for a compliant capture the whole of it, contact and lock: the rates
+        after the lock, the impulse ``int F dt`` plus the lock's, the energy and momentum
+        before the contact and after the lock.
     scenario : Scenario
+    contact : ContactPhase or None
+        The compliant capture's contact phase at its own step (``None`` for the impulse
+        model).
     """
 
     t: np.ndarray
@@ -60,6 +70,7 @@ class Result:
     weights: np.ndarray
     capture: CaptureResult
     scenario: Scenario
+    contact: ContactPhase | None = None
 
     ARRAYS = (
         "t", "qf", "dqf", "q", "qm", "tau", "qf_desired", "momentum", "energy", "closure",
@@ -152,6 +163,8 @@ class Result:
         ``"partial"``: the run ended before the scenario's ``t_end`` (it diverged or
         left the arms' reach); ``state_at_t_control["reached"]``: it got to
         ``t_control`` (else that state is the last sample, before the controller start).
+        A compliant capture adds ``"contact"`` (:meth:`ContactPhase.summary`); its
+        ``max_closure_residual`` is the closed chain's, after the lock.
         """
         cap = self.capture
         sc = self.scenario
@@ -184,10 +197,12 @@ class Result:
                 "qf_error": (self.qf_desired[-1] - self.qf[-1]).tolist(),
                 "dqf": self.dqf[-1].tolist(),
             },
-            "max_closure_residual": float(self.closure.max()),
+            "max_closure_residual": float(self.closure[sc.contact_steps :].max(initial=0.0)),
             "momentum_balance": self.momentum_balance().tolist(),
             "peak_torque_Nm": np.abs(self.tau).max(axis=0).tolist(),
         }
+        if self.contact is not None:
+            out["contact"] = self.contact.summary(sc.capture.stiffness)
         return out
 
 

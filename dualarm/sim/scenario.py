@@ -22,6 +22,11 @@ Example (the paper's scenario, ``dualarm run`` without a file)::
     base_torque = 0.0               # N m, constant external torque on the base
     sensor_noise = [1e-5, 1e-4]     # std of the measured angles [rad] and rates [rad/s]
     seed = 0                        # numpy PCG64 seed of the sensor noise
+    [capture]           # how the hands take hold (optional; default the impact map)
+    model = "compliant"             # "impulse" (default) or "compliant"
+    stiffness = [1e6, 1e5]          # [N/m, N m/rad] of the spring at each hand
+    damping = [2e4, 2e3]            # [N s/m, N m s/rad] of the damper at each hand
+    duration = 0.05                 # s: the contact phase, then the grippers lock
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ import numpy as np
 import tomli_w
 
 from ..model.params import Params, read_toml
-from ..validate import array, instance, number, show, table, whole
+from ..validate import array, choice, instance, number, show, table, whole
 from .control import ControllerConfig, FuzzyBasis
 from .law import LawSizes
 
@@ -339,6 +344,113 @@ class Disturbance:
         return dataclasses.replace(self, **changes)
 
 
+#: The capture models of a scenario's ``[capture]`` table.
+CAPTURE_MODELS = ("impulse", "compliant")
+#: Default spring of the compliant capture ``[k_lin N/m, k_rot N m/rad]`` (both hands).
+CAPTURE_STIFFNESS = (1e6, 1e5)
+#: Default damper of the compliant capture ``[c_lin N s/m, c_rot N m s/rad]``: with
+#: :data:`CAPTURE_STIFFNESS` the paper's capture settles (hands on the grasp points to
+#: ~3e-5 m) well within :data:`CAPTURE_DURATION`.
+CAPTURE_DAMPING = (2e4, 2e3)
+#: Default duration of the compliant contact phase before the grippers lock [s].
+CAPTURE_DURATION = 0.05
+
+
+def _positive_pair(name: str, value: Any, units: str, zero: bool) -> np.ndarray:
+    """``[linear, rotational]``, two finite numbers > 0 (``>= 0`` when ``zero``), read
+    only."""
+    arr = array(name, value, (2,))
+    bad = arr < 0 if zero else arr <= 0
+    if np.any(bad):
+        op = ">=" if zero else ">"
+        raise ValueError(f"{name}: [linear, rotational] must be {op} 0 ({units}), got "
+                         f"{show(arr.tolist())}")  # fmt: skip
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class CaptureConfig:
+    r"""How the hands take hold of the target: a scenario's ``[capture]`` table.
+
+    ``"impulse"`` (the default, what a scenario without the table does) is the impact map
+    at ``t = 0`` (:func:`dualarm.capture`). ``"compliant"`` (MODEL.md, "Compliant
+    capture", :mod:`dualarm.sim.contact`): for ``0 <= t < duration`` robot and target are
+    free bodies joined at each hand by a spring-damper on the relative pose
+    ``delta = [p_hand - p_grasp, phi_hand - phi_grasp]``, the wrench on the hand
+
+    .. math:: F = -K\delta - C\dot\delta,\quad K = \mathrm{diag}(k_{lin}, k_{lin},
+              k_{rot}),\ C = \mathrm{diag}(c_{lin}, c_{lin}, c_{rot}),
+
+    and ``-F`` on the target at the hand point; at ``duration`` the grippers lock and the
+    closed chain goes on. The spring and damper are ignored by the impulse model (they
+    are still checked, and kept in the file).
+
+    Attributes
+    ----------
+    model : {"impulse", "compliant"}
+        The capture model.
+    stiffness : ndarray (2,)
+        ``[k_lin N/m, k_rot N m/rad]``, > 0, the same for both hands (default
+        :data:`CAPTURE_STIFFNESS`).
+    damping : ndarray (2,)
+        ``[c_lin N s/m, c_rot N m s/rad]``, >= 0 (default :data:`CAPTURE_DAMPING`).
+    duration : float
+        The contact phase [s], > 0; the scenario checks it is a whole number of steps
+        ``dt``, before ``t_end`` and not after ``t_control`` (default
+        :data:`CAPTURE_DURATION`).
+    """
+
+    model: str = "impulse"
+    stiffness: np.ndarray = CAPTURE_STIFFNESS
+    damping: np.ndarray = CAPTURE_DAMPING
+    duration: float = CAPTURE_DURATION
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "model", choice("capture.model", self.model, CAPTURE_MODELS))
+        set_(self, "stiffness", _positive_pair("capture.stiffness", self.stiffness,
+                                               "N/m, N m/rad", zero=False))  # fmt: skip
+        set_(self, "damping", _positive_pair("capture.damping", self.damping,
+                                             "N s/m, N m s/rad", zero=True))  # fmt: skip
+        set_(self, "duration", number("capture.duration", self.duration, minimum=0.0))
+
+    @property
+    def compliant(self) -> bool:
+        """Whether the capture is the compliant one (a contact phase, then the lock)."""
+        return self.model == "compliant"
+
+    @classmethod
+    def from_mapping(cls, data: dict[str, Any]) -> CaptureConfig:
+        """Build from a ``[capture]`` TOML table; unknown keys are refused.
+
+        Parameters
+        ----------
+        data : dict
+            ``model``, ``stiffness``, ``damping``, ``duration`` (each optional), SI units.
+
+        Returns
+        -------
+        CaptureConfig
+
+        Raises
+        ------
+        ValueError
+            Naming the unknown key or the field whose value does not validate.
+        """
+        table("capture", data, [f.name for f in dataclasses.fields(cls)])
+        return cls(**data)
+
+    def as_mapping(self) -> dict[str, Any]:
+        """The settings as plain data (SI units), the inverse of :meth:`from_mapping`."""
+        return {"model": self.model, "stiffness": self.stiffness.tolist(),
+                "damping": self.damping.tolist(), "duration": self.duration}  # fmt: skip
+
+    def replace(self, **changes: Any) -> CaptureConfig:
+        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
+        return dataclasses.replace(self, **changes)
+
+
 def _paper_q() -> np.ndarray:
     return np.array([0.3, 0.3, 0.0, 120, -60, -60, 60, 60, 60]) * np.r_[1, 1, [DEG] * 7]
 
@@ -382,6 +494,11 @@ class Scenario:
         The robot (:func:`dualarm.load_robot`); given as a :class:`Robot`, a robot file's
         path, a packaged robot's name, a robot file's document or a description; default
         the paper's. The capture configuration of the defaults is the paper's.
+    capture : CaptureConfig or None
+        How the hands take hold of the target; ``None``: the impact map at ``t = 0``
+        (as ``CaptureConfig()``, the impulse model). A compliant capture's ``duration``
+        must be a whole number of steps ``dt``, before ``t_end`` and, with a controller,
+        not after ``t_control`` (the controller starts on the closed chain).
     """
 
     params: Params | dict[str, float] | None = None
@@ -396,6 +513,7 @@ class Scenario:
     name: str = "custom"
     disturbance: Disturbance | None = None
     robot: Any = None
+    capture: CaptureConfig | None = None
 
     def __post_init__(self) -> None:
         from ..model.robot import check_parameters
@@ -427,9 +545,12 @@ class Scenario:
         instance("name", self.name, str, "a string")
         instance("disturbance", self.disturbance, Disturbance, "dualarm.Disturbance",
                  optional=True)  # fmt: skip
+        instance("capture", self.capture, CaptureConfig, "dualarm.CaptureConfig",
+                 optional=True)  # fmt: skip
         self._check_robot_sizes(robot)
         self._check_times()
         self._check_period()
+        self._check_capture()
         self._check_capture_pose()
 
     def _check_times(self) -> None:
@@ -469,6 +590,35 @@ class Scenario:
                 f"controller.period: must be a whole multiple of dt = {self.dt!r} s (the law "
                 f"runs every so many RK4 steps), got {period!r} s"
             )
+
+    def _check_capture(self) -> None:
+        """A compliant capture's contact phase: a whole number of steps, ending before
+        ``t_end`` and, with a controller, not after ``t_control``."""
+        cap = self.capture
+        if cap is None or not cap.compliant:
+            return
+        duration = cap.duration
+        if duration >= self.t_end:
+            raise ValueError(
+                f"capture.duration: the contact phase ({duration!r} s) must end before "
+                f"t_end = {self.t_end!r} s")  # fmt: skip
+        steps = round(duration / self.dt)
+        if steps < 1 or abs(steps * self.dt - duration) > 1e-9 * max(1.0, duration):
+            raise ValueError(
+                f"capture.duration: must be a whole number of steps dt = {self.dt!r} s (the "
+                f"grippers lock on a sample), got {duration!r} s")  # fmt: skip
+        if self.controller is not None and self.t_control < steps * self.dt - 1e-9 * self.dt:
+            raise ValueError(
+                f"capture.duration: the contact phase ({duration!r} s) must end by "
+                f"t_control = {self.t_control!r} s (the controller starts on the closed "
+                "chain, after the grippers lock)")  # fmt: skip
+
+    @property
+    def contact_steps(self) -> int:
+        """Steps ``dt`` of a compliant capture's contact phase (``0`` for the impulse
+        model): the closed chain starts at sample ``contact_steps``."""
+        cap = self.capture
+        return 0 if cap is None or not cap.compliant else round(cap.duration / self.dt)
 
     def _check_robot_sizes(self, robot: Any) -> None:
         """The controller and the disturbance sized for the robot's joints; a nominal
@@ -585,9 +735,10 @@ class Scenario:
         ----------
         data : dict
             The document (see the module docstring): SI values, or ``*_deg`` keys with
-            their angular entries in degrees; ``params``, ``controller`` and
-            ``disturbance`` tables; ``robot``, a robot file's path or a packaged robot's
-            name, or an inline ``[robot]`` table (default the paper's robot).
+            their angular entries in degrees; ``params``, ``controller``,
+            ``disturbance`` and ``capture`` tables; ``robot``, a robot file's path or a
+            packaged robot's name, or an inline ``[robot]`` table (default the paper's
+            robot).
         base : str or Path, optional
             The directory a relative ``robot`` path is read from (the scenario file's);
             default the working directory.
@@ -633,6 +784,8 @@ class Scenario:
                 data.pop("controller"), joints=n, paper_names=robot.is_paper)
         if "disturbance" in data:
             kw["disturbance"] = Disturbance.from_mapping(data.pop("disturbance"), joints=n)
+        if "capture" in data:
+            kw["capture"] = CaptureConfig.from_mapping(data.pop("capture"))
         if data:
             key = sorted(data)[0]
             raise ValueError(f"{key}: unknown key in the scenario")
@@ -688,6 +841,8 @@ class Scenario:
             out["controller"] = self.controller.as_mapping()
         if self.disturbance is not None:
             out["disturbance"] = self.disturbance.as_mapping()
+        if self.capture is not None:
+            out["capture"] = self.capture.as_mapping()
         return out
 
     def to_toml(self) -> str:

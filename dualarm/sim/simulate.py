@@ -29,6 +29,7 @@ from ..model.layout import Layout
 from ..model.model import ClosureError, Model
 from ..validate import ArgumentTypeError, choice, function, instance, whole
 from . import law
+from .contact import ContactPhase, simulate_contact
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
 from .result import Result
@@ -112,11 +113,11 @@ def simulate(
         raise ValueError(f"model: of topology {model.topology.key}, the scenario's robot "
                          f"{scenario.robot.name!r} is {scenario.robot.topology.key}")
     plant = scenario.robot.model(scenario.params) if model is None else model
-    cap = _capture_state(scenario, plant)
     controller = make_controller(scenario)
+    start = _start(scenario, plant, controller)
     if engine != "numpy" and compilable:
-        return _simulate_compiled(scenario, plant, cap, controller, progress)
-    return _simulate_numpy(scenario, plant, cap, controller, progress)
+        return _simulate_compiled(scenario, plant, start, controller, progress)
+    return _simulate_numpy(scenario, plant, start, controller, progress)
 
 
 def _compilable(scenario: Scenario, engine: str) -> bool:
@@ -135,6 +136,52 @@ def _capture_state(scenario: Scenario, plant: Model) -> CaptureResult:
     q0 = np.array(scenario.q_capture)
     qm0 = plant.target_pose(q0[: plant.nqf])
     return capture(plant, q0, scenario.dq_robot, qm0, scenario.dq_target)
+
+
+@dataclass(frozen=True)
+class _Start:
+    """Where the closed chain starts: sample ``k0`` (``0`` after the impact map; the
+    contact phase's samples before it, ``head``), at ``(qf, capture.dqf)``."""
+
+    capture: CaptureResult
+    qf: np.ndarray
+    k0: int
+    contact: ContactPhase | None
+    head: dict[str, np.ndarray] | None
+
+
+def _start(scenario: Scenario, plant: Model,
+           controller: FuzzyHinfController | None) -> _Start:  # fmt: skip
+    """The capture: the impact map at ``t = 0``, or the compliant contact phase and the
+    lock at ``capture.duration`` (:mod:`dualarm.sim.contact`), whose states fill the run's
+    samples before it."""
+    if scenario.contact_steps == 0:
+        cap = _capture_state(scenario, plant)
+        return _Start(cap, np.array(scenario.q_capture[: plant.nqf]), 0, None, None)
+    contact, cap, qf = simulate_contact(plant, scenario)
+    k0 = scenario.contact_steps
+    n_w = controller.n_states if controller is not None else 0
+    return _Start(cap, qf, k0, contact, _contact_samples(plant, contact, k0, n_w))
+
+
+def _contact_samples(plant: Model, contact: ContactPhase, k0: int,
+                     n_w: int) -> dict[str, np.ndarray]:  # fmt: skip
+    """The run's samples ``0 .. k0 - 1`` (every ``dt``) of the contact phase: the free
+    robot and target, zero torques and weights; ``closure`` is the largest entry of
+    ``|delta|`` (the hands' separation from their grasp frames) [m or rad]."""
+    m = (len(contact.t) - 1) // k0
+    rows = np.arange(k0) * m
+    q, dq, qm, dqm = contact.q[rows], contact.dq[rows], contact.qm[rows], contact.dqm[rows]
+    nqf = plant.nqf
+    return {
+        "qf": q[:, :nqf].copy(), "dqf": dq[:, :nqf].copy(), "q": q, "qm": qm,
+        "tau": np.zeros((k0, plant.ntau)),
+        "momentum": np.array([plant.momentum(*s) for s in zip(q, dq, qm, dqm, strict=True)]),
+        "energy": np.array([plant.kinetic_energy(*s) for s in zip(q, dq, qm, dqm, strict=True)]),
+        "closure": np.abs(contact.delta[rows]).max(axis=1),
+        "mass_centre": np.array([plant.mass_centre(a, b) for a, b in zip(q, qm, strict=True)]),
+        "weights": np.zeros((k0, n_w)),
+    }  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -224,7 +271,7 @@ def _progress_every(progress: Callable[[int, int], None] | None, n: int):
 
 
 def _simulate_numpy(
-    scenario: Scenario, plant: Model, cap: CaptureResult,
+    scenario: Scenario, plant: Model, start: _Start,
     controller: FuzzyHinfController | None, progress: Callable[[int, int], None] | None = None,
 ) -> Result:  # fmt: skip
     """The readable reference loop: RK4 in Python, one sample recorded per step."""
@@ -233,18 +280,23 @@ def _simulate_numpy(
     n_free = _free_steps(scenario)
     t = np.arange(n + 1) * scenario.dt
     out = _allocate(_step_layouts(plant), n + 1, n_w)
-    done = [0]  # samples fully recorded
+    if start.head is not None:
+        for key, rows in start.head.items():
+            out[key][: start.k0] = rows
+    done = [start.k0]  # samples fully recorded
+    cap, contact = start.capture, start.contact
     try:
-        _numpy_loop(scenario, plant, cap, controller, t, out, done, progress)
+        _numpy_loop(scenario, plant, start, controller, t, out, done, progress)
     except (ClosureError, FloatingPointError) as exc:
         m = done[0]
         partial = None if m == 0 else Result(
             t=t[:m].copy(), qf_desired=_desired(scenario, controller, t[:m], n_free),
             capture=cap, scenario=scenario, **{k: v[:m].copy() for k, v in out.items()},
+            contact=contact,
         )  # fmt: skip
         raise _diverged(exc, partial) from None
     return Result(t=t, qf_desired=_desired(scenario, controller, t, n_free), capture=cap,
-                  scenario=scenario, **out)  # fmt: skip
+                  scenario=scenario, **out, contact=contact)  # fmt: skip
 
 
 def _allocate(lay: _StepLayouts, m: int, n_w: int) -> dict[str, np.ndarray]:
@@ -259,22 +311,23 @@ def _allocate(lay: _StepLayouts, m: int, n_w: int) -> dict[str, np.ndarray]:
 def _numpy_loop(
     scenario: Scenario,
     plant: Model,
-    cap: CaptureResult,
+    start: _Start,
     controller: FuzzyHinfController | None,
     t: np.ndarray,
     out: dict[str, np.ndarray],
     done: list[int],
     progress: Callable[[int, int], None] | None = None,
 ) -> None:
-    """Fill ``out`` sample by sample; ``done[0]``: how many samples are complete."""
+    """Fill ``out`` sample by sample from ``start.k0``; ``done[0]``: how many samples are
+    complete."""
     dt, n = scenario.dt, scenario.n_steps
     n_free, m, noise = _samples(scenario)
     tick = _progress_every(progress, n)
-    qf = np.array(scenario.q_capture[: plant.nqf])
-    dqf = cap.dqf.copy()
+    qf = np.array(start.qf)
+    dqf = start.capture.dqf.copy()
     z = controller.initial_state() if controller is not None else np.zeros(0)
     tau = np.zeros(plant.ntau)
-    for k in range(n + 1):
+    for k in range(start.k0, n + 1):
         _record_sample(plant, out, k, t[k], qf, dqf, z)
         z_next = z
         if controller is not None and k >= n_free and (k - n_free) % m == 0:
@@ -374,7 +427,7 @@ def _left_reach(exc: ClosureError, t: float) -> ClosureError:
 
 
 def _simulate_compiled(
-    scenario: Scenario, plant: Model, cap: CaptureResult,
+    scenario: Scenario, plant: Model, start: _Start,
     controller: FuzzyHinfController | None, progress: Callable[[int, int], None] | None = None,
 ) -> Result:  # fmt: skip
     """The same run as the NumPy loop, each phase one call into C (``Kernel.rollout``),
@@ -388,17 +441,18 @@ def _simulate_compiled(
     step = plant.kernels.bind("closed_loop_step", pc)
     n, dt = scenario.n_steps, scenario.dt
     n_free = _free_steps(scenario) if controller is not None else n
-    x0 = initial_step_state(lay, scenario.q_capture[: plant.nqf], cap.dqf)
+    k0 = start.k0
+    x0 = initial_step_state(lay, start.qf, start.capture.dqf, k0 * dt)
     t = np.arange(n + 1) * dt
     try:
-        rows = _compiled_phases(step, lay, x0, law_ctrl, pc, scenario, n_free, progress)
-        _check_reach_along(plant, lay, *rows, t)
+        rows = _compiled_phases(step, lay, x0, law_ctrl, pc, scenario, n_free, progress, k0)
+        _check_reach_along(plant, lay, *rows, t[k0:])
     except (ClosureError, FloatingPointError) as exc:
         rows = _closed_rows(lay, getattr(exc, "rows", None))
         partial = None if rows is None else _compiled_result(
-            scenario, lay, cap, controller, rows, t, n_free)  # fmt: skip
+            scenario, lay, start, controller, rows, t, n_free)  # fmt: skip
         raise _diverged(exc, partial) from None
-    return _compiled_result(scenario, lay, cap, controller, rows, t, n_free)
+    return _compiled_result(scenario, lay, start, controller, rows, t, n_free)
 
 
 def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfController,
@@ -428,9 +482,10 @@ def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfControll
     )  # fmt: skip
 
 
-def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray) -> np.ndarray:
+def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray,
+                       t: float = 0.0) -> np.ndarray:  # fmt: skip
     """The state ``x`` of ``closed_loop_step`` at ``(qf, dqf)`` [m, rad, m/s, rad/s],
-    at ``t = 0``, with zero adaptive weights and zero held torques.
+    at time ``t``, with zero adaptive weights and zero held torques.
 
     Parameters
     ----------
@@ -438,13 +493,16 @@ def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray) -> np
         The step's port layouts (:func:`_step_layouts`).
     qf, dqf : ndarray, shape (N,)
         Closed-chain coordinates and rates.
+    t : float
+        When the closed chain starts [s]: ``0`` after the impact map, the contact
+        duration after a compliant capture's lock.
 
     Returns
     -------
     ndarray
     """
     return lay.state.pack(qf=qf, dqf=dqf, weights=np.zeros(lay.state.field("weights").shape),
-                          t=0.0, tau=np.zeros(lay.state.field("tau").shape))  # fmt: skip
+                          t=t, tau=np.zeros(lay.state.field("tau").shape))  # fmt: skip
 
 
 def _disturbance_parts(plant: Model, lay: _StepLayouts, dist: Disturbance | None) -> np.ndarray:
@@ -476,20 +534,22 @@ def _control_inputs(lay: _StepLayouts, scenario: Scenario, n_free: int) -> np.nd
 def _compiled_phases(
     step, lay: _StepLayouts, x0: np.ndarray, law_ctrl: FuzzyHinfController, pc: np.ndarray,
     scenario: Scenario, n_free: int, progress: Callable[[int, int], None] | None,
+    k0: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``(X, R)`` of both phases (free motion, control) on the run's grid; on divergence
-    the raised error carries ``rows``: both phases up to the last good state."""
+    """``(X, R)`` of both phases (free motion, control) on the run's grid from sample
+    ``k0`` (``x0`` the state there); on divergence the raised error carries ``rows``: both
+    phases up to the last good state."""
     n, dt = scenario.n_steps, scenario.dt
     free = lay.input.pack(active=0.0, dt=dt, sample=0.0,
                           noise=np.zeros(lay.input.field("noise").shape))
     if n_free < n and law_ctrl.config.blend_time == 0:
         # The reference is the constant goal, whatever the state at switch-on: both
         # phases in one C loop, one input row per step (cheaper than joining two runs).
-        U = np.empty((n + 1, lay.input.size))
-        U[:n_free] = free
-        U[n_free:] = _control_inputs(lay, scenario, n_free)
-        return _rollout(step, lay, x0, n, U, dt, 0, progress, n)
-    X, R = _rollout(step, lay, x0, n_free, free, dt, 0, progress, n)
+        U = np.empty((n - k0 + 1, lay.input.size))
+        U[: n_free - k0] = free
+        U[n_free - k0 :] = _control_inputs(lay, scenario, n_free)
+        return _rollout(step, lay, x0, n - k0, U, dt, k0, progress, n)
+    X, R = _rollout(step, lay, x0, n_free - k0, free, dt, k0, progress, n)
     if n_free >= n:
         return X, R
     # Switch on: the reference starts from the state measured at the first sample; the
@@ -607,21 +667,26 @@ def _closed_rows(lay: _StepLayouts, rows: tuple[np.ndarray, np.ndarray] | None):
 
 
 def _compiled_result(
-    scenario: Scenario, lay: _StepLayouts, cap: CaptureResult,
+    scenario: Scenario, lay: _StepLayouts, start: _Start,
     controller: FuzzyHinfController | None, rows: tuple[np.ndarray, np.ndarray],
     t: np.ndarray, n_free: int,
 ) -> Result:
-    """A :class:`Result` from the rollout's states ``X`` and records ``R`` (the first
-    ``len(X)`` samples of the grid ``t``), read by field name."""
+    """A :class:`Result` from the rollout's states ``X`` and records ``R`` (samples
+    ``k0 .. k0 + len(X) - 1`` of the grid ``t``, read by field name) after the contact
+    phase's samples ``start.head`` (none after the impact map)."""
     X, R = rows
-    t = t[: len(X)].copy()
+    k0 = start.k0
+    t = t[: k0 + len(X)].copy()
     x, r = lay.state.split(X), lay.record.split(R)
     weights = x["weights"] if controller is not None else np.zeros((len(X), 0))
+    arrays = {"qf": x["qf"], "dqf": x["dqf"], "q": r["q"], "qm": r["qm"], "tau": r["tau"],
+              "momentum": r["momentum"], "energy": r["energy"], "closure": r["closure"],
+              "mass_centre": r["mass_centre"], "weights": weights}  # fmt: skip
+    if start.head is not None:
+        arrays = {k: np.concatenate([start.head[k], v]) for k, v in arrays.items()}
     return Result(
-        t=t, qf=x["qf"], dqf=x["dqf"], q=r["q"], qm=r["qm"], tau=r["tau"],
-        qf_desired=_desired(scenario, controller, t, n_free), momentum=r["momentum"],
-        energy=r["energy"], closure=r["closure"], mass_centre=r["mass_centre"],
-        weights=weights, capture=cap, scenario=scenario,
+        t=t, qf_desired=_desired(scenario, controller, t, n_free), capture=start.capture,
+        scenario=scenario, contact=start.contact, **arrays,
     )  # fmt: skip
 
 
@@ -713,14 +778,14 @@ def _to_shared(result: Result, name: str) -> tuple:
         shm.unlink()
         raise
     shm.close()
-    return name, layout, result.capture, result.scenario
+    return name, layout, result.capture, result.scenario, result.contact
 
 
 def _from_shared(packed: tuple) -> Result:
     """The inverse of :func:`_to_shared`: copy out, then free the block."""
     from multiprocessing import shared_memory
 
-    handle, layout, cap, scenario = packed
+    handle, layout, cap, scenario, contact = packed
     shm = shared_memory.SharedMemory(name=handle)
     try:
         arrays = {
@@ -730,7 +795,7 @@ def _from_shared(packed: tuple) -> Result:
     finally:
         shm.close()
         shm.unlink()
-    return Result(capture=cap, scenario=scenario, **arrays)
+    return Result(capture=cap, scenario=scenario, contact=contact, **arrays)
 
 
 #: Where POSIX shared memory blocks show up as files (Linux).
