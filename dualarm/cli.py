@@ -578,12 +578,13 @@ def cmd_build(args: argparse.Namespace) -> int:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``dualarm sweep SPEC --out STORE.zarr``: a study on Dask, resumable; the report
-    beside the store. Failed samples are recorded and counted, not an error (status 0)."""
+    beside the store. Failed samples are recorded and counted, not an error (status 0).
+    A study of a robot without kernels builds them first (as ``dualarm run``)."""
     from .progress import enabled
     from .studies.sweep import run_sweep
 
     _, stats = run_sweep(args.spec, args.out, scheduler=args.scheduler, workers=args.workers,
-                         progress=enabled(args.quiet))  # fmt: skip
+                         progress=enabled(args.quiet), build=True)  # fmt: skip
     before = stats.samples - stats.computed - stats.not_done
     rate = f" ({stats.rate:.3g} samples/s)" if stats.computed else ""
     print(f"{stats.store}: {stats.samples} samples; computed {stats.computed} now{rate}, "

@@ -4,6 +4,7 @@ and shared memory."""
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -41,7 +42,9 @@ def write_spec(folder: Path, body: str, name: str = "spec.toml") -> Path:
 
 
 def random_spec(folder: Path, samples: int = 6, seed: int = 11, t_end: float = 2.5) -> Path:
-    return write_spec(folder, f"""\
+    return write_spec(
+        folder,
+        f"""\
         scenario = "paper"
         samples = {samples}
         seed = {seed}
@@ -53,7 +56,8 @@ def random_spec(folder: Path, samples: int = 6, seed: int = 11, t_end: float = 2
         "params.mm" = {{ uniform = [30.0, 90.0] }}
         "params.Im" = {{ loguniform = [4.0, 20.0] }}
         "dq_target[2]" = {{ choice = [0.2, 0.4, {WILD_SPIN}] }}
-        """)
+        """,
+    )
 
 
 def cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
@@ -144,24 +148,33 @@ BAD_SPECS = {
     "vector without index": ("'dq_target' = { uniform = [0.0, 1.0] }", "index"),
     "negative index": ("'dq_target[-1]' = { uniform = [0.0, 1.0] }", "not a key"),
     "a number, not a distribution": ("'params.mm' = 50.0", "expected one distribution"),
-    "two distributions": ("'params.mm' = { uniform = [1.0, 2.0], normal = [1.0, 1.0] }",
-                          "expected one distribution"),
+    "two distributions": (
+        "'params.mm' = { uniform = [1.0, 2.0], normal = [1.0, 1.0] }",
+        "expected one distribution",
+    ),
     "one bound": ("'params.mm' = { uniform = [1.0] }", "expects [lo, hi]"),
     "infinite bound": ("'params.mm' = { uniform = [1.0, inf] }", "finite"),
     "text bounds": ("'params.mm' = { uniform = ['a', 'b'] }", "list of numbers"),
     "empty choice": ("'params.mm' = { choice = [] }", "at least one value"),
     "loguniform from 0": ("'params.Im' = { loguniform = [0.0, 2.0] }", "0 < lo < hi"),
-    "newline in a key": ('"params.mm\\n" = { uniform = [20.0, 120.0] }',
-                         'vary."params.mm\\n": a key may not hold control characters'),
-    "control character in a key": ('"params.mm\\u001b" = { uniform = [20.0, 120.0] }',
-                                   'vary."params.mm\\u001b": a key may not hold'),
-    "path separator in a key": ("'params/mm' = { uniform = [20.0, 120.0] }",
-                                'vary."params/mm": a key may not hold control characters or '
-                                "path separators"),
+    "newline in a key": (
+        '"params.mm\\n" = { uniform = [20.0, 120.0] }',
+        'vary."params.mm\\n": a key may not hold control characters',
+    ),
+    "control character in a key": (
+        '"params.mm\\u001b" = { uniform = [20.0, 120.0] }',
+        'vary."params.mm\\u001b": a key may not hold',
+    ),
+    "path separator in a key": (
+        "'params/mm' = { uniform = [20.0, 120.0] }",
+        'vary."params/mm": a key may not hold control characters or path separators',
+    ),
     "backslash in a key": ("'..\\params.mm' = { uniform = [20.0, 120.0] }", "path separators"),
-    "one entry in degrees and radians": ("'q_capture[3]' = { uniform = [1.0, 2.0] }\n"
-                                         "'q_capture_deg[3]' = { uniform = [60.0, 90.0] }",
-                                         "sets the same value"),
+    "one entry in degrees and radians": (
+        "'q_capture[3]' = { uniform = [1.0, 2.0] }\n"
+        "'q_capture_deg[3]' = { uniform = [60.0, 90.0] }",
+        "sets the same value",
+    ),
 }
 
 
@@ -179,18 +192,19 @@ def test_bad_spec_refused_before_any_work(tmp_path, capsys, case):
 
 def test_bad_method_and_counts_refused(tmp_path, capsys):
     vary = "[vary]\n'params.mm' = { uniform = [20.0, 120.0] }\n"
-    for head, expected in (("samples = 4\nmethod = 'lhs'\n", "method: expected one of"),
-                           ("samples = 0\n", "samples: expected a whole number >= 1"),
-                           ("samples = 6\nmethod = 'sobol'\n", "power of 2"),
-                           ("samples = 4\n[fixed]\nt_end = -1.0\n", "t_end"),
-                           ("samples = 4\nscenario = 'missing.toml'\n", "missing.toml"),
-                           ("samples = true\n", "samples: expected a whole number >= 1"),
-                           ("samples = 100000000000\n", f"more than {MAX_SAMPLES}"),
-                           ("samples = 4\nseed = -1\n", "seed: expected a whole number >= 0"),
-                           ("samples = 4\nscenario = 5\n", "scenario: expected a file name"),
-                           ("samples = 4\n[fixed]\n'params.mm' = 50.0\n",
-                            "sets the same value as fixed"),
-                           ("samples = = 4\n", "invalid TOML")):
+    for head, expected in (
+        ("samples = 4\nmethod = 'lhs'\n", "method: expected one of"),
+        ("samples = 0\n", "samples: expected a whole number >= 1"),
+        ("samples = 6\nmethod = 'sobol'\n", "power of 2"),
+        ("samples = 4\n[fixed]\nt_end = -1.0\n", "t_end"),
+        ("samples = 4\nscenario = 'missing.toml'\n", "missing.toml"),
+        ("samples = true\n", "samples: expected a whole number >= 1"),
+        ("samples = 100000000000\n", f"more than {MAX_SAMPLES}"),
+        ("samples = 4\nseed = -1\n", "seed: expected a whole number >= 0"),
+        ("samples = 4\nscenario = 5\n", "scenario: expected a file name"),
+        ("samples = 4\n[fixed]\n'params.mm' = 50.0\n", "sets the same value as fixed"),
+        ("samples = = 4\n", "invalid TOML"),
+    ):
         spec = write_spec(tmp_path, head + vary)
         assert main(["sweep", str(spec), "--out", str(tmp_path / "o.zarr")]) == 2
         err = capsys.readouterr().err
@@ -308,7 +322,9 @@ def test_a_report_folder_that_is_not_a_report_is_refused_before_work(tmp_path):
 
 
 def test_sensitivity_of_a_sobol_sweep(tmp_path, cluster, random_sweep):
-    spec = write_spec(tmp_path, f"""\
+    spec = write_spec(
+        tmp_path,
+        f"""\
         samples = 4
         seed = 5
         method = "sobol"
@@ -316,7 +332,8 @@ def test_sensitivity_of_a_sobol_sweep(tmp_path, cluster, random_sweep):
         [vary]
         "params.Im" = {{ uniform = [4.0, 20.0] }}
         "dq_target[2]" = {{ uniform = [0.1, 0.5] }}
-        """)
+        """,
+    )
     ds = dualarm.sweep(spec, tmp_path / "sobol.zarr", scheduler=cluster)
     assert ds.sizes["sample"] == 4 * (2 + 2) and (ds["status"].values == "ok").all()
     si = dualarm.sensitivity(ds, "energy_loss")
@@ -405,14 +422,17 @@ def test_sweep_on_a_running_scheduler_and_workers(tmp_path):
                                "--host", "127.0.0.1", "--no-dashboard"], stdout=logs,
                               stderr=logs, env=env)  # fmt: skip
     try:
-        spec = write_spec(tmp_path, f"""\
+        spec = write_spec(
+            tmp_path,
+            f"""\
             samples = 3
             method = "grid"
             {SHORT}
             [vary]
             "params.mm" = {{ uniform = [40.0, 60.0] }}
             "dq_target[2]" = {{ choice = [0.35, {WILD_SPIN}] }}
-            """)
+            """,
+        )
         store = tmp_path / "g.zarr"
         run = cli("sweep", str(spec), "--out", str(store), "--scheduler", address, "--quiet")
         assert run.returncode == 0, run.stderr + (tmp_path / "dask.log").read_text()[-3000:]
@@ -491,8 +511,14 @@ def test_simulate_many_interrupted_leaves_no_shared_memory(tmp_path):
                               processes=2)
         """))  # fmt: skip
     before = _shm()
-    proc = subprocess.Popen([sys.executable, str(script)], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
     try:
         assert proc.stdout.readline().strip() == "start"
         deadline = time.monotonic() + 60
@@ -525,8 +551,14 @@ def test_simulate_many_workers_end_with_a_killed_parent(tmp_path):
                               processes=2)
         """))  # fmt: skip
     before = _shm()
-    proc = subprocess.Popen([sys.executable, str(script)], cwd=REPO, stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, str(script)],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL,
+        text=True,
+        start_new_session=True,
+    )
     helpers: set[tuple[int, int]] = set()
     try:
         assert proc.stdout.readline().strip() == "start"
@@ -549,6 +581,12 @@ def test_store_is_described_in_its_attributes(random_sweep):
     assert json.loads(ds.attrs["inputs"]) == ["params.mm", "params.Im", "dq_target[2]"]
     assert ds.attrs["method"] == "random" and len(ds.attrs["spec_sha256"]) == 64
     assert (store / "zarr.json").is_file()
+    # the paper's robot: its controlled coordinates th0..th3, the shipped kernels
+    assert ds.attrs["robot"] == "paper" and ds.attrs["topology"] == "3+3-positive"
+    assert json.loads(ds.attrs["controlled"]) == ["th0", "th1", "th2", "th3"]
+    assert "over th0..th3 " in ds["settle_time"].attrs["long_name"]
+    manifest = REPO / "generated" / "manifest.json"
+    assert ds.attrs["kernel_manifest_sha256"] == hashlib.sha256(manifest.read_bytes()).hexdigest()
 
 
 def test_a_chunk_recorded_but_not_marked_done_reads_as_pending(tmp_path):
@@ -735,8 +773,9 @@ def test_out_that_cannot_be_a_store_is_refused_before_any_cluster(tmp_path, caps
         assert {p: p.read_bytes() for p in tmp_path.rglob("*") if p.is_file()} == before
 
 
-def test_a_damaged_chunk_is_computed_again_by_the_next_sweep(random_sweep, cluster, tmp_path,
-                                                             capsys):
+def test_a_damaged_chunk_is_computed_again_by_the_next_sweep(
+    random_sweep, cluster, tmp_path, capsys
+):
     _, store, ds, _ = random_sweep
     spec = random_spec(tmp_path)  # the same spec
     ok = np.flatnonzero(ds["status"].values == "ok")

@@ -2,7 +2,8 @@
 
 :func:`sensitivity` reads a ``method = "sobol"`` sweep (:func:`dualarm.open_sweep`): it
 analyses data, it runs nothing, so the report (:mod:`dualarm.viz.report`) and the
-studies (:mod:`dualarm.studies.sweep`) both call it.
+studies (:mod:`dualarm.studies.sweep`) both call it. It reads the store alone (its inputs,
+metrics, base count and seed), so it works the same on a sweep of any robot.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0
         seed = whole("seed", seed, 0, MAX_SEED)
     method = ds.attrs.get("method")
     if method != "sobol":
-        raise ValueError(f"sensitivity: needs a sweep of method \"sobol\", this one is {method!r}")
+        raise ValueError(f'sensitivity: needs a sweep of method "sobol", this one is {method!r}')
     names = json.loads(ds.attrs["metrics"])
     if metric not in names:
         raise ValueError(f"metric: expected one of {', '.join(names)}, got {metric!r}")

@@ -19,6 +19,19 @@ Keys are the scenario file's own (:mod:`dualarm.sim.scenario`): ``t_end``, ``dt`
 works whichever form the file uses), ``dq_robot[i]``, ``dq_target[i]``, ``qf_desired[i]``,
 ``params.<name>``, ``controller.<setting>[i][j]``, ``controller.nominal.<name>``.
 
+The scenario may be of any robot (its ``robot`` path relative to the scenario file, as
+:meth:`Scenario.from_toml` reads it; the robot is read once, when the spec is, and the
+document holds the :class:`~dualarm.model.model.Robot`). The vectors are sized by its
+``N`` joints (``q_capture[i]``, ``i < 3 + N``), the controller settings by its
+subsystems (``controller.K[i][j]``, ``i < N - 2``). The parameter names of
+``params.<name>`` and ``controller.nominal.<name>`` are the paper's 26
+(:data:`~dualarm.model.params.PARAM_NAMES`: ``a, d0, dL, dR, l1..l6, m0..m6, mm, I0..I6,
+Im``) for the paper's robot, and the robot's general names
+(:attr:`~dualarm.model.robot.RobotTopology.param_names`: ``m0, I0, sx1, sy1, sx2, sy2,
+l1..lN, c1..cN, m1..mN, I1..IN, mm, Im, gx1, gy1, ga1, gx2, gy2, ga2``, units by
+:func:`~dualarm.model.robot.parameter_unit`) for any other; an absent one means the
+robot file's number (the paper's :meth:`Params.paper`).
+
 The sample values come from the seed alone: a unit hypercube (numpy's ``Generator``
 for ``random``, SALib's Saltelli scheme (``SALib.sample.sobol``, scrambled Sobol'
 points of :mod:`scipy.stats.qmc`) for ``sobol``, evenly spaced levels for ``grid``)
@@ -49,7 +62,7 @@ import numpy as np
 from ..model.params import PARAM_NAMES, UNITS, read_bounded
 from ..validate import file_path, instance, show, whole
 from .control import ControllerConfig
-from .scenario import ANGULAR, DEG, SIZES, Scenario
+from .scenario import DEG, SIZES, Scenario, _robot, angular, vector_sizes
 
 METHODS = ("random", "sobol", "grid")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "choice")
@@ -276,16 +289,15 @@ def parse_key(where: str, key: str) -> list[tuple[str, tuple[int, ...]]]:
         if m is None:
             raise ValueError(
                 f"{where}: not a key of the scenario file (expected dotted names with "
-                "optional [i] indices, e.g. \"params.mm\" or \"dq_target[2]\")"
+                'optional [i] indices, e.g. "params.mm" or "dq_target[2]")'
             )
         parts.append((m.group(1), tuple(int(i) for i in re.findall(r"\[([0-9]+)\]", m.group(2)))))
     return parts
 
 
-def _vector_units(base: str, i: int, deg: bool) -> str:
-    angular = i in ANGULAR[base]
+def _vector_units(base: str, i: int, deg: bool, n_joints: int) -> str:
     rate = base.startswith("dq")
-    if angular:
+    if i in angular(base, n_joints):
         unit = "deg" if deg else "rad"
     else:
         unit = "m"
@@ -294,10 +306,12 @@ def _vector_units(base: str, i: int, deg: bool) -> str:
 
 def _resolve_vector(where: str, doc: dict, name: str, idx: tuple[int, ...]) -> Target:
     """A ``q_capture``-like key: into whichever form the document holds (made SI when
-    the file has degrees and the key is SI: the same floats ``from_mapping`` makes)."""
+    the file has degrees and the key is SI: the same floats ``from_mapping`` makes);
+    sized by the document's robot."""
     deg = name.endswith("_deg")
     base = name[:-4] if deg else name
-    n = SIZES[base]
+    joints = document_robot(doc).topology.n
+    n = vector_sizes(joints)[base]
     if len(idx) > 1:
         raise ValueError(f"{where}: {name} is a vector, one index at most")
     if idx and not 0 <= idx[0] < n:
@@ -305,43 +319,92 @@ def _resolve_vector(where: str, doc: dict, name: str, idx: tuple[int, ...]) -> T
     if base not in doc and base + "_deg" not in doc:
         if base != "qf_desired":
             raise ValueError(f"{where}: the scenario has no {base} or {base}_deg")
-        q = _si_vector(doc, "q_capture")  # absent: the capture configuration
-        doc[base] = q[:6]
+        q = _si_vector(doc, "q_capture", joints)  # absent: the capture configuration
+        doc[base] = q[:joints]
     if deg and base + "_deg" in doc or not deg and base in doc:
         factor = 1.0
         path: tuple[str | int, ...] = (name,)
     elif deg:  # the document is SI, the key in degrees
         path = (base,)
-        factor = DEG if idx and idx[0] in ANGULAR[base] else 1.0
+        factor = DEG if idx and idx[0] in angular(base, joints) else 1.0
         if not idx:
             raise ValueError(
                 f"{where}: the scenario file gives {base} in SI units; set it as {base} "
                 f"or one entry as {name}[i]"
             )
     else:  # the document has degrees, the key is SI: convert the vector to SI
-        doc[base] = _si_vector(doc, base)
+        doc[base] = _si_vector(doc, base, joints)
         del doc[base + "_deg"]
         path, factor = (base,), 1.0
     if idx:
-        return Target(where, (*path, idx[0]), factor, _vector_units(base, idx[0], deg))
+        return Target(where, (*path, idx[0]), factor, _vector_units(base, idx[0], deg, joints))
     return Target(where, path, factor, "m, rad (SI)" if not deg else "m, deg")
 
 
-def _si_vector(doc: dict, base: str) -> list[float]:
+def _si_vector(doc: dict, base: str, joints: int) -> list[float]:
     if base in doc:
         return [float(v) for v in doc[base]]
-    vals = doc[base + "_deg"]
-    if not isinstance(vals, list) or len(vals) != SIZES[base] or not all(map(_is_real, vals)):
-        raise ValueError(f"{base}_deg: expected {SIZES[base]} numbers, got {show(vals)}")
+    vals, size = doc[base + "_deg"], vector_sizes(joints)[base]
+    if not isinstance(vals, list) or len(vals) != size or not all(map(_is_real, vals)):
+        raise ValueError(f"{base}_deg: expected {size} numbers, got {show(vals)}")
     arr = np.array(vals, dtype=float)
-    arr[list(ANGULAR[base])] *= DEG
+    arr[list(angular(base, joints))] *= DEG
     return arr.tolist()
 
 
-def _paper_value(name: str) -> float:
-    from ..model.params import Params
+def document_robot(doc: dict) -> Any:
+    """The robot of a scenario document: its ``robot`` entry (a path, relative to the
+    working directory, a packaged name or an inline table), read once and put back in
+    the document as the :class:`~dualarm.model.model.Robot`; the paper's when absent.
 
-    return Params.paper().as_dict()[name]
+    Parameters
+    ----------
+    doc : dict
+        A scenario document (changed in place: ``robot`` becomes the ``Robot``).
+
+    Returns
+    -------
+    Robot
+    """
+    if doc.get("robot") is None:
+        return _robot(None)
+    robot = doc["robot"] = _robot(doc["robot"])
+    return robot
+
+
+def parameter_names(robot: Any) -> tuple[str, ...]:
+    """The names ``params.<name>`` and ``controller.nominal.<name>`` take for ``robot``:
+    the paper's 26 (:data:`~dualarm.model.params.PARAM_NAMES`) for the paper's robot,
+    else :attr:`~dualarm.model.robot.RobotTopology.param_names`.
+
+    Parameters
+    ----------
+    robot : Robot
+
+    Returns
+    -------
+    tuple of str
+    """
+    return PARAM_NAMES if robot.is_paper else robot.topology.param_names
+
+
+def _parameter(where: str, robot: Any, name: str, what: str) -> tuple[float, str]:
+    """``(the robot file's value, units)`` of a parameter name of ``robot``; an unknown
+    name refused, naming the valid ones."""
+    from ..model.robot import parameter_unit
+
+    names = parameter_names(robot)
+    if name not in names:
+        whose = f"robot {robot.name!r} ({robot.topology.key})"
+        if robot.is_paper:
+            whose = "the paper's robot"
+        raise ValueError(f"{where}: unknown parameter of {whose} ({what} has "
+                         f"{', '.join(names)})")  # fmt: skip
+    if robot.is_paper:
+        from ..model.params import Params
+
+        return Params.paper().as_dict()[name], UNITS[name]
+    return robot.description.parameters()[name], parameter_unit(name)
 
 
 def _resolve_controller(where: str, doc: dict, parts) -> Target:
@@ -349,24 +412,30 @@ def _resolve_controller(where: str, doc: dict, parts) -> Target:
         raise ValueError(
             f"{where}: the scenario has no [controller] table (it runs without control)"
         )
+    robot = document_robot(doc)
     table = doc["controller"]
-    fields = sorted(f for f in ControllerConfig.__dataclass_fields__ if f != "nominal")
+    fields = sorted(f for f in ControllerConfig.__dataclass_fields__
+                    if f not in ("nominal", "joints"))  # fmt: skip
     (name, idx), rest = parts[1], parts[2:]
     if name == "nominal":
-        if idx or len(rest) != 1 or rest[0][1] or rest[0][0] not in PARAM_NAMES:
+        if idx or len(rest) != 1 or rest[0][1]:
             raise ValueError(
                 f"{where}: expected controller.nominal.<name> with a parameter name "
-                f"({', '.join(PARAM_NAMES)})"
+                f"({', '.join(parameter_names(robot))})"
             )
-        table.setdefault("nominal", {}).setdefault(rest[0][0], _paper_value(rest[0][0]))
-        return Target(where, ("controller", "nominal", rest[0][0]), 1.0, UNITS[rest[0][0]])
+        pname = rest[0][0]
+        value, units = _parameter(where, robot, pname, "controller.nominal")
+        if not isinstance(table.setdefault("nominal", {}), dict):
+            raise ValueError(f"{where}: the scenario's controller.nominal is not a table")
+        table["nominal"].setdefault(pname, value)
+        return Target(where, ("controller", "nominal", pname), 1.0, units)
     if rest or name not in fields:
         raise ValueError(
             f"{where}: unknown controller setting (the [controller] table has "
             f"{', '.join(fields)}, nominal.<name>)"
         )
-    if name not in table:
-        table[name] = ControllerConfig().as_mapping().get(name)
+    if name not in table:  # the default, sized by the robot
+        table[name] = ControllerConfig(joints=robot.topology.n).as_mapping().get(name)
     value = table[name]
     for depth, i in enumerate(idx):
         if not isinstance(value, list):
@@ -419,14 +488,15 @@ def resolve(where: str, doc: dict, key: str) -> Target:
         return Target(where, (name,), 1.0, "")
     if name == "params" and not idx and len(parts) == 2:
         pname, pidx = parts[1]
-        if pidx or pname not in PARAM_NAMES:
-            raise ValueError(
-                f"{where}: unknown parameter (params has {', '.join(PARAM_NAMES)})"
-            )
+        robot = document_robot(doc)
+        if pidx:
+            raise ValueError(f"{where}: a parameter takes no index (params has "
+                             f"{', '.join(parameter_names(robot))})")  # fmt: skip
+        value, units = _parameter(where, robot, pname, "params")
         if not isinstance(doc.setdefault("params", {}), dict):
             raise ValueError(f"{where}: the scenario's params is not a table")
-        doc["params"].setdefault(pname, _paper_value(pname))  # what an absent key means
-        return Target(where, ("params", pname), 1.0, UNITS[pname])
+        doc["params"].setdefault(pname, value)  # what an absent key means
+        return Target(where, ("params", pname), 1.0, units)
     if name == "controller" and not idx and len(parts) >= 2:
         return _resolve_controller(where, doc, parts)
     known = ", ".join([*_TIMES, "name", *(f"{k}[i], {k}_deg[i]" for k in SIZES),
@@ -484,7 +554,8 @@ class StudySpec:
     scenario : Scenario
         The base scenario with ``[fixed]`` applied.
     document : dict
-        That scenario as a document, the keys of ``[vary]`` resolved in it.
+        That scenario as a document, the keys of ``[vary]`` resolved in it (its
+        ``robot``, when the file names one, the :class:`~dualarm.model.model.Robot`).
     samples : int
         As in the spec (see :attr:`n_samples` for the count).
     seed : int
@@ -575,7 +646,7 @@ class StudySpec:
             )
         source = data.get("scenario", "paper")
         if not isinstance(source, str) or not source:
-            raise ValueError(f"scenario: expected a file name or \"paper\", got {show(source)}")
+            raise ValueError(f'scenario: expected a file name or "paper", got {show(source)}')
         doc = _scenario_document(source, Path(base_dir))
         method = data.get("method", "random")
         if method not in METHODS:
@@ -584,13 +655,23 @@ class StudySpec:
         seed = _whole("seed", data.get("seed", 0), 0)
         if method == "sobol" and samples & (samples - 1):
             raise ValueError(
-                f"samples: for method \"sobol\" the base count N must be a power of 2 "
+                f'samples: for method "sobol" the base count N must be a power of 2 '
                 f"(Saltelli's scheme), got {samples}"
             )
         fixed, vary = _tables(data)
         scenario, doc, targets = _apply_keys(doc, fixed, vary)
-        spec = cls(text=text, scenario=scenario, document=doc, samples=samples, seed=seed,
-                   method=method, fixed=fixed, vary=vary, targets=targets, source=source)
+        spec = cls(
+            text=text,
+            scenario=scenario,
+            document=doc,
+            samples=samples,
+            seed=seed,
+            method=method,
+            fixed=fixed,
+            vary=vary,
+            targets=targets,
+            source=source,
+        )
         if spec.n_samples > MAX_SAMPLES:
             raise ValueError(
                 f"samples: the {method} design has {spec.n_samples} samples, more than "
@@ -724,14 +805,18 @@ def _whole(name: str, value: Any, minimum: int) -> int:
 
 
 def _scenario_document(source: str, base_dir: Path) -> dict:
+    """The scenario file's document, checked; its robot read once (a relative path
+    against the scenario file's folder) and held in it as the ``Robot``: a sample's
+    scenario then reads no file."""
     from ..model.params import read_toml
 
     if source == "paper":
         return Scenario.paper().as_mapping()
     path = base_dir / source
     doc = read_toml(path, "scenario file")
-    # The file itself must be a valid scenario, of the paper's robot so far.
-    Scenario.from_mapping(doc, base=path.parent).require_paper_robot("scenario")
+    scenario = Scenario.from_mapping(doc, base=path.parent)  # the file must be valid
+    if "robot" in doc:
+        doc["robot"] = scenario.robot
     return doc
 
 

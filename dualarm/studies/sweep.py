@@ -12,7 +12,11 @@ its error, and the sweep goes on. :func:`sensitivity` gives the Sobol' indices o
 ``method = "sobol"`` sweep (SALib).
 
 The metrics of a sample (:data:`METRICS`): the capture's (:class:`CaptureResult`) and
-the tracking numbers of :mod:`dualarm.sim.metrics`.
+the tracking numbers of :mod:`dualarm.sim.metrics`, over the robot's controlled
+coordinates (:func:`metrics_for`: th0..th3 for the paper's robot, th0..th(N-3) for one of
+``N`` joints). A study runs on any robot: its scenario names the robot, the workers load
+that robot's kernels (``DUALARM_KERNELS``, which a local cluster's worker processes
+inherit, or the per-user cache) and are refused before any work if they cannot.
 """
 
 from __future__ import annotations
@@ -36,18 +40,60 @@ from ..sim import metrics as _metrics
 from ..sim.study import StudySpec, Target, scenario_for
 from ..validate import file_path, flag, instance, whole
 
-#: Metric name -> (units, long name), in the order of the store.
-METRICS: dict[str, tuple[str, str]] = {
-    "energy_loss": ("J", "kinetic energy dissipated by the impact"),
-    "impulse_norm_left": ("N s", "magnitude of the linear impulse of the target on the left hand"),
-    "impulse_norm_right": ("N s",
-                           "magnitude of the linear impulse of the target on the right hand"),
-    "base_rate_jump": ("rad/s", "jump of the base angular rate at the impact"),
-    "peak_torque": ("N m", "largest |tau| over time and actuators"),
-    "final_error": ("rad", "largest |qf_desired - qf| over th0..th3 in the last 1 s"),
-    "settle_time": ("s", "time since the impact from which every |qf_desired - qf| over "
-                    "th0..th3 stays below 1e-3 rad (NaN: never)"),
-}  # fmt: skip
+
+def _metric_table(controlled: str) -> dict[str, tuple[str, str]]:
+    """The metrics' units and long names, the tracking ones over ``controlled``."""
+    return {
+        "energy_loss": ("J", "kinetic energy dissipated by the impact"),
+        "impulse_norm_left": ("N s",
+                              "magnitude of the linear impulse of the target on the left hand"),
+        "impulse_norm_right": ("N s",
+                               "magnitude of the linear impulse of the target on the right hand"),
+        "base_rate_jump": ("rad/s", "jump of the base angular rate at the impact"),
+        "peak_torque": ("N m", "largest |tau| over time and actuators"),
+        "final_error": ("rad", f"largest |qf_desired - qf| over {controlled} in the last 1 s"),
+        "settle_time": ("s", "time since the impact from which every |qf_desired - qf| over "
+                        f"{controlled} stays below 1e-3 rad (NaN: never)"),
+    }  # fmt: skip
+
+
+#: Metric name -> (units, long name), in the order of the store (the paper's robot; any
+#: robot's: :func:`metrics_for`, the same names).
+METRICS: dict[str, tuple[str, str]] = _metric_table("th0..th3")
+
+
+def controlled_names(topology: Any) -> tuple[str, ...]:
+    """The coordinates under control of a robot, over which the tracking metrics run:
+    ``th0`` and the independent joints (``qf[2:]``, :data:`dualarm.sim.metrics.CONTROLLED`).
+
+    Parameters
+    ----------
+    topology : RobotTopology
+
+    Returns
+    -------
+    tuple of str
+        ``("th0", "th1", ..., "th(N-3)")`` (the paper's: th0..th3).
+    """
+    return tuple(topology.qf_names[_metrics.CONTROLLED])
+
+
+def metrics_for(topology: Any) -> dict[str, tuple[str, str]]:
+    """:data:`METRICS` of a robot: the same names and units, the tracking metrics'
+    long names naming its controlled coordinates (:func:`controlled_names`).
+
+    Parameters
+    ----------
+    topology : RobotTopology
+
+    Returns
+    -------
+    dict of str to (units, long name)
+    """
+    names = controlled_names(topology)
+    return _metric_table(f"{names[0]}..{names[-1]}")
+
+
 #: Longest error message kept per sample [characters].
 MAX_ERROR = 2000
 #: Samples per chunk (the unit of work and of writing) at most.
@@ -76,12 +122,13 @@ WORKER_CONFIG = {
 
 
 def sample_metrics(result) -> dict[str, float]:
-    """The metrics of one run (:data:`METRICS`).
+    """The metrics of one run (:data:`METRICS`), on its robot (the tracking ones over its
+    controlled coordinates, :func:`controlled_names`).
 
     Parameters
     ----------
     result : Result
-        A simulated run.
+        A simulated run, of any robot.
 
     Returns
     -------
@@ -204,21 +251,37 @@ def _lost_chunk(a: int, b: int, exc: BaseException) -> dict[str, Any]:
     }  # fmt: skip
 
 
-def worker_identity() -> tuple[str, str]:
+def worker_identity(scenario: Any = None) -> tuple[str, str]:
     """``(package version, SHA-256 of the kernel manifest)`` of this process, after
-    loading (and so verifying) the kernels and running two steps with them.
+    loading (and so verifying) the kernels of the study's robot and running two steps
+    with them.
+
+    Parameters
+    ----------
+    scenario : Scenario, optional
+        The study's scenario, whose robot, parameters and capture configuration the two
+        steps take (without its controller and disturbance); default the paper's.
 
     Returns
     -------
     tuple of str
+
+    Raises
+    ------
+    KernelError
+        This process finds no kernels of the robot, or they do not load.
     """
     from .._version import __version__
     from ..io.results import kernel_manifest_sha256
     from ..sim.scenario import Scenario
     from ..sim.simulate import simulate
 
-    simulate(Scenario(t_end=0.002, t_control=0.0))  # two steps: kernels load and agree
-    return __version__, kernel_manifest_sha256()
+    if scenario is None or scenario.robot.is_paper:
+        simulate(Scenario(t_end=0.002, t_control=0.0))  # two steps: kernels load and agree
+        return __version__, kernel_manifest_sha256()
+    simulate(scenario.replace(t_end=2 * scenario.dt, t_control=0.0, controller=None,
+                              disturbance=None))  # fmt: skip
+    return __version__, scenario.robot.kernels.manifest_sha256
 
 
 # --------------------------------------------------------------------------- the cluster
@@ -285,18 +348,18 @@ def _client(scheduler: str | None, workers: int | None) -> Iterator[Any]:
         yield client
 
 
-def _verify_workers(client: Any, where: str) -> int:
-    """Wait for a worker; every worker must run this dualarm with these kernels.
-    Returns the number of worker threads."""
+def _verify_workers(client: Any, where: str, scenario: Any = None) -> int:
+    """Wait for a worker; every worker must run this dualarm with these kernels (of the
+    robot of ``scenario``, the study's). Returns the number of worker threads."""
     try:
         client.wait_for_workers(1, timeout=60)
-        theirs = client.run(worker_identity)
+        theirs = client.run(worker_identity, scenario)
     except (OSError, TimeoutError) as exc:
         raise ValueError(f"{where}: no worker ({exc})") from None
     except Exception as exc:  # e.g. a worker whose kernels do not load
         raise ValueError(f"{where}: a worker cannot run dualarm ({type(exc).__name__}: {exc})"
                          ) from None  # fmt: skip
-    mine = worker_identity()
+    mine = worker_identity(scenario)
     for addr, ident in theirs.items():
         if tuple(ident) != mine:
             raise ValueError(
@@ -381,6 +444,8 @@ def _store_attrs(spec: StudySpec, n: int) -> dict[str, Any]:
     from ..io.results import git_revision, kernel_manifest_sha256
     from ..io.store import FORMAT
 
+    robot = spec.scenario.robot
+    manifest = kernel_manifest_sha256() if robot.is_paper else robot.kernels.manifest_sha256
     return {
         "dualarm_sweep": FORMAT,
         "title": f"dualarm sweep: {spec.method}, {n} samples of {spec.scenario.name!r}",
@@ -393,9 +458,12 @@ def _store_attrs(spec: StudySpec, n: int) -> dict[str, Any]:
         "inputs": json.dumps(spec.inputs),
         "metrics": json.dumps(list(METRICS)),
         "scenario_toml": spec.scenario.to_toml(),
+        "robot": robot.name,
+        "topology": robot.topology.key,
+        "controlled": json.dumps(controlled_names(robot.topology)),
         "dualarm_version": __version__,
         "git_revision": git_revision(),
-        "kernel_manifest_sha256": kernel_manifest_sha256(),
+        "kernel_manifest_sha256": manifest,
         "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
 
@@ -463,6 +531,7 @@ def run_sweep(
     workers: int | None = None,
     progress: bool = False,
     report: bool = True,
+    build: bool = False,
 ):
     """:func:`sweep`, and what it did.
 
@@ -480,6 +549,10 @@ def run_sweep(
         A progress bar on stderr (done, failed, rate).
     report : bool
         Write the report beside the store (:func:`report_path`).
+    build : bool
+        Build the kernels of the study's robot first when there are none
+        (:func:`dualarm.build.ensure_kernels`, ``dualarm sweep``), after every check of
+        the spec and the store; else a robot without kernels is a ``KernelError``.
 
     Returns
     -------
@@ -492,6 +565,7 @@ def run_sweep(
     instance("scheduler", scheduler, str, "an address tcp://host:port", optional=True)
     flag("progress", progress)
     flag("report", report)
+    flag("build", build)
     workers = _check_workers(workers, scheduler)
     if not isinstance(spec, StudySpec):
         spec = StudySpec.from_toml(spec)
@@ -503,13 +577,22 @@ def run_sweep(
         stores.check_creatable(store)
     if report:
         _check_report_path(report_path(store))
-    worker_identity()  # stale or damaged kernels are refused here, before any work
+    if build and not spec.scenario.robot.is_paper:
+        from ..build import ensure_kernels
+        from ..model.robot import packaged_robots
+
+        robot = spec.scenario.robot
+        ensure_kernels(robot, source=robot.name if robot.name in packaged_robots()
+                       else "ROBOT.toml", progress=progress)  # fmt: skip
+    worker_identity(spec.scenario)  # stale, damaged or missing kernels refused before work
     n = len(values)
     damage = found[1].damage if found else []
     with _client(scheduler, workers) as client:
-        nthreads = _verify_workers(client, f"scheduler {scheduler}" if scheduler else "cluster")
+        nthreads = _verify_workers(client, f"scheduler {scheduler}" if scheduler else "cluster",
+                                   spec.scenario)  # fmt: skip
         if found is None:
-            ds = stores.new_dataset(values, _input_attrs(spec), METRICS, _store_attrs(spec, n))
+            metrics = metrics_for(spec.scenario.robot.topology)
+            ds = stores.new_dataset(values, _input_attrs(spec), metrics, _store_attrs(spec, n))
             stores.create(store, ds, chunk_size(n))
             st = stores.SweepStore(store)
             pending = st.layout.chunks()
@@ -576,6 +659,9 @@ def sweep(
     ValueError
         A bad spec or store, a scheduler that cannot be reached, workers that do not
         run this dualarm: before any work.
+    KernelError
+        The study's robot has no kernels here (``dualarm build ROBOT.toml``; ``dualarm
+        sweep`` builds them first), or a worker cannot load them.
     """
     ds, _ = run_sweep(spec, store, scheduler, workers, progress=progress, report=report)
     return ds
@@ -595,8 +681,10 @@ def open_sweep(store: str | Path):
     xarray.Dataset
         Dimension ``sample``: one variable per input (named by its key), the metrics of
         :data:`METRICS`, ``status``, ``error`` (Python strings), ``computed_at``,
-        ``done``; the spec text, its fingerprint, the seed and the package version as
-        attributes. The samples not done read as pending (no numbers).
+        ``done``; the spec text, its fingerprint, the seed, the package version, the
+        robot (``robot``, ``topology``, ``controlled``: the coordinates the tracking
+        metrics run over, JSON) and its kernels' manifest hash as attributes. The
+        samples not done read as pending (no numbers).
 
     Raises
     ------
