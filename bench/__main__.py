@@ -396,20 +396,18 @@ def capture_planner(bench: Bench) -> None:
     paper = dualarm.Scenario.paper()
     model = bench.model
     qm = model.target_pose(paper.q_capture[:6])
-    geo = planner.GraspGeometry(paper.params, qm)
+    poses = planner.GraspedPoses(model, qm)
     rng = np.random.default_rng(14)
-    box = geo.box()
 
     def random_search(n: int = 2000) -> dict[str, float]:
         best = {"impulse": np.inf, "energy_loss": np.inf, "base_rate": np.inf}
         found = 0
         while found < n:
-            z = np.r_[rng.uniform(*box[0]), rng.uniform(*box[1]), rng.uniform(-np.pi, np.pi)]
-            c, _ = geo.cosines(z[None])
-            if np.any(c**2 > 1 - 0.1**2):
+            d = rng.uniform(-np.pi, np.pi, poses.n)  # th1..th3, elbows |sin| >= 0.1
+            q, r = poses.pose(d)
+            if poses.cosine(r) ** 2 > 1 - 0.1**2 or np.sin(d[1]) ** 2 < 0.1**2:
                 continue
-            q = geo.pose(z[None], int(rng.choice([-1, 1])))[0]
-            cap = dualarm.capture(model, q, np.zeros(9), qm, paper.dq_target)
+            cap = dualarm.capture(model, poses.closed(d), np.zeros(9), qm, paper.dq_target)
             vals = {"impulse": sum(cap.hand_impulse_norms()), "energy_loss": cap.energy_loss,
                     "base_rate": abs(cap.base_rate_jump)}  # fmt: skip
             best = {k: min(best[k], vals[k]) for k in best}

@@ -412,20 +412,23 @@ def _number_arg(name: str, text: str) -> float:
 
 def format_plan(plan: Any) -> str:
     """Human-readable lines of a :class:`dualarm.CapturePlan`."""
-    from .sim.plan import OBJECTIVES
+    from .sim.plan import OBJECTIVES, elbow_joints
 
     what, unit = OBJECTIVES[plan.objective]
     best, orig = plan.plan, plan.original
     q = np.array(plan.scenario.q_capture)
     deg = np.degrees(q[2:])
     samples = plan.samples.objective(plan.objective)
+    topo = plan.scenario.robot.topology
+    margin = ", ".join(f"|sin th{k}|" for k in elbow_joints(topo))
     lines = [
         f"plan: {plan.objective} ({what}) = {plan.value:.6g} {unit}; the input pose: "
         f"{orig.value:.6g} {unit}",
-        f"  zero base rotation: {'yes' if plan.zero_base_rotation else 'no'}; elbow margin "
-        f"|sin th2|, |sin th5| >= {plan.elbow_margin:g}",
+        f"  robot {plan.scenario.robot.name!r}; decision {', '.join(plan.decision_joints)}; "
+        f"zero base rotation: {'yes' if plan.zero_base_rotation else 'no'}; elbow margin "
+        f"{margin} >= {plan.elbow_margin:g}",
         f"  q_capture = [{q[0]:.6g} m, {q[1]:.6g} m, "
-        + ", ".join(f"{v:.4f}" for v in deg) + "] (x0, y0, th0..th6 deg)",
+        + ", ".join(f"{v:.4f}" for v in deg) + f"] (x0, y0, th0..th{topo.n} deg)",
         f"  impulse |P_L| + |P_R| = {best.impulse:.6g} N s, energy lost {best.energy_loss:.6g} J, "
         f"base rate after dth0+ = {best.base_rate:+.3g} rad/s",
         f"  {len(plan.candidates)} distinct local optima from {plan.searches} searches; the best "
@@ -462,10 +465,14 @@ def _write_plan(plan: Any, stage: Path, out: Path, run_id: str) -> list[Path]:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    """``dualarm plan [SCENARIO.toml] --objective ... --out DIR``: the best capture pose."""
+    """``dualarm plan [SCENARIO.toml] --objective ... --out DIR``: the best capture pose
+    (of any robot: its kernels built first when they are not)."""
+    from .build import ensure_kernels
     from .io.fsio import staged_directory
     from .io.rundir import new_run_id
-    from .sim.plan import plan_capture
+    from .model.robot import packaged_robots
+    from .progress import enabled
+    from .sim.plan import check_joint_limits, plan_capture
     from .sim.scenario import Scenario
     from .validate import show
 
@@ -478,6 +485,11 @@ def cmd_plan(args: argparse.Namespace) -> int:
                              "once")  # fmt: skip
         limits[name] = (np.radians(_number_arg(f"joint_limits: {name} lower", lo)),
                         np.radians(_number_arg(f"joint_limits: {name} upper", hi)))  # fmt: skip
+    check_joint_limits(limits, scenario.robot)  # before any build
+    robot = scenario.robot
+    if not robot.is_paper:
+        source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
+        ensure_kernels(robot, source=source, progress=enabled(False))
     out = args.out if args.out is not None else Path("out") / (
         safe_component(scenario.name) + "-plan")  # fmt: skip
     run_id = new_run_id()
@@ -688,9 +700,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--zero-base-rotation", action="store_true",
                     help="require the base not to rotate after the impact (dth0+ = 0)")
     pl.add_argument("--elbow-margin", default="0.1",
-                    help="|sin th2|, |sin th5| >= this, in [0, 1) (default 0.1)")
+                    help="|sin| of each arm's elbow (the paper's th2, th5) >= this, in [0, 1) "
+                    "(default 0.1)")
     pl.add_argument("--joint-limit-deg", nargs=3, action="append", metavar=("JOINT", "LO", "HI"),
-                    help="limit a joint (th1..th6) to [LO, HI] deg; repeatable")
+                    help="limit a joint of the robot (th1..thN) to [LO, HI] deg; repeatable")
     pl.add_argument("--out", type=Path,
                     help="output directory (default: out/<scenario name>-plan)")
     pl.set_defaults(func=cmd_plan)

@@ -40,8 +40,12 @@ def random_closed_poses(model, scenario, n, margin, rng, dq_scale=0.0):
             continue
         th0 = qm[2] - thl.sum()
         s1, s2, s3 = np.cumsum(thl)
-        hand = np.array([-p.a + p.l1 * math.cos(s1) + p.l2 * math.cos(s2) + p.l3 * math.cos(s3),
-                         p.b + p.l1 * math.sin(s1) + p.l2 * math.sin(s2) + p.l3 * math.sin(s3)])
+        hand = np.array(
+            [
+                -p.a + p.l1 * math.cos(s1) + p.l2 * math.cos(s2) + p.l3 * math.cos(s3),
+                p.b + p.l1 * math.sin(s1) + p.l2 * math.sin(s2) + p.l3 * math.sin(s3),
+            ]
+        )
         c, s = math.cos(th0), math.sin(th0)
         base = g_left - np.array([c * hand[0] - s * hand[1], s * hand[0] + c * hand[1]])
         try:
@@ -62,9 +66,7 @@ def kkt_values(model, q, qm, dqm) -> tuple[float, float, float]:
 
 
 def objective_of(values: tuple[float, float, float], objective: str) -> float:
-    return {"impulse": values[0], "energy_loss": values[1], "base_rate": abs(values[2])}[
-        objective
-    ]
+    return {"impulse": values[0], "energy_loss": values[1], "base_rate": abs(values[2])}[objective]
 
 
 @pytest.fixture(scope="module")
@@ -112,51 +114,91 @@ def test_capture_map_jacobian_matches_finite_differences(model, rng):
 
 
 # ----------------------------------------------------------------------------- gradients
+def _closed_value(model, poses, d, objective):
+    """The objective of ``dualarm.capture`` (its own checks included) at decision ``d``."""
+    cap = dualarm.capture(model, poses.closed(d), np.zeros(9), poses.qm, DQ_TARGET)
+    return objective_of((sum(cap.hand_impulse_norms()), cap.energy_loss, cap.dq[2]),
+                        objective)  # fmt: skip
+
+
 @pytest.mark.parametrize("objective", list(planner.OBJECTIVES))
 def test_planner_gradient_matches_finite_differences_of_capture(model, scenario, objective):
-    """d objective / d base pose (kernel derivatives, chained through the implicit
-    function theorem) against central differences of ``dualarm.capture`` on the poses
-    that the closed-form inverse kinematics gives."""
+    """d objective / d decision (kernel derivatives, chained through the implicit
+    function theorem on the grasp equations) against central differences of
+    ``dualarm.capture`` on the grasped poses; both elbow regions (th2 > 0, < 0)."""
     qm = model.target_pose(scenario.q_capture[:6])
-    geo = planner.GraspGeometry(scenario.params, qm)
-    zero = np.zeros(9)
-
-    def value(z, side):
-        cap = dualarm.capture(model, geo.pose(z[None], side)[0], zero, qm, DQ_TARGET)
-        return objective_of((sum(cap.hand_impulse_norms()), cap.energy_loss, cap.dq[2]),
-                            objective)  # fmt: skip
-
-    samples = planner.sample_poses(model, geo, DQ_TARGET, 0.3, n=64)
-    for z, side in list(zip(samples.z, samples.left_elbow, strict=True))[:6]:
-        prob = planner._Problem(model, geo, DQ_TARGET, objective, False, 0.3, {}, int(side),
-                                (1.0, 1.0))  # fmt: skip
-        grad = prob.grad(z)["df"]
-        assert prob.objective_value(z) == pytest.approx(value(z, side), rel=1e-10)
-        h = 1e-6
-        fd = np.array([(value(z + h * e, side) - value(z - h * e, side)) / (2 * h)
+    poses = planner.GraspedPoses(model, qm)
+    samples = planner.sample_poses(poses, DQ_TARGET, 0.3, n=64)
+    picked = [d for d in samples.decision if d[1] > 0][:3] + [
+        d for d in samples.decision if d[1] < 0][:3]  # fmt: skip
+    assert len(picked) == 6
+    prob = planner._Problem(poses, DQ_TARGET, objective, False, 0.3, {}, (1.0, 1.0))
+    h = 1e-6
+    for d in picked:
+        grad = prob.grad(d)["df"]
+        assert prob.objective_value(d) == pytest.approx(
+            _closed_value(model, poses, d, objective), rel=1e-10)  # fmt: skip
+        fd = np.array([(_closed_value(model, poses, d + h * e, objective)
+                        - _closed_value(model, poses, d - h * e, objective)) / (2 * h)
                        for e in np.eye(3)])  # fmt: skip
         np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-7 * np.abs(fd).max())
 
 
-def test_closed_form_inverse_kinematics(model, scenario):
-    """The paper's pose back from its base pose; hands on the grasp points; dq/dz."""
+def _wrapped_difference(a: np.ndarray, b: np.ndarray, h: float) -> np.ndarray:
+    """``(a - b) / (2 h)`` of two poses, angles wrapped (a central difference)."""
+    diff = a - b
+    diff[2:] = (diff[2:] + np.pi) % (2 * np.pi) - np.pi
+    return diff / (2 * h)
+
+
+def test_grasped_poses_come_from_the_kernels(model, scenario):
+    """The paper's pose back from its joints th1..th3; hands on the grasp frames (a
+    route of the test's own for the first hand); dq/dd and the elbow cosine's gradient
+    against central differences, in and out of the right arm's reach."""
+    p = scenario.params
     qm = model.target_pose(scenario.q_capture[:6])
-    geo = planner.GraspGeometry(scenario.params, qm)
-    np.testing.assert_allclose(geo.pose(scenario.q_capture[None, :3], -1)[0],
-                               scenario.q_capture, atol=1e-12)  # fmt: skip
-    samples = planner.sample_poses(model, geo, DQ_TARGET, MARGIN, n=64)
+    poses = planner.GraspedPoses(model, qm)
+    assert poses.names == ("th1", "th2", "th3") and poses.n == 3
+    np.testing.assert_allclose(poses.closed(scenario.q_capture[3:6]), scenario.q_capture,
+                               atol=1e-12)  # fmt: skip
     grasp = model.target_grasp_poses(qm)
-    for z, side in zip(samples.z[:10], samples.left_elbow[:10], strict=True):
-        q = geo.pose(z[None], side)[0]
+    h = 1e-6
+    rng = np.random.default_rng(19)
+    inside = outside = 0
+    while inside < 10 or outside < 5:
+        d = rng.uniform(-np.pi, np.pi, 3)
+        q, r = poses.pose(d)
+        c, dc = poses.elbow_cosine(q, r)
+        fd_c = np.array([(poses.cosine(poses.pose(d + h * e)[1])
+                          - poses.cosine(poses.pose(d - h * e)[1])) / (2 * h)
+                         for e in np.eye(3)])  # fmt: skip
+        np.testing.assert_allclose(dc, fd_c, rtol=1e-6, atol=1e-8)
+        # The first hand by the test's own forward kinematics (MODEL.md).
+        s = np.cumsum(q[2:6])[1:]
+        hand = np.array([q[0] + math.cos(q[2]) * -p.a - math.sin(q[2]) * p.b,
+                         q[1] + math.sin(q[2]) * -p.a + math.cos(q[2]) * p.b])  # fmt: skip
+        hand += [
+            p.l1 * math.cos(s[0]) + p.l2 * math.cos(s[1]) + p.l3 * math.cos(s[2]),
+            p.l1 * math.sin(s[0]) + p.l2 * math.sin(s[1]) + p.l3 * math.sin(s[2]),
+        ]
+        np.testing.assert_allclose(hand, grasp[:2], atol=1e-12)
+        if not model.reach[0] < r < model.reach[1]:
+            outside += 1
+            assert abs(c) > 1
+            with pytest.raises(dualarm.ClosureError):
+                poses.closed(d)
+            continue
+        inside += 1
+        q = poses.closed(d)
         gap = model.hand_poses(q) - grasp
         gap[[2, 5]] = (gap[[2, 5]] + np.pi) % (2 * np.pi) - np.pi
-        assert np.abs(gap).max() < 1e-12 and q[7] > 0 and np.sign(q[4]) == side
+        assert np.abs(gap).max() < 1e-12 and q[7] > 0
+        assert c == pytest.approx(math.cos(q[7]), abs=1e-12)
         T = planner.pose_jacobian(model, q)
-        fd = np.stack([(geo.pose((z + 1e-6 * e)[None], side)[0]
-                        - geo.pose((z - 1e-6 * e)[None], side)[0]) / 2e-6 for e in np.eye(3)],
-                      axis=1)  # fmt: skip
-        fd[2:] = (fd[2:] + np.pi / 2e-6) % (np.pi / 1e-6) - np.pi / 2e-6  # wrapped angles
+        fd = np.stack([_wrapped_difference(poses.closed(d + h * e), poses.closed(d - h * e), h)
+                       for e in np.eye(3)], axis=1)  # fmt: skip
         np.testing.assert_allclose(T, fd, atol=1e-7)
+        np.testing.assert_allclose(dc, -math.sin(q[7]) * T[7], atol=1e-12)  # in reach
 
 
 # ----------------------------------------------------------------------------- quality
@@ -178,6 +220,12 @@ def test_plan_beats_random_feasible_poses(model, scenario, random_best, objectiv
     assert plan.runs is True
     q = plan.scenario.q_capture
     assert abs(math.sin(q[4])) >= MARGIN - 1e-9 and abs(math.sin(q[7])) >= MARGIN - 1e-9
+    grasp = model.target_grasp_poses(qm)
+    for c in plan.candidates:  # every local optimum closes the chain, on th5 >= 0
+        gap = model.hand_poses(c.q_capture) - grasp
+        gap[[2, 5]] = (gap[[2, 5]] + np.pi) % (2 * np.pi) - np.pi
+        assert np.abs(gap).max() < 1e-12 and c.q_capture[7] > 0
+        np.testing.assert_array_equal(c.decision, c.q_capture[3:6])
     assert [c.value for c in plan.candidates] == sorted(c.value for c in plan.candidates)
     np.testing.assert_array_equal(plan.scenario.dq_target, DQ_TARGET)
     assert elapsed < 60.0
@@ -188,8 +236,10 @@ def test_zero_base_rotation(model, scenario):
     plan = dualarm.plan_capture(scenario, "impulse", zero_base_rotation=True)
     qm = model.target_pose(scenario.q_capture[:6])
     _, _, rate = kkt_values(model, plan.scenario.q_capture, qm, DQ_TARGET)
-    print(f"\nimpulse with dth0+ = 0: {plan.value:.9g} N s (free: {free.value:.9g} N s, "
-          f"dth0+ = {free.capture.base_rate_jump:+.3g} rad/s); dth0+ = {rate:.2e} rad/s")
+    print(
+        f"\nimpulse with dth0+ = 0: {plan.value:.9g} N s (free: {free.value:.9g} N s, "
+        f"dth0+ = {free.capture.base_rate_jump:+.3g} rad/s); dth0+ = {rate:.2e} rad/s"
+    )
     assert abs(plan.capture.base_rate_jump) < 1e-10 and abs(rate) < 1e-10
     assert plan.value >= free.candidates[0].value * (1 - 1e-9)
     assert all(abs(c.base_rate) < 1e-10 for c in plan.candidates)
@@ -212,7 +262,8 @@ def test_dualarm_plan_writes_a_runnable_scenario(tmp_path, scenario, capsys):
     printed = capsys.readouterr().out
     assert "plan: energy_loss" in printed and "planned in" in printed
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["scenario.toml", "plan.json", "pareto.png", "geometry.png", "manifest.json"])
+        ["scenario.toml", "plan.json", "pareto.png", "geometry.png", "manifest.json"]
+    )
     from dualarm.io.rundir import read_manifest
 
     read_manifest(out)
@@ -287,11 +338,26 @@ def test_public_functions_document_their_parameters():
     from dualarm.viz import planplots
     from tests.test_docs import documented_parameters
 
-    objs = [dualarm.plan_capture, planner.sample_poses, planner.pose_jacobian,
-            planner.GraspGeometry, planner.GraspGeometry.cosines, planner.GraspGeometry.pose,
-            planner.GraspGeometry.solve_one, planner.PoseSamples.objective,
-            dualarm.Model.capture_map, dualarm.Model.capture_map_jacobian,
-            planplots.plot_pareto, planplots.plot_plan_geometry, planplots.write_plan_figures]
+    objs = [
+        dualarm.plan_capture,
+        planner.sample_poses,
+        planner.pose_jacobian,
+        planner.GraspedPoses,
+        planner.GraspedPoses.independent,
+        planner.GraspedPoses.pose,
+        planner.GraspedPoses.closed,
+        planner.GraspedPoses.cosine,
+        planner.GraspedPoses.elbow_cosine,
+        planner.PoseSamples.objective,
+        planner.check_joint_limits,
+        planner.joint_names,
+        planner.elbow_joints,
+        dualarm.Model.capture_map,
+        dualarm.Model.capture_map_jacobian,
+        planplots.plot_pareto,
+        planplots.plot_plan_geometry,
+        planplots.write_plan_figures,
+    ]
     for obj in objs:
         params = [n for n in inspect.signature(obj).parameters if n != "self"]
         missing = set(params) - documented_parameters(obj.__doc__)

@@ -359,13 +359,6 @@ def test_run_without_kernels_says_what_to_run(no_kernels, monkeypatch, capsys):
         dualarm.simulate(Scenario.from_toml(SCENARIO))
 
 
-def test_paper_only_tools_refuse_another_robot_in_one_line(no_kernels, tmp_path, capsys):
-    for argv in (["plan", str(SCENARIO), "--out", str(tmp_path / "p")],):
-        assert cli_main(argv) == 2
-        err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "the paper's robot only" in err, err
-
-
 def test_inspect_without_kernels_names_the_build_command(no_kernels, tmp_path, capsys):
     robot = REPO / "robots" / "four_three.toml"
     assert cli_main(["inspect", "--robot", str(robot)]) == 0

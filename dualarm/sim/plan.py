@@ -1,33 +1,47 @@
 r"""The capture planner: the robot's pose at the moment its hands close on the target.
 
-The target's pose (the one the scenario's ``q_capture`` implies, held by the left hand)
-and its velocity ``dq_target`` stay fixed in the world; the robot is at rest before the
-contact. The decision is the robot's pose at the capture. Both arms reach the grasp
-points in closed form from the base pose ``z = (x0, y0, th0)`` (:class:`GraspGeometry`,
-MODEL.md's hand angles ``phiL = thm``, ``phiR = thm + pi``), so the six closure
-equations hold exactly and the search is over ``z`` (3) and the left elbow's branch
-(``th2 > 0`` or ``< 0``). The right arm stays on MODEL.md's branch ``th5 >= 0``: a
-scenario on the other one is refused (:meth:`Scenario._check_capture_pose`), and the
-closed chain's angle solver could not continue from it.
+The target's pose ``qm`` (the one the scenario's ``q_capture`` implies, held by the
+first hand) and its velocity ``dq_target`` stay fixed in the world; the robot is at rest
+before the contact. Grasped means each hand frame on its grasp frame (MODEL.md, "Any
+robot of a robot file"): six equations on the ``3 + N`` coordinates, so the grasped
+poses form a set of ``N - 3`` dimensions. The decision ``d`` is the closed chain's
+independent joints, ``qf[3:]``: every joint of the first arm and the second arm's first
+``nR - 3`` (the paper's robot: ``d = (th1, th2, th3)``). All else follows from the
+kernels (:class:`GraspedPoses`), no inverse kinematics of its own:
 
-Constraints: ``|sin th2|, |sin th5| >= elbow_margin`` (written ``sqrt(1 - m^2) -+ c >= 0``
-on the law-of-cosines ``c = cos th``, smooth everywhere, reach included), optional joint
-limits, and with ``zero_base_rotation`` the equality ``dth0+ = 0``. Objectives:
-``"impulse"`` ``|P_L| + |P_R|`` [N s] (linear impulse of the target on each hand),
-``"energy_loss"`` [J], ``"base_rate"`` ``|dth0+|`` [rad/s].
+- ``th0 = phi1* - (th1 + ... + th_nL)``, ``phi1*`` the first grasp frame's hand angle
+  (``target_grasp_poses``), so that the first hand's angle is right;
+- ``(x0, y0) = (xm, ym) - target_pose([0, 0, th0, d])[:2]``: the first arm's forward
+  kinematics from a base at the origin, shifted so that the target it holds is ``qm``;
+- the second arm's last three joints from the closed-form solver ``solve_closure`` on
+  the robot's elbow branch (the closure lives in the base frame; it puts the second hand
+  on its grasp frame).
+
+The two elbow branches of the paper's first arm are two regions of ``d``: no branch is
+enumerated. Constraints: ``|sin th_{N-1}| >= elbow_margin`` on the second arm's elbow
+(the joint the solver branches on) and ``|sin th_{nL-1}| >= elbow_margin`` on the first
+arm's (when ``nL >= 2``; the paper's ``th2`` and ``th5``), each written as
+``sqrt(1 - m^2) -+ c >= 0`` on a cosine: for the second arm the law-of-cosines value
+``c = (r^2 - l_{N-2}^2 - l_{N-1}^2) / (2 l_{N-2} l_{N-1})`` of the wrist distance ``r``
+that the solver kernel returns, smooth everywhere, its reach included (``|c| > 1``: out
+of reach); optional joint limits on ``th1..thN``; with ``zero_base_rotation`` the
+equality ``dth0+ = 0``. Objectives: ``"impulse"`` ``|P_L| + |P_R|`` [N s] (linear
+impulse of the target on each hand), ``"energy_loss"`` [J], ``"base_rate"``
+``|dth0+|`` [rad/s].
 
 Gradients are exact: the compiled kernel ``capture_map_jacobian`` (CasADi's algorithmic
 differentiation at derive time) gives ``d(outputs)/dq``, and the pose's derivative
-follows from the implicit function theorem on the fixed hand poses,
-``J_z + J_L dthL/dz = 0`` (left hand rows) and likewise on the right,
+follows from the implicit function theorem on the six grasp equations
+``hand_poses(q) = target_grasp_poses(qm)`` with the hand Jacobian ``J``
+(:func:`pose_jacobian`), the rest of ``q`` being ``(x0, y0, th0)`` and the second arm's
+last three joints:
 
-.. math:: \frac{dq}{dz} = \begin{bmatrix} I_3 \\ -J_{L,\theta_L}^{-1} J_{L,z} \\
-          -J_{R,\theta_R}^{-1} J_{R,z}\end{bmatrix}
+.. math:: \frac{dq_{rest}}{dd} = -J_{rest}^{-1} J_d
 
-with ``J`` the hand Jacobian. The search: a scrambled Sobol set of base poses, evaluated
-(feasibility and all three outputs) for both left branches; SLSQP from the best, mutually
-distant feasible samples of each branch; local optima deduplicated, best first; the plan
-is the best one whose scenario runs through (simulated). See ``docs/planner.md``.
+The search: a scrambled Sobol set of decisions in ``[-pi, pi)^(N - 3)``, evaluated
+(feasibility and all three outputs); SLSQP from the best, mutually distant feasible
+samples; local optima deduplicated, best first; the plan is the best one whose scenario
+runs through (simulated). See ``docs/planner.md``.
 
 >>> plan = dualarm.plan_capture(dualarm.Scenario.paper(), "impulse")   # doctest: +SKIP
 >>> plan.value, plan.scenario.q_capture, plan.capture.energy_loss      # doctest: +SKIP
@@ -46,7 +60,8 @@ import numpy as np
 
 from .._docs import shared_docs
 from ..model.geometry import wrap
-from ..model.model import Model, load_model
+from ..model.model import Model
+from ..model.robot import RobotTopology
 from ..validate import choice, flag, instance, number, show, whole
 from .impact import CaptureResult, capture
 from .scenario import MAX_SEED, Scenario
@@ -57,217 +72,289 @@ OBJECTIVES: dict[str, tuple[str, str]] = {
     "energy_loss": ("kinetic energy lost in the impact", "J"),
     "base_rate": ("|dth0| after the impact, base angular rate", "rad/s"),
 }
-#: Joint names of the joint limits (relative angles, MODEL.md).
+#: Joint names of the joint limits of the paper's robot (relative angles, MODEL.md);
+#: another robot's are ``th1..thN`` (:func:`joint_names`).
 JOINTS = ("th1", "th2", "th3", "th4", "th5", "th6")
-#: Base poses sampled per left-elbow branch (scrambled Sobol; a power of two).
-N_SAMPLES = 4096
-#: Local searches (SLSQP) per left-elbow branch.
-N_STARTS = 10
-#: Most base poses :func:`plan_capture` samples per branch (24 MB of poses per branch).
+#: Decisions sampled (scrambled Sobol; a power of two).
+N_SAMPLES = 8192
+#: Local searches (SLSQP).
+N_STARTS = 20
+#: Most decisions :func:`plan_capture` samples (``8 (N - 3)`` MB of them).
 MAX_SAMPLES = 2**20
-#: Most local searches per branch.
+#: Most local searches.
 MAX_STARTS = 1024
 #: Local optima simulated at most (best first) to find one whose scenario runs through.
 N_VERIFY = 8
 #: ``elbow_margin = 0`` is taken as this: an elbow exactly straight or folded makes the
 #: chain singular (``G_R``, the hand Jacobians), and the impact map with it.
 MARGIN_FLOOR = 1e-6
-#: Out of an arm's reach its elbow is clamped at ``|sin| = MARGIN_FLOOR``, never exactly
-#: straight: the pose then misses its wrist point, but stays regular (searches pass there).
-_CLAMP = math.sqrt(1.0 - MARGIN_FLOOR**2)
 #: A plan with ``zero_base_rotation`` has ``|dth0+|`` below this [rad/s].
 ZERO_RATE_TOL = 1e-10
 #: Options of each local search (scipy.optimize.minimize, method SLSQP).
 SLSQP_OPTIONS = {"maxiter": 300, "ftol": 1e-12}
 #: Constraint violation a local optimum may keep [1] (margins, joint limits [rad]).
 FEASIBILITY_TOL = 1e-9
+#: Starting points are at least this fraction of a turn apart in some joint of ``d``.
+START_SPACING = 0.1
+#: Local optima closer than this in every joint of ``d`` are one [rad].
+DISTINCT_TOL = 1e-4
 
 
-
-def _rot(th: np.ndarray, v: tuple[float, float]) -> np.ndarray:
-    """``R(th) v`` for each angle of ``th`` (N,): (N, 2)."""
-    c, s = np.cos(th), np.sin(th)
-    return np.stack([c * v[0] - s * v[1], s * v[0] + c * v[1]], axis=-1)
-
-
-@shared_docs
-class GraspGeometry:
-    """Both arms' closed-form inverse kinematics onto a target fixed in the world.
-
-    The left hand sits on ``gL`` with ``phiL = thm``, the right hand on ``gR`` with
-    ``phiR = thm + pi``, so the wrists are fixed points, ``O3 = gL - l3 e(thm)`` and
-    ``O6 = gR + l6 e(thm)``; from the base pose each arm is a two-link arm from its
-    shoulder to its wrist (law of cosines), and the wrist angle makes up the hand angle.
+def joint_names(topology: RobotTopology) -> tuple[str, ...]:
+    """The joints a joint limit may name: ``th1..thN`` of the robot.
 
     Parameters
     ----------
-    params : Params
-        Robot and target geometry.
-    {qm}
+    topology : RobotTopology
+        The robot's shape.
+
+    Returns
+    -------
+    tuple of str
+        :data:`JOINTS` for the paper's robot.
     """
-
-    def __init__(self, params, qm) -> None:
-        p = self.params = params
-        self.qm = np.asarray(qm, dtype=float)
-        xm, ym, thm = self.qm
-        e = np.array([math.cos(thm), math.sin(thm)])
-        om = np.array([xm, ym])
-        self.wrist_left = om - (p.dL + p.l3) * e
-        self.wrist_right = om + (p.dR + p.l6) * e
-        self._shoulders = ((-p.a, p.b), (p.a, p.b))
-        self._links = ((p.l1, p.l2), (p.l4, p.l5))
-        self._wrists = (self.wrist_left, self.wrist_right)
-
-    def box(self) -> np.ndarray:
-        """``[[x_lo, x_hi], [y_lo, y_hi]]`` [m]: base positions from which both wrists
-        can be within reach (outside it one shoulder is too far from its wrist)."""
-        p = self.params
-        r = max(p.l1 + p.l2, p.l4 + p.l5) + p.d0
-        w = np.stack(self._wrists)
-        return np.stack([w.max(axis=0) - r, w.min(axis=0) + r], axis=1)
-
-    def _offsets(self, z: np.ndarray, arm: int) -> tuple[np.ndarray, np.ndarray]:
-        """Wrist minus shoulder (N, 2) and the shoulder's offset from O0 (N, 2)."""
-        rel = _rot(z[:, 2], self._shoulders[arm])
-        return self._wrists[arm] - (z[:, :2] + rel), rel
-
-    def cosines(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Law-of-cosines ``cos th2``, ``cos th5`` (N, 2) at base poses ``z`` (N, 3), and
-        their derivatives (N, 2, 3); ``|c| > 1``: the wrist out of that arm's reach.
-
-        Parameters
-        ----------
-        z : array_like, shape (N, 3)
-            Base poses ``[x0, y0, th0]`` [m, m, rad].
-
-        Returns
-        -------
-        c : ndarray, shape (N, 2)
-        dc_dz : ndarray, shape (N, 2, 3)
-        """
-        z = np.atleast_2d(np.asarray(z, dtype=float))
-        c = np.empty((len(z), 2))
-        dc = np.empty((len(z), 2, 3))
-        for arm in (0, 1):
-            v, rel = self._offsets(z, arm)
-            la, lb = self._links[arm]
-            k = 2.0 * la * lb
-            c[:, arm] = (np.einsum("ij,ij->i", v, v) - la**2 - lb**2) / k
-            # d(r^2)/dz = -2 v . d(shoulder)/dz; d(shoulder)/dth0 = perp(rel)
-            dc[:, arm, 0] = -2.0 * v[:, 0] / k
-            dc[:, arm, 1] = -2.0 * v[:, 1] / k
-            dc[:, arm, 2] = -2.0 * (-v[:, 0] * rel[:, 1] + v[:, 1] * rel[:, 0]) / k
-        return c, dc
-
-    def pose(self, z: np.ndarray, left_elbow: int, right_elbow: int = 1) -> np.ndarray:
-        """Robot poses ``q`` (N, 9) with both hands on the grasp points.
-
-        Parameters
-        ----------
-        z : array_like, shape (N, 3)
-            Base poses ``[x0, y0, th0]`` [m, m, rad] (``th0`` is wrapped into
-            ``[-pi, pi)``, as are the joint angles).
-        left_elbow : int
-            ``+1``: ``th2 > 0``; ``-1``: ``th2 < 0``.
-        right_elbow : int
-            ``+1`` (MODEL.md's branch, the planner's): ``th5 >= 0``; ``-1``: ``th5 < 0``.
-
-        Returns
-        -------
-        ndarray, shape (N, 9)
-            Out of an arm's reach the cosine is clamped (``|sin| >= MARGIN_FLOOR``; that
-            arm then points at its wrist point without reaching it).
-        """
-        z = np.atleast_2d(np.asarray(z, dtype=float))
-        thm = self.qm[2]
-        q = np.empty((len(z), 9))
-        q[:, :2] = z[:, :2]
-        q[:, 2] = wrap(z[:, 2])
-        for arm, sign, hand in ((0, float(left_elbow), thm), (1, float(right_elbow), thm + np.pi)):
-            v, _ = self._offsets(z, arm)
-            la, lb = self._links[arm]
-            c = (np.einsum("ij,ij->i", v, v) - la**2 - lb**2) / (2 * la * lb)
-            c = np.clip(c, -_CLAMP, _CLAMP)
-            elbow = sign * np.arccos(c)
-            upper = np.arctan2(v[:, 1], v[:, 0]) - np.arctan2(
-                lb * np.sin(elbow), la + lb * np.cos(elbow)
-            )
-            j = 3 + 3 * arm
-            q[:, j] = wrap(upper - z[:, 2])
-            q[:, j + 1] = elbow
-            q[:, j + 2] = wrap(hand - upper - elbow)
-        return q
-
-    def solve_one(
-        self, z: np.ndarray, left_elbow: int, right_elbow: int = 1
-    ) -> tuple[np.ndarray, ...]:
-        """:meth:`pose` and :meth:`cosines` at one base pose, in scalar arithmetic (the
-        local searches' hot path).
-
-        Parameters
-        ----------
-        z : array_like, shape (3,)
-            Base pose ``[x0, y0, th0]`` [m, m, rad].
-        left_elbow : int
-            ``+1``: ``th2 > 0``; ``-1``: ``th2 < 0``.
-        right_elbow : int
-            ``+1``: ``th5 >= 0``; ``-1``: ``th5 < 0``.
-
-        Returns
-        -------
-        q : ndarray, shape (9,)
-        c : ndarray, shape (2,)
-        dc_dz : ndarray, shape (2, 3)
-        """
-        x0, y0, th0 = (float(v) for v in z)
-        cs, sn = math.cos(th0), math.sin(th0)
-        thm = float(self.qm[2])
-        q = np.empty(9)
-        q[0], q[1], q[2] = x0, y0, wrap(th0)
-        c = np.empty(2)
-        dc = np.empty((2, 3))
-        for arm, sign, hand in ((0, float(left_elbow), thm),
-                                (1, float(right_elbow), thm + math.pi)):  # fmt: skip
-            sx, sy = self._shoulders[arm]
-            rx, ry = cs * sx - sn * sy, sn * sx + cs * sy
-            wx, wy = self._wrists[arm]
-            vx, vy = wx - x0 - rx, wy - y0 - ry
-            la, lb = self._links[arm]
-            k = 2.0 * la * lb
-            ca = (vx * vx + vy * vy - la * la - lb * lb) / k
-            c[arm] = ca
-            dc[arm] = (-2.0 * vx / k, -2.0 * vy / k, -2.0 * (-vx * ry + vy * rx) / k)
-            elbow = sign * math.acos(min(_CLAMP, max(-_CLAMP, ca)))
-            upper = math.atan2(vy, vx) - math.atan2(lb * math.sin(elbow), la + lb * math.cos(elbow))
-            j = 3 + 3 * arm
-            q[j] = wrap(upper - th0)
-            q[j + 1] = elbow
-            q[j + 2] = wrap(hand - upper - elbow)
-        return q, c, dc
+    return topology.q_names[3:]
 
 
-def pose_jacobian(model: Model, q: np.ndarray) -> np.ndarray:
-    r"""``dq/dz`` (9, 3) along the poses whose hands stay on fixed grasp points.
+def elbow_joints(topology: RobotTopology) -> tuple[int, ...]:
+    """The joints whose ``|sin|`` the elbow margin bounds: the first arm's ``nL - 1``
+    (when ``nL >= 2``) and the second arm's ``N - 1`` (the solver's branch joint).
 
-    From the hand Jacobian ``J`` (6, 9): the left hand rows give
-    :math:`J_{L,z} + J_{L,\theta_L}\,d\theta_L/dz = 0`, the right ones likewise.
+    Parameters
+    ----------
+    topology : RobotTopology
+        The robot's shape.
+
+    Returns
+    -------
+    tuple of int
+        Joint numbers (the paper's: ``(2, 5)``).
+    """
+    first = (topology.n_left - 1,) if topology.n_left >= 2 else ()
+    return (*first, topology.dependent_joints[1])
+
+
+def _margin_text(topology: RobotTopology) -> str:
+    """``"|sin th2|, |sin th5|"`` of the robot's :func:`elbow_joints`."""
+    return ", ".join(f"|sin th{k}|" for k in elbow_joints(topology))
+
+
+def _perp(angle: float) -> np.ndarray:
+    """``d e(angle) / d angle = (-sin, cos)``, ``e`` the unit vector at ``angle``."""
+    return np.array([-math.sin(angle), math.cos(angle)])
+
+
+@shared_docs
+class GraspedPoses:
+    """The robot poses whose hands hold a target fixed in the world, ``q(d)``, from the
+    kernels.
+
+    ``d`` (``N - 3``) are the closed chain's independent joints; ``th0`` sets the first
+    hand's angle, ``(x0, y0)`` its position (the target pose from a base at the origin,
+    shifted), and the closed-form solver ``solve_closure`` the second arm's last three
+    joints (module docstring).
 
     Parameters
     ----------
     model : Model
-    q : array_like, shape (9,)
-        A pose whose elbows are not straight or folded [m, rad].
+        The robot and target model.
+    {qm}
+
+    Attributes
+    ----------
+    model : Model
+    qm : ndarray, shape (3,)
+    grasp : ndarray, shape (6,)
+        ``target_grasp_poses(qm)``: the hand poses the grasp asks for [m, m, rad] x 2.
+    n : int
+        ``N - 3``, the size of ``d``.
+    names : tuple of str
+        The joints of ``d`` (``th1..``).
+    """
+
+    def __init__(self, model: Model, qm: np.ndarray) -> None:
+        self.model = instance("model", model, Model, "dualarm.Model")
+        topo = self.topology = model.topology
+        self.qm = np.asarray(qm, dtype=float)
+        self.grasp = np.asarray(model.target_grasp_poses(self.qm), dtype=float)
+        self.n = topo.n - 3
+        self.names = tuple(f"th{k}" for k in topo.independent_joints)
+        self.n_left = topo.n_left
+        # The solver kernel itself: out of the second arm's reach it returns its clamped
+        # pose and the wrist distance r instead of raising (Model.solve_closure raises).
+        self._solve = model.kernels.bind(
+            "solve_closure", np.array(list(model.parameters.values()), dtype=float)
+        )
+        values = model.parameters
+        k1, k2, kn = topo.dependent_joints
+        self._la, self._lb, self._ln = values[f"l{k1}"], values[f"l{k2}"], values[f"l{kn}"]
+        # Columns of the second arm's joint N - 2 and joint N in joint_positions.
+        self._p_col, self._w_col = topo.n - 1, topo.n + 1
+
+    def independent(self, d: np.ndarray) -> np.ndarray:
+        """The closed-chain coordinates ``qf`` of decisions ``d``: the base pose that
+        puts the first hand on its grasp frame, then ``d``.
+
+        Parameters
+        ----------
+        d : array_like, shape (..., N - 3)
+            The independent joints [rad], of one decision or several.
+
+        Returns
+        -------
+        ndarray, shape (..., N)
+            ``[x0, y0, th0, d]`` [m, m, rad...] (``th0`` not wrapped).
+        """
+        d = np.asarray(d, dtype=float)
+        qf = np.zeros((*d.shape[:-1], self.n + 3))
+        qf[..., 3:] = d
+        qf[..., 2] = self.grasp[2] - d[..., : self.n_left].sum(axis=-1)
+        xm, ym = float(self.qm[0]), float(self.qm[1])
+        for row in qf.reshape(-1, self.n + 3):  # a view: rows written in place
+            held = self.model.target_pose(row)
+            row[0] = xm - held[0]
+            row[1] = ym - held[1]
+        return qf
+
+    def pose(self, d: np.ndarray) -> tuple[np.ndarray, Any]:
+        """The robot poses ``q`` of decisions ``d`` and the wrist distances ``r`` of the
+        second arm's solver (unchecked: out of reach the solver's clamped pose, whose
+        second hand misses its grasp frame).
+
+        Parameters
+        ----------
+        d : array_like, shape (..., N - 3)
+            The independent joints [rad], of one decision or several.
+
+        Returns
+        -------
+        q : ndarray, shape (..., nq)
+            ``[x0, y0, th0, th1..thN]`` [m, rad]; both hands on their grasp frames where
+            ``r`` is in :attr:`Model.reach`.
+        r : float or ndarray, shape (...)
+            Distance from the second arm's joint ``N - 2`` to the wrist point the grasp
+            asks for [m].
+        """
+        qf = self.independent(d)
+        if qf.ndim == 1:
+            q, r = self._solve(qf)
+            return q, float(r)
+        flat = qf.reshape(-1, self.n + 3)
+        q = np.empty((len(flat), self.model.nq))
+        r = np.empty(len(flat))
+        for i, row in enumerate(flat):
+            q[i], r[i] = self._solve(row)
+        return q.reshape(*qf.shape[:-1], -1), r.reshape(qf.shape[:-1])
+
+    def closed(self, d: np.ndarray) -> np.ndarray:
+        """The grasped pose of decision ``d``, checked (``Model.solve_closure``), with
+        every angle wrapped into ``[-pi, pi)``.
+
+        Parameters
+        ----------
+        d : array_like, shape (N - 3,)
+            The independent joints [rad].
+
+        Returns
+        -------
+        ndarray, shape (nq,)
+            ``[x0, y0, th0, th1..thN]`` [m, rad].
+
+        {reach_raises}
+        """
+        q = np.array(self.model.solve_closure(self.independent(d)), dtype=float)
+        q[2:] = wrap(q[2:])
+        return q
+
+    def cosine(self, r: Any) -> Any:
+        """The second arm's law-of-cosines value ``c = (r^2 - l_a^2 - l_b^2) / (2 l_a
+        l_b)`` of wrist distances ``r`` (links ``N - 2``, ``N - 1``): ``cos th_{N-1}`` in
+        reach, ``|c| > 1`` out of it.
+
+        Parameters
+        ----------
+        r : float or ndarray
+            Wrist distances (:meth:`pose`) [m].
+
+        Returns
+        -------
+        float or ndarray
+            ``c`` [1], of the shape of ``r``.
+        """
+        la, lb = self._la, self._lb
+        return (r * r - la * la - lb * lb) / (2.0 * la * lb)
+
+    def elbow_cosine(self, q: np.ndarray, r: float) -> tuple[float, np.ndarray]:
+        r"""The second arm's law-of-cosines value ``c`` and ``dc/dd`` (N - 3,), in and
+        out of reach.
+
+        ``c`` (:meth:`cosine`) is ``cos th_{N-1}`` in reach. Its derivative, with ``u``
+        the unit vector from joint ``N - 2`` to joint ``N`` (``joint_positions``; on the
+        line to the wrist point ``W``, in reach and at the solver's clamped pose alike),
+        ``phi`` the second hand's angle and ``G_L`` the closure Jacobian
+        (``closure_jacobians``), all in the base frame:
+
+        .. math:: \frac{dr}{dd} = u^T\left(G_{L,xy} - l_N\,e'(\varphi)\,G_{L,\varphi}\right),
+                  \qquad \frac{dc}{dd} = \frac{r}{l_a l_b}\frac{dr}{dd}
+
+        (``G_L`` holds the derivatives of the grasp point through the first arm minus
+        those of the second hand; the second arm's joints before ``N - 2`` turn the
+        segment to the wrist rigidly, across ``u``).
+
+        Parameters
+        ----------
+        q : array_like, shape (nq,)
+            :meth:`pose` of a decision [m, rad].
+        r : float
+            Its wrist distance [m].
+
+        Returns
+        -------
+        c : float
+            [1]; ``|c| > 1`` out of reach.
+        dc_dd : ndarray, shape (N - 3,)
+            [1/rad].
+        """
+        la, lb = self._la, self._lb
+        c = self.cosine(r)
+        qb = np.r_[0.0, 0.0, 0.0, np.asarray(q, dtype=float)[3:]]
+        pts = self.model.joint_positions(qb)
+        seg = pts[:, self._w_col] - pts[:, self._p_col]
+        length = math.hypot(seg[0], seg[1])
+        if length <= 1e-12 * (la + lb):  # r = 0: c is stationary
+            return c, np.zeros(self.n)
+        G_L, _ = self.model.closure_jacobians(qb)
+        phi = float(self.grasp[5] - q[2])  # the second hand's angle in the base frame
+        dW = G_L[:2] - self._ln * np.outer(_perp(phi), G_L[2])
+        return c, (r / (la * lb)) * ((seg / length) @ dW)
+
+
+def pose_jacobian(model: Model, q: np.ndarray) -> np.ndarray:
+    r"""``dq/dd`` (nq, N - 3) along the poses whose hands stay on fixed grasp frames.
+
+    The implicit function theorem on the six grasp equations ``hand_poses(q) = const``
+    with the hand Jacobian ``J`` (6, nq): ``rest = (x0, y0, th0)`` and the second arm's
+    last three joints, ``dq_rest/dd = -J_rest^{-1} J_d``; ``J_rest`` is regular where the
+    second arm's elbow is not straight or folded.
+
+    Parameters
+    ----------
+    model : Model
+    q : array_like, shape (nq,)
+        A grasped pose [m, rad].
 
     Returns
     -------
-    ndarray, shape (9, 3)
-        Rows ``x0, y0, th0`` are the identity.
+    ndarray, shape (nq, N - 3)
+        Rows of ``d`` are the identity.
     """
+    nq = model.nq
     J = model.hand_jacobian(q)
-    T = np.zeros((9, 3))
-    T[:3] = np.eye(3)
-    T[3:6] = -np.linalg.solve(J[0:3, 3:6], J[0:3, 0:3])
-    T[6:9] = -np.linalg.solve(J[3:6, 6:9], J[3:6, 0:3])
+    cols = np.arange(3, nq - 3)
+    rest = np.r_[0, 1, 2, nq - 3, nq - 2, nq - 1]
+    T = np.zeros((nq, nq - 6))
+    T[cols] = np.eye(nq - 6)
+    T[rest] = -np.linalg.solve(J[:, rest], J[:, cols])
     return T
 
 
@@ -277,12 +364,12 @@ class Candidate:
 
     Attributes
     ----------
-    q_capture : ndarray (9,)
+    q_capture : ndarray (nq,)
         The pose [m, rad].
     value : float
         The objective there.
-    left_elbow : int
-        Sign of ``th2`` (+1 or -1); ``th5 > 0`` always.
+    decision : ndarray (N - 3,)
+        Its independent joints ``d`` [rad].
     impulse : float
         ``|P_L| + |P_R|`` [N s].
     energy_loss : float
@@ -297,7 +384,7 @@ class Candidate:
 
     q_capture: np.ndarray
     value: float
-    left_elbow: int
+    decision: np.ndarray
     impulse: float
     energy_loss: float
     base_rate: float
@@ -314,7 +401,7 @@ class Candidate:
         deg = self.q_capture.copy()
         deg[2:] = np.degrees(deg[2:])
         return {
-            "value": self.value, "left_elbow": self.left_elbow,
+            "value": self.value, "decision": self.decision.tolist(),
             "q_capture": self.q_capture.tolist(), "q_capture_deg": deg.tolist(),
             "impulse_Ns": self.impulse, "energy_loss_J": self.energy_loss,
             "base_rate_rad_s": self.base_rate, "runs": self.runs, "run_error": self.run_error,
@@ -327,22 +414,26 @@ class PoseSamples:
 
     Attributes
     ----------
-    z : ndarray (n, 3)
-        Base poses ``[x0, y0, th0]`` [m, rad].
-    left_elbow : ndarray (n,)
-        +1 or -1.
+    decision : ndarray (n, N - 3)
+        Their independent joints ``d`` [rad].
     impulse, energy_loss, base_rate : ndarray (n,)
         ``|P_L| + |P_R|`` [N s], energy lost [J], ``dth0+`` [rad/s].
     drawn : int
-        Base poses drawn per branch (feasible or not).
+        Decisions drawn (feasible or not).
+    violation : ndarray (drawn,)
+        How far each drawn decision is from feasible (margins [1], joint limits [rad];
+        0: feasible), in the order drawn.
+    drawn_decisions : ndarray (drawn, N - 3)
+        Every decision drawn [rad].
     """
 
-    z: np.ndarray
-    left_elbow: np.ndarray
+    decision: np.ndarray
     impulse: np.ndarray
     energy_loss: np.ndarray
     base_rate: np.ndarray
     drawn: int
+    violation: np.ndarray
+    drawn_decisions: np.ndarray
 
     def objective(self, name: str) -> np.ndarray:
         """The objective ``name`` at every sample (``|base_rate|`` for ``"base_rate"``).
@@ -391,6 +482,8 @@ class CapturePlan:
     index : int
         Which candidate is the plan: the best one whose scenario runs through (0 when
         the best does, or when none was simulated or none ran; see ``runs``).
+    decision_joints : tuple of str
+        The joints of the decision ``d`` (``th1..``), :attr:`Candidate.decision`'s order.
     """
 
     scenario: Scenario
@@ -406,6 +499,7 @@ class CapturePlan:
     elapsed: float = 0.0
     searches: int = 0
     index: int = 0
+    decision_joints: tuple[str, ...] = ()
 
     @property
     def plan(self) -> Candidate:
@@ -438,12 +532,14 @@ class CapturePlan:
             "zero_base_rotation": self.zero_base_rotation,
             "elbow_margin": self.elbow_margin,
             "joint_limits_rad": {k: list(v) for k, v in self.joint_limits.items()},
+            "robot": self.scenario.robot.name,
+            "decision_joints": list(self.decision_joints),
             "plan": self.plan.as_dict(), "plan_index": self.index, "runs": self.runs,
             "capture": self.capture.as_dict(),
             "original": self.original.as_dict(),
             "candidates": [c.as_dict() for c in self.candidates],
             "samples": {
-                "drawn_per_branch": self.samples.drawn, "feasible": int(len(best)),
+                "drawn": self.samples.drawn, "feasible": int(len(best)),
                 "best_value": float(best.min()) if len(best) else None,
             },
             "searches": self.searches,
@@ -452,25 +548,52 @@ class CapturePlan:
 
 
 # ----------------------------------------------------------------------------- inputs
-def _check_margin(elbow_margin: Any) -> float:
+def _check_margin(elbow_margin: Any, topology: RobotTopology) -> float:
     m = number("elbow_margin", elbow_margin)
     if not 0.0 <= m < 1.0:
-        raise ValueError(f"elbow_margin: must be in [0, 1) (a bound on |sin th2|, |sin th5|), "
-                         f"got {m!r}")  # fmt: skip
+        raise ValueError(f"elbow_margin: must be in [0, 1) (a bound on "
+                         f"{_margin_text(topology)}), got {m!r}")  # fmt: skip
     return m
 
 
-def _check_limits(joint_limits: Any) -> dict[str, tuple[float, float]]:
+def check_joint_limits(joint_limits: Any, robot: Any) -> dict[str, tuple[float, float]]:
+    """Joint limits of :func:`plan_capture`, checked for ``robot`` (no kernels needed).
+
+    Parameters
+    ----------
+    joint_limits : mapping or None
+        ``{"thK": (lower, upper)}`` [rad], ``K`` a joint of the robot (1..N), ``-pi <=
+        lower < upper <= pi``.
+    robot : Robot
+        The robot (``scenario.robot``).
+
+    Returns
+    -------
+    dict
+        ``{name: (lower, upper)}`` as floats (``{}`` for ``None``).
+
+    Raises
+    ------
+    ValueError
+        One line naming the field: not a mapping, an unknown joint (the message lists
+        the robot's), not a pair of numbers, bounds out of order or out of ``[-pi, pi]``.
+    """
+    return _check_limits(joint_limits, robot.topology, robot.name)
+
+
+def _check_limits(joint_limits: Any, topology: RobotTopology,
+                  robot_name: str) -> dict[str, tuple[float, float]]:  # fmt: skip
     if joint_limits is None:
         return {}
     if not isinstance(joint_limits, Mapping):
         raise ValueError(f"joint_limits: expected a mapping {{joint: (lower, upper)}} [rad], "
                          f"got {show(joint_limits)}")  # fmt: skip
+    names = joint_names(topology)
     out = {}
     for name, pair in joint_limits.items():
-        if name not in JOINTS:
-            raise ValueError(f"joint_limits: unknown joint {show(name)}; joints are "
-                             f"{', '.join(JOINTS)}")  # fmt: skip
+        if name not in names:
+            raise ValueError(f"joint_limits: unknown joint {show(name)}; the joints of robot "
+                             f"{robot_name!r} are {', '.join(names)}")  # fmt: skip
         if isinstance(pair, (str, bytes)) or not hasattr(pair, "__len__") or len(pair) != 2:
             raise ValueError(f"joint_limits: {name}: expected (lower, upper) [rad], got "
                              f"{show(pair)}")  # fmt: skip
@@ -485,44 +608,61 @@ def _check_limits(joint_limits: Any) -> dict[str, tuple[float, float]]:
 
 # ----------------------------------------------------------------------------- problem
 class _Problem:
-    """One left-elbow branch: objective, constraints and their gradients in ``z``.
+    """Objective, constraints and their gradients in the decision ``d``.
 
-    Values (pose, cosines, the three outputs) and gradients are computed separately and
-    cached for the last ``z``: SLSQP's line search asks for values only.
+    Values (pose, wrist distance, the three outputs) and gradients are computed
+    separately and cached for the last ``d``: SLSQP's line search asks for values only.
+    Inequalities, each ``>= 0``: ``cmax -+ c`` of the second arm's law-of-cosines value,
+    ``cmax -+ cos th_{nL-1}`` (``nL >= 2``), then ``q_j - lo, hi - q_j`` per limit.
     """
 
-    def __init__(self, model: Model, geo: GraspGeometry, dqm: np.ndarray, objective: str,
-                 zero_rate: bool, margin: float, limits: dict, left_elbow: int,
+    def __init__(self, poses: GraspedPoses, dqm: np.ndarray, objective: str,
+                 zero_rate: bool, margin: float, limits: dict,
                  scales: tuple[float, float]) -> None:  # fmt: skip
-        self.model, self.geo, self.dqm = model, geo, dqm
-        self.objective, self.zero_rate, self.left = objective, zero_rate, left_elbow
-        self.right = 1  # MODEL.md's branch (a scenario on the other one is refused)
+        self.poses, self.model, self.dqm = poses, poses.model, dqm
+        self.objective, self.zero_rate = objective, zero_rate
         self.cmax = math.sqrt(1.0 - max(margin, MARGIN_FLOOR) ** 2)
-        self.limits = [(3 + JOINTS.index(k), lo, hi) for k, (lo, hi) in limits.items()]
+        topo = poses.topology
+        # Index in d of the first arm's elbow (joint nL - 1), if it has one.
+        self.first = topo.n_left - 2 if topo.n_left >= 2 else None
+        self.limits = [(int(k[2:]) + 2, lo, hi) for k, (lo, hi) in limits.items()]
         self.f_scale, self.w_scale = scales
+        self._pkey: bytes | None = None
         self._vkey: bytes | None = None
         self._gkey: bytes | None = None
+        self._p: dict[str, Any] = {}
         self._v: dict[str, Any] = {}
         self._g: dict[str, Any] = {}
-        self._zero = np.zeros(9)
+        self._zero = np.zeros(poses.model.nq)
 
-    def value(self, z: np.ndarray) -> dict[str, Any]:
-        """Pose, cosines and the objective's value at ``z`` (cached)."""
-        z = np.asarray(z, dtype=float)
-        key = z.tobytes()
+    def pose(self, d: np.ndarray) -> dict[str, Any]:
+        """Pose, wrist distance and the second arm's cosine at ``d`` (cached)."""
+        d = np.asarray(d, dtype=float)
+        key = d.tobytes()
+        if key != self._pkey:
+            q, r = self.poses.pose(d)
+            self._p = {"d": d, "q": q, "r": r, "c": self.poses.cosine(r)}
+            self._pkey = key
+        return self._p
+
+    def value(self, d: np.ndarray) -> dict[str, Any]:
+        """:meth:`pose` and the three outputs of the impact at ``d`` (cached)."""
+        d = np.asarray(d, dtype=float)
+        key = d.tobytes()
         if key != self._vkey:
-            q, c, dc = self.geo.solve_one(z, self.left, self.right)
-            P, E, w = self.model.capture_map(q, self._zero, self.dqm)
-            self._v = {"q": q, "c": c, "dc": dc, "P": P, "E": E, "w": w}
+            v = dict(self.pose(d))
+            v["P"], v["E"], v["w"] = self.model.capture_map(v["q"], self._zero, self.dqm)
+            self._v = v
             self._vkey = key
         return self._v
 
-    def grad(self, z: np.ndarray) -> dict[str, Any]:
-        """``d/dz`` of the objective and of ``dth0+`` at ``z`` (cached)."""
-        z = np.asarray(z, dtype=float)
-        key = z.tobytes()
+    def grad(self, d: np.ndarray) -> dict[str, Any]:
+        """``d/dd`` of the objective, of ``dth0+`` and of the cosine at ``d`` (cached)."""
+        d = np.asarray(d, dtype=float)
+        key = d.tobytes()
         if key != self._gkey:
-            q = self.value(z)["q"]
+            v = self.value(d)
+            q = v["q"]
             P, _, w, dP, dE, dw = self.model.capture_map_jacobian(q, self._zero, self.dqm)
             T = pose_jacobian(self.model, q)
             if self.objective == "impulse":
@@ -532,111 +672,115 @@ class _Problem:
                 df = dE
             else:
                 df = np.sign(w) * dw
-            self._g = {"df": df @ T, "dw": dw @ T, "T": T}
+            _, dc = self.poses.elbow_cosine(q, v["r"])
+            self._g = {"df": df @ T, "dw": dw @ T, "dc": dc, "T": T}
             self._gkey = key
         return self._g
 
-    def objective_value(self, z: np.ndarray) -> float:
-        """The objective's value (unscaled) at ``z``."""
-        v = self.value(z)
+    def objective_value(self, d: np.ndarray) -> float:
+        """The objective's value (unscaled) at ``d``."""
+        v = self.value(d)
         if self.objective == "impulse":
             return math.hypot(*v["P"][0:2]) + math.hypot(*v["P"][3:5])
         return float(v["E"]) if self.objective == "energy_loss" else abs(v["w"])
 
     # Scaled for SLSQP: values of order one; |dth0+| as its square (smooth at zero).
-    def fun(self, z: np.ndarray) -> float:
+    def fun(self, d: np.ndarray) -> float:
         if self.objective == "base_rate":
-            return (self.value(z)["w"] / self.w_scale) ** 2
-        return self.objective_value(z) / self.f_scale
+            return (self.value(d)["w"] / self.w_scale) ** 2
+        return self.objective_value(d) / self.f_scale
 
-    def jac(self, z: np.ndarray) -> np.ndarray:
+    def jac(self, d: np.ndarray) -> np.ndarray:
         if self.objective == "base_rate":
-            return 2 * self.value(z)["w"] / self.w_scale**2 * self.grad(z)["dw"]
-        return self.grad(z)["df"] / self.f_scale
+            return 2 * self.value(d)["w"] / self.w_scale**2 * self.grad(d)["dw"]
+        return self.grad(d)["df"] / self.f_scale
 
-    def ineq(self, z: np.ndarray) -> np.ndarray:
-        v = self.value(z)
-        g = [self.cmax - v["c"], self.cmax + v["c"]]
-        g += [np.array([v["q"][j] - lo, hi - v["q"][j]]) for j, lo, hi in self.limits]
-        return np.concatenate(g)
+    def inequalities(self, d: np.ndarray, q: np.ndarray, c: np.ndarray) -> np.ndarray:
+        """The inequalities (each ``>= 0``) of ``n`` poses at once: decisions ``d``
+        (n, N - 3), poses ``q`` (n, nq), second-arm cosines ``c`` (n,); (n, m)."""
+        g = [self.cmax - c, self.cmax + c]
+        if self.first is not None:
+            c1 = np.cos(d[:, self.first])
+            g += [self.cmax - c1, self.cmax + c1]
+        for j, lo, hi in self.limits:
+            qj = wrap(q[:, j])
+            g += [qj - lo, hi - qj]
+        return np.stack(g, axis=1)
 
-    def ineq_jac(self, z: np.ndarray) -> np.ndarray:
-        v = self.value(z)
-        rows = [-v["dc"], v["dc"]]
-        if self.limits:
-            T = self.grad(z)["T"]
-            rows += [np.stack([T[j], -T[j]]) for j, _, _ in self.limits]
-        return np.concatenate(rows)
+    def ineq(self, d: np.ndarray) -> np.ndarray:
+        v = self.pose(d)
+        return self.inequalities(v["d"][None], v["q"][None], np.array([v["c"]]))[0]
 
-    def eq(self, z: np.ndarray) -> np.ndarray:
-        return np.array([self.value(z)["w"] / self.w_scale])
+    def ineq_jac(self, d: np.ndarray) -> np.ndarray:
+        g = self.grad(d)
+        rows = [-g["dc"], g["dc"]]
+        if self.first is not None:
+            e = np.zeros(len(g["dc"]))
+            e[self.first] = math.sin(self.pose(d)["d"][self.first])
+            rows += [e, -e]
+        T = g["T"]
+        for j, _, _ in self.limits:
+            rows += [T[j], -T[j]]
+        return np.stack(rows)
 
-    def eq_jac(self, z: np.ndarray) -> np.ndarray:
-        return (self.grad(z)["dw"] / self.w_scale)[None]
+    def eq(self, d: np.ndarray) -> np.ndarray:
+        return np.array([self.value(d)["w"] / self.w_scale])
 
-    def feasible(self, z: np.ndarray) -> bool:
-        ok = bool(np.all(self.ineq(z) >= -FEASIBILITY_TOL))
+    def eq_jac(self, d: np.ndarray) -> np.ndarray:
+        return (self.grad(d)["dw"] / self.w_scale)[None]
+
+    def feasible(self, d: np.ndarray) -> bool:
+        ok = bool(np.all(self.ineq(d) >= -FEASIBILITY_TOL))
         if self.zero_rate:
-            ok = ok and abs(self.value(z)["w"]) <= ZERO_RATE_TOL
+            ok = ok and abs(self.value(d)["w"]) <= ZERO_RATE_TOL
         return ok
 
-    def polish_rate(self, z: np.ndarray, steps: int = 8) -> np.ndarray:
-        """Newton steps (least norm) on ``dth0+ = 0`` from ``z``, while feasible."""
+    def polish_rate(self, d: np.ndarray, steps: int = 8) -> np.ndarray:
+        """Newton steps (least norm) on ``dth0+ = 0`` from ``d``, while feasible."""
         for _ in range(steps):
-            w = self.value(z)["w"]
+            w = self.value(d)["w"]
             if abs(w) <= 1e-3 * ZERO_RATE_TOL:
                 break
-            g = self.grad(z)["dw"]
-            z_new = z - w * g / float(g @ g)
-            if not np.all(self.ineq(z_new) >= -FEASIBILITY_TOL):
+            g = self.grad(d)["dw"]
+            d_new = d - w * g / float(g @ g)
+            if not np.all(self.ineq(d_new) >= -FEASIBILITY_TOL):
                 break
-            z = z_new
-        return z
+            d = d_new
+        return d
 
 
-def _sample(geo: GraspGeometry, n: int, seed: int) -> np.ndarray:
-    """``n`` (a power of two) scrambled Sobol base poses in the box, ``th0`` in [-pi, pi)."""
+def _sample(n_dims: int, n: int, seed: int) -> np.ndarray:
+    """``n`` (a power of two) scrambled Sobol decisions in ``[-pi, pi)^n_dims``."""
     from scipy.stats import qmc
 
-    u = qmc.Sobol(d=3, scramble=True, seed=seed).random_base2(int(math.log2(n)))
-    box = geo.box()
-    lo = np.r_[box[:, 0], -np.pi]
-    hi = np.r_[box[:, 1], np.pi]
-    return lo + u * (hi - lo)
+    u = qmc.Sobol(d=n_dims, scramble=True, seed=seed).random_base2(int(math.log2(n)))
+    return -np.pi + 2 * np.pi * u
 
 
 def _metrics(model: Model, q: np.ndarray, dqm: np.ndarray) -> tuple[float, float, float]:
     """``(|P_L| + |P_R|, energy lost, dth0+)`` of the capture at the closed pose ``q``."""
-    P, E, w = model.capture_map(q, np.zeros(9), dqm)
-    return float(np.hypot(*P[0:2]) + np.hypot(*P[3:5])), float(E), float(w)
+    P, E, w = model.capture_map(q, np.zeros(model.nq), dqm)
+    return math.hypot(P[0], P[1]) + math.hypot(P[3], P[4]), float(E), float(w)
 
 
-def _limits_ok(q: np.ndarray, limits: dict) -> np.ndarray:
-    ok = np.ones(len(q), dtype=bool)
-    for name, (lo, hi) in limits.items():
-        j = 3 + JOINTS.index(name)
-        ok &= (q[:, j] >= lo) & (q[:, j] <= hi)
-    return ok
-
-
-def sample_poses(model: Model, geo: GraspGeometry, dqm: np.ndarray, elbow_margin: float,
+def sample_poses(poses: GraspedPoses, dqm: np.ndarray, elbow_margin: float,
                  joint_limits: dict | None = None, n: int = N_SAMPLES,
                  seed: int = 0) -> PoseSamples:  # fmt: skip
-    """The feasible poses among ``n`` Sobol base poses per left-elbow branch, evaluated.
+    """The feasible poses among ``n`` Sobol decisions, evaluated.
 
     Parameters
     ----------
-    model : Model
-    geo : GraspGeometry
-        The target to grasp.
+    poses : GraspedPoses
+        The robot and the target to grasp.
     dqm : array_like, shape (3,)
         Target velocity before the impact [m/s, rad/s].
     elbow_margin : float
-        ``|sin th2|, |sin th5| >= elbow_margin``.
+        Lower bound on the ``|sin|`` of :func:`elbow_joints` (0 is taken as
+        :data:`MARGIN_FLOOR`).
     joint_limits : dict, optional
         ``{joint: (lower, upper)}`` [rad].
     n : int
-        Base poses per branch (rounded up to a power of two).
+        Decisions drawn (rounded up to a power of two).
     seed : int
         Seed of the scrambled Sobol sequence.
 
@@ -645,107 +789,118 @@ def sample_poses(model: Model, geo: GraspGeometry, dqm: np.ndarray, elbow_margin
     PoseSamples
     """
     n = 1 << max(0, math.ceil(math.log2(n)))
-    limits = joint_limits or {}
-    z = _sample(geo, n, seed)
-    c, _ = geo.cosines(z)
-    m2 = max(elbow_margin, MARGIN_FLOOR) ** 2
-    reach = np.all(1.0 - m2 - c**2 >= 0, axis=1)
-    zs, sides, rows = [], [], []
-    for side in (1, -1):
-        q = geo.pose(z[reach], side)
-        ok = _limits_ok(q, limits)
-        for zi, qi in zip(z[reach][ok], q[ok], strict=True):
-            zs.append(zi)
-            sides.append(side)
-            rows.append(_metrics(model, qi, dqm))
-    vals = np.array(rows).reshape(-1, 3)
+    prob = _Problem(poses, np.asarray(dqm, dtype=float), "impulse", False, elbow_margin,
+                    joint_limits or {}, (1.0, 1.0))  # fmt: skip
+    drawn = _sample(poses.n, n, seed)
+    q, r = poses.pose(drawn)
+    violation = np.maximum(-prob.inequalities(drawn, q, poses.cosine(r)), 0.0).sum(axis=1)
+    keep = np.flatnonzero(violation == 0.0)
+    vals = np.array([_metrics(poses.model, q[i], dqm) for i in keep], dtype=float)
+    vals = vals.reshape(-1, 3)
     return PoseSamples(
-        z=np.array(zs).reshape(-1, 3), left_elbow=np.array(sides, dtype=int),
-        impulse=vals[:, 0], energy_loss=vals[:, 1], base_rate=vals[:, 2], drawn=n,
+        decision=drawn[keep], impulse=vals[:, 0], energy_loss=vals[:, 1],
+        base_rate=vals[:, 2], drawn=n, violation=violation, drawn_decisions=drawn,
     )  # fmt: skip
 
 
-def _starts(samples: PoseSamples, geo: GraspGeometry, objective: str, zero_rate: bool,
-            side: int, k: int) -> list[np.ndarray]:  # fmt: skip
-    """The ``k`` best samples of branch ``side``, each at least a tenth of the box (or of
-    a turn in ``th0``) from the ones chosen before it."""
-    sel = samples.left_elbow == side
-    z = samples.z[sel]
-    score = samples.objective(objective)[sel]
-    if zero_rate and len(z):
-        rate = np.abs(samples.base_rate[sel])
-        score = score / max(float(np.median(score)), 1e-300) + rate / max(
-            float(np.median(rate)), 1e-300)
-    box = geo.box()
-    span = np.r_[box[:, 1] - box[:, 0], 2 * np.pi]
+def _spread(points: np.ndarray, order: np.ndarray, k: int) -> list[np.ndarray]:
+    """The first ``k`` of ``points`` in ``order``, each at least :data:`START_SPACING` of
+    a turn (in some joint) from the ones chosen before it."""
     chosen: list[np.ndarray] = []
-    for i in np.argsort(score, kind="stable"):
-        d = z[i] - np.array(chosen) if chosen else None
-        if d is not None:
-            d[:, 2] = wrap(d[:, 2])
-            if np.min(np.max(np.abs(d) / span, axis=1)) < 0.1:
+    for i in order:
+        if chosen:
+            gap = np.abs(wrap(points[i] - np.array(chosen))) / (2 * np.pi)
+            if np.min(np.max(gap, axis=1)) < START_SPACING:
                 continue
-        chosen.append(z[i])
+        chosen.append(points[i])
         if len(chosen) == k:
             break
     return chosen
 
 
-def _local_search(prob: _Problem, z0: np.ndarray) -> np.ndarray | None:
-    """SLSQP from ``z0`` (once more from where it stopped, if it stopped early); the
-    local optimum if it converged and is feasible, else ``None``."""
+def _starts(samples: PoseSamples, objective: str, zero_rate: bool, k: int) -> list[np.ndarray]:
+    """The ``k`` best feasible samples, mutually distant (:func:`_spread`); with
+    ``zero_rate`` ranked by the objective and ``|dth0+|``, each over its median."""
+    score = samples.objective(objective)
+    if zero_rate and len(score):
+        rate = np.abs(samples.base_rate)
+        score = score / max(float(np.median(score)), 1e-300) + rate / max(
+            float(np.median(rate)), 1e-300
+        )
+    return _spread(samples.decision, np.argsort(score, kind="stable"), k)
+
+
+def _nearest_starts(samples: PoseSamples, k: int) -> list[np.ndarray]:
+    """The ``k`` drawn decisions that violate the constraints least, mutually distant."""
+    order = np.argsort(samples.violation, kind="stable")
+    return _spread(samples.drawn_decisions, order, k)
+
+
+def _local_search(prob: _Problem, d0: np.ndarray) -> np.ndarray | None:
+    """SLSQP from ``d0`` (once more from where it stopped, if it stopped early); the
+    local optimum (joints wrapped) if it converged and is feasible, else ``None``."""
     from scipy.optimize import minimize
 
-    box = prob.geo.box()
     cons = [{"type": "ineq", "fun": prob.ineq, "jac": prob.ineq_jac}]
     if prob.zero_rate:
         cons.append({"type": "eq", "fun": prob.eq, "jac": prob.eq_jac})
-    bounds = [tuple(box[0]), tuple(box[1]), (None, None)]
-    z = np.asarray(z0, dtype=float)
+    d = np.asarray(d0, dtype=float)
     with np.errstate(all="ignore"):
         for _ in range(2):
             try:
-                res = minimize(prob.fun, z, jac=prob.jac, method="SLSQP", bounds=bounds,
-                               constraints=cons, options=SLSQP_OPTIONS)  # fmt: skip
+                res = minimize(prob.fun, d, jac=prob.jac, method="SLSQP", constraints=cons,
+                               options=SLSQP_OPTIONS)  # fmt: skip
             except (ValueError, np.linalg.LinAlgError):
                 return None
-            z = np.asarray(res.x, dtype=float)
-            if not np.all(np.isfinite(z)):
+            d = np.asarray(res.x, dtype=float)
+            if not np.all(np.isfinite(d)):
                 return None
             # 0: converged; 8: no descent left in the line search (converged to round-off)
             if res.status in (0, 8):
                 break
         else:
             return None
-        if prob.zero_rate or prob.objective == "base_rate":
-            z = prob.polish_rate(z)
-        z = np.r_[z[:2], wrap(z[2])]
-        return z if prob.feasible(z) else None
+        try:
+            if prob.zero_rate or prob.objective == "base_rate":
+                d = prob.polish_rate(d)
+        except np.linalg.LinAlgError:
+            return None
+        d = wrap(d)
+        return d if prob.feasible(d) else None
 
 
-def _candidate(model: Model, q: np.ndarray, dqm: np.ndarray, objective: str,
-               side: int) -> Candidate:  # fmt: skip
+def _candidate(model: Model, q: np.ndarray, d: np.ndarray, dqm: np.ndarray,
+               objective: str) -> Candidate:  # fmt: skip
     imp, e, w = _metrics(model, q, dqm)
     value = {"impulse": imp, "energy_loss": e, "base_rate": abs(w)}[objective]
-    return Candidate(q_capture=q, value=value, left_elbow=side, impulse=imp, energy_loss=e,
-                     base_rate=w)  # fmt: skip
+    return Candidate(q_capture=q, value=value, decision=np.asarray(d, dtype=float),
+                     impulse=imp, energy_loss=e, base_rate=w)  # fmt: skip
 
 
-def _distinct(found: list[tuple[np.ndarray, Candidate]]) -> list[Candidate]:
-    """Best first; a pose within 1e-4 (m, rad) of a better one of its branch is dropped."""
-    found = sorted(found, key=lambda zc: zc[1].value)
-    kept: list[tuple[np.ndarray, Candidate]] = []
-    for z, c in found:
-        same = False
-        for zk, ck in kept:
-            d = z - zk
-            d[2] = wrap(d[2])
-            if ck.left_elbow == c.left_elbow and np.max(np.abs(d)) < 1e-4:
-                same = True
-                break
-        if not same:
-            kept.append((z, c))
-    return [c for _, c in kept]
+def _distinct(found: list[Candidate]) -> list[Candidate]:
+    """Best first; a pose within :data:`DISTINCT_TOL` (every joint of ``d``) of a better
+    one is dropped."""
+    kept: list[Candidate] = []
+    for c in sorted(found, key=lambda c: c.value):
+        if not any(np.max(np.abs(wrap(c.decision - k.decision))) < DISTINCT_TOL
+                   for k in kept):  # fmt: skip
+            kept.append(c)
+    return kept
+
+
+def _check_model(model: Any, scenario: Scenario) -> Model:
+    """``model`` (``None``: the scenario's robot's model of its parameters), checked to
+    be the model of the scenario's robot and parameters."""
+    instance("model", model, Model, "dualarm.Model", optional=True)
+    own = scenario.robot.model(scenario.params)
+    if model is None:
+        return own
+    if model.robot is not scenario.robot or model.description != own.description:
+        raise ValueError(
+            "model: expected the dualarm.Model of the scenario's robot and "
+            "parameters (scenario.robot.model(scenario.params)), or None"
+        )
+    return model
 
 
 def plan_capture(
@@ -761,36 +916,39 @@ def plan_capture(
     verify: bool = True,
     model: Model | None = None,
 ) -> CapturePlan:
-    """The best robot pose at the capture, for the scenario's target.
+    """The best robot pose at the capture, for the scenario's target, on any robot.
 
     The target's pose (the one ``scenario.q_capture`` implies) and velocity
     (``scenario.dq_target``) stay fixed; the robot is at rest before the contact. Over
-    the poses with both hands on the grasp points, ``|sin th2|, |sin th5| >=
-    elbow_margin``, the right arm on MODEL.md's branch ``th5 >= 0`` and within
-    ``joint_limits``, find the one that minimizes ``objective`` (with ``dth0+ = 0`` if
-    ``zero_base_rotation``). Multi-started SLSQP with exact gradients (module docstring);
-    the plan is the best local optimum whose scenario runs through (``verify``).
+    the poses with both hands on their grasp frames, the second arm on the robot's
+    elbow branch, ``|sin|`` of the elbows (:func:`elbow_joints`; the paper's ``th2``,
+    ``th5``) at least ``elbow_margin`` and within ``joint_limits``, find the one that
+    minimizes ``objective`` (with ``dth0+ = 0`` if ``zero_base_rotation``). The decision
+    is the closed chain's independent joints (every joint of the first arm and the
+    second arm's redundant ones); multi-started SLSQP with exact gradients (module
+    docstring); the plan is the best local optimum whose scenario runs through
+    (``verify``).
 
     Parameters
     ----------
     scenario : Scenario
-        Gives the target (pose, velocity, parameters); ``dq_robot`` must be zero.
+        Gives the robot and the target (pose, velocity, parameters); ``dq_robot`` must
+        be zero.
     objective : str
         ``"impulse"`` (``|P_L| + |P_R|`` [N s]), ``"energy_loss"`` [J] or
         ``"base_rate"`` (``|dth0|`` after the impact [rad/s]).
     zero_base_rotation : bool
         Require ``dth0 = 0`` after the impact (to :data:`ZERO_RATE_TOL`).
     elbow_margin : float
-        In [0, 1): lower bound on ``|sin th2|`` and ``|sin th5|`` (0 is taken as
+        In [0, 1): lower bound on the elbows' ``|sin|`` (0 is taken as
         :data:`MARGIN_FLOOR`).
     joint_limits : mapping, optional
-        ``{"th1": (lower, upper), ...}`` [rad], within [-pi, pi] (joint angles are
-        wrapped into [-pi, pi)).
+        ``{"th1": (lower, upper), ...}`` [rad] of any of the robot's joints
+        ``th1..thN``, within [-pi, pi] (joint angles are wrapped into [-pi, pi)).
     samples : int
-        Base poses sampled per left-elbow branch, 1 to :data:`MAX_SAMPLES` (rounded up
-        to a power of two).
+        Decisions sampled, 1 to :data:`MAX_SAMPLES` (rounded up to a power of two).
     starts : int
-        Local searches per left-elbow branch, 1 to :data:`MAX_STARTS`.
+        Local searches, 1 to :data:`MAX_STARTS`.
     seed : int
         Seed of the Sobol sampling, 0 to 2**63 - 1 (the plan is deterministic for a
         seed).
@@ -800,7 +958,7 @@ def plan_capture(
         singularity, say), the plan is the next best local optimum that runs through
         (:attr:`CapturePlan.index`). ``False``: the best local optimum, unchecked.
     model : Model, optional
-        Default ``dualarm.load_model(scenario.params)``.
+        Default ``scenario.robot.model(scenario.params)``.
 
     Returns
     -------
@@ -811,18 +969,20 @@ def plan_capture(
     TypeError
         An argument of the wrong type (also a ``ValueError``), naming it.
     ValueError
-        An unknown objective, ``elbow_margin`` outside [0, 1), bad joint limits,
-        ``samples``, ``starts`` or ``seed`` out of range, a moving robot, or no feasible
-        pose (the target out of reach under the margin and the limits): the message
-        names the field.
+        An unknown objective, ``elbow_margin`` outside [0, 1), bad joint limits (an
+        unknown joint among them), ``samples``, ``starts`` or ``seed`` out of range, a
+        moving robot, or no feasible pose (the target out of reach under the margin and
+        the limits): the message names the field.
+    KernelError
+        No kernels built for the scenario's robot (``dualarm build ROBOT.toml``).
     """
     t0 = time.perf_counter()
     instance("scenario", scenario, Scenario, "dualarm.Scenario")
-    scenario.require_paper_robot("plan")
+    topo = scenario.robot.topology
     objective = choice("objective", objective, tuple(OBJECTIVES))
     zero_rate = flag("zero_base_rotation", zero_base_rotation)
-    margin = _check_margin(elbow_margin)
-    limits = _check_limits(joint_limits)
+    margin = _check_margin(elbow_margin, topo)
+    limits = check_joint_limits(joint_limits, scenario.robot)
     samples = whole("samples", samples, 1, MAX_SAMPLES)
     starts = whole("starts", starts, 1, MAX_STARTS)
     seed = whole("seed", seed, 0, MAX_SEED)
@@ -833,43 +993,35 @@ def plan_capture(
             f"dq_robot: the planner plans for a robot at rest before the contact, got "
             f"{show(scenario.dq_robot.tolist())}"
         )
-    model = load_model(scenario.params) if model is None else model
-    if not isinstance(model, Model) or model.params != scenario.params:
-        raise ValueError("model: expected the dualarm.Model of the scenario's parameters "
-                         "(dualarm.load_model(scenario.params)), or None")  # fmt: skip
-    qm = model.target_pose(scenario.q_capture[:6])
+    model = _check_model(model, scenario)
+    qm = model.target_pose(scenario.q_capture[: topo.n])
     dqm = np.array(scenario.dq_target, dtype=float)
-    geo = GraspGeometry(scenario.params, qm)
-    pool = sample_poses(model, geo, dqm, margin, limits, samples, seed)
-    scales = _scales(pool, objective, dqm)
-    found: list[tuple[np.ndarray, Candidate]] = []
-    searches = 0
-    for side in (1, -1):
-        prob = _Problem(model, geo, dqm, objective, zero_rate, margin, limits, side, scales)
-        begin = _starts(pool, geo, objective, zero_rate, side, starts)
-        if not begin:  # no feasible sample: start from the poses closest to feasible
-            begin = _nearest_starts(geo, margin, side, samples, seed, starts)
-        for z0 in begin:
-            searches += 1
-            z = _local_search(prob, z0)
-            if z is not None:
-                q = geo.solve_one(z, side)[0]
-                found.append((z, _candidate(model, q, dqm, objective, side)))
+    poses = GraspedPoses(model, qm)
+    pool = sample_poses(poses, dqm, margin, limits, samples, seed)
+    prob = _Problem(poses, dqm, objective, zero_rate, margin, limits,
+                    _scales(pool, objective, dqm))  # fmt: skip
+    begin = _starts(pool, objective, zero_rate, starts) or _nearest_starts(pool, starts)
+    found: list[Candidate] = []
+    for d0 in begin:
+        d = _local_search(prob, d0)
+        if d is not None:
+            found.append(_candidate(model, poses.closed(d), d, dqm, objective))
     if not found:
-        raise ValueError(_infeasible_message(margin, limits, zero_rate, qm))
+        raise ValueError(_infeasible_message(topo, margin, limits, zero_rate, qm))
     candidates = _distinct(found)
     index = _verify(candidates, scenario, model) if verify else 0
     best = candidates[index]
     planned = scenario.replace(q_capture=best.q_capture, name=f"{scenario.name}-planned")
-    cap = capture(model, planned.q_capture, np.zeros(9), qm, dqm)
+    cap = capture(model, planned.q_capture, np.zeros(model.nq), qm, dqm)
     value = _value_of(cap, objective)
-    original = _candidate(model, scenario.q_capture, dqm, objective,
-                          1 if scenario.q_capture[4] >= 0 else -1)  # fmt: skip
+    original = _candidate(model, scenario.q_capture, scenario.q_capture[3 : topo.n], dqm,
+                          objective)  # fmt: skip
     return CapturePlan(
         scenario=planned, objective=objective, value=value, capture=cap,
         candidates=tuple(candidates), original=original, samples=pool,
         zero_base_rotation=zero_rate, elbow_margin=margin, joint_limits=limits,
-        elapsed=time.perf_counter() - t0, searches=searches, index=index,
+        elapsed=time.perf_counter() - t0, searches=len(begin), index=index,
+        decision_joints=poses.names,
     )  # fmt: skip
 
 
@@ -899,7 +1051,7 @@ def _value_of(cap: CaptureResult, objective: str) -> float:
 
 def _scales(pool: PoseSamples, objective: str, dqm: np.ndarray) -> tuple[float, float]:
     """Typical sizes of the objective and of ``dth0+`` (order-one SLSQP values)."""
-    if len(pool.z):
+    if len(pool.decision):
         f = float(np.median(pool.objective(objective)))
         w = float(np.median(np.abs(pool.base_rate)))
     else:
@@ -908,18 +1060,11 @@ def _scales(pool: PoseSamples, objective: str, dqm: np.ndarray) -> tuple[float, 
     return max(f, tiny), max(w, tiny)
 
 
-def _nearest_starts(geo: GraspGeometry, margin: float, side: int, n: int, seed: int,
-                    k: int) -> list[np.ndarray]:  # fmt: skip
-    """The ``k`` sampled base poses that violate the elbow margins least."""
-    z = _sample(geo, 1 << max(0, math.ceil(math.log2(n))), seed)
-    c, _ = geo.cosines(z)
-    m2 = max(margin, MARGIN_FLOOR) ** 2
-    viol = np.maximum(c**2 - (1 - m2), 0).sum(axis=1)
-    return [z[i] for i in np.argsort(viol, kind="stable")[:k]]
-
-
-def _infeasible_message(margin: float, limits: dict, zero_rate: bool, qm: np.ndarray) -> str:
-    what = [f"|sin th2|, |sin th5| >= {margin:g} (th5 >= 0)"]
+def _infeasible_message(topology: RobotTopology, margin: float, limits: dict,
+                        zero_rate: bool, qm: np.ndarray) -> str:  # fmt: skip
+    elbow = topology.dependent_joints[1]
+    sign = ">=" if topology.elbow == "positive" else "<="
+    what = [f"{_margin_text(topology)} >= {margin:g} (th{elbow} {sign} 0)"]
     if limits:
         what.append("joint limits " + ", ".join(
             f"{k} in [{math.degrees(lo):.4g}, {math.degrees(hi):.4g}] deg"
@@ -934,5 +1079,6 @@ def _infeasible_message(margin: float, limits: dict, zero_rate: bool, qm: np.nda
     )
 
 
-__all__ = ["CapturePlan", "Candidate", "GraspGeometry", "OBJECTIVES", "PoseSamples",
-           "plan_capture", "pose_jacobian", "sample_poses"]  # fmt: skip
+__all__ = ["CapturePlan", "Candidate", "GraspedPoses", "OBJECTIVES", "PoseSamples",
+           "check_joint_limits", "elbow_joints", "joint_names", "plan_capture", "pose_jacobian",
+           "sample_poses"]  # fmt: skip

@@ -1,4 +1,5 @@
-"""The capture planner's figures: the impulse / base-rate trade-off and the planned pose.
+"""The capture planner's figures: the impulse / base-rate trade-off and the planned pose,
+of any robot.
 
 Like :mod:`dualarm.viz.plots`: each ``plot_`` function draws into the Axes it is given,
 or into a new :class:`matplotlib.figure.Figure` of its own, and returns the Axes; no
@@ -21,7 +22,15 @@ from matplotlib.figure import Figure
 
 from .._docs import shared_docs
 from ..validate import file_path, instance
-from .plots import _bounds, _draw_robot, _geometry, _legend_below, _plane_axes, _save
+from .plots import (
+    _bounds,
+    _draw_robot,
+    _geometry,
+    _hand_points,
+    _legend_below,
+    _plane_axes,
+    _save,
+)
 
 if TYPE_CHECKING:
     from ..model.model import Model
@@ -88,8 +97,16 @@ def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
         ax.plot([c.impulse for c in cands], [max(abs(c.base_rate), floor) for c in cands], "o",
                 mfc="none", mec="0.3", ms=6, zorder=4, label="other local optima")  # fmt: skip
     o, b = plan.original, plan.plan
-    ax.plot(o.impulse, max(abs(o.base_rate), floor), "*", ms=16, color="C3", mec="k",
-            zorder=5, label=f"input pose ({o.impulse:.3g} N s, {abs(o.base_rate):.2g} rad/s)")
+    ax.plot(
+        o.impulse,
+        max(abs(o.base_rate), floor),
+        "*",
+        ms=16,
+        color="C3",
+        mec="k",
+        zorder=5,
+        label=f"input pose ({o.impulse:.3g} N s, {abs(o.base_rate):.2g} rad/s)",
+    )
     on_floor = abs(b.base_rate) < floor
     rate_txt = f"< {floor:.0e}" if on_floor else f"{abs(b.base_rate):.2g}"
     ax.plot(b.impulse, max(abs(b.base_rate), floor), "D", ms=10, color="C1", mec="k",
@@ -105,9 +122,11 @@ def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
     return ax
 
 
-def _draw_hand_impulses(ax: Axes, pts: np.ndarray, impulse: np.ndarray, scale: float) -> None:
-    """Arrows of the linear impulse on each hand, ``scale`` metres per N s."""
-    for col, v in ((4, impulse[0:2]), (8, impulse[3:5])):
+def _draw_hand_impulses(ax: Axes, pts: np.ndarray, hands: tuple[int, int],
+                        impulse: np.ndarray, scale: float) -> None:  # fmt: skip
+    """Arrows of the linear impulse on each hand, ``scale`` metres per N s; ``hands`` the
+    columns of the hands in ``pts`` (``joint_positions``)."""
+    for col, v in zip(hands, (impulse[0:2], impulse[3:5]), strict=True):
         d = v * scale
         ax.annotate("", xy=(pts[0, col] + d[0], pts[1, col] + d[1]),
                     xytext=(pts[0, col], pts[1, col]),
@@ -115,6 +134,15 @@ def _draw_hand_impulses(ax: Axes, pts: np.ndarray, impulse: np.ndarray, scale: f
                     zorder=6)  # fmt: skip
         ax.text(pts[0, col] + d[0], pts[1, col] + d[1], f" {np.hypot(*v):.3g} N s ",
                 fontsize="small", va="center", zorder=6, clip_on=True)  # fmt: skip
+
+
+def _angles_text(q: np.ndarray, plan: CapturePlan) -> str:
+    """``theta_0`` and the elbows the margin bounds (the paper's ``theta_2``,
+    ``theta_5``) at ``q``, in degrees, for a title."""
+    from ..sim.plan import elbow_joints
+
+    joints = (0, *elbow_joints(plan.scenario.robot.topology))
+    return ", ".join(rf"$\theta_{{{k}}}$ = {q[k + 2] * _DEG:.1f} deg" for k in joints)
 
 
 def plot_plan_geometry(
@@ -132,7 +160,7 @@ def plot_plan_geometry(
     ax : sequence of two matplotlib.axes.Axes, optional
         Default: a new figure.
     model : dualarm.Model, optional
-        Default ``dualarm.load_model(plan.scenario.params)``.
+        Of the plan's robot; default ``plan.scenario.robot.model(plan.scenario.params)``.
 
     Returns
     -------
@@ -142,9 +170,12 @@ def plot_plan_geometry(
 
     _check_plan(plan, model)
     if model is None:
-        from ..model.model import load_model
-
-        model = load_model(plan.scenario.params)
+        model = plan.scenario.robot.model(plan.scenario.params)
+    elif model.topology != plan.scenario.robot.topology:
+        raise ValueError(
+            f"model: of topology {model.topology.key}, the plan's robot "
+            f"{plan.scenario.robot.name!r} is {plan.scenario.robot.topology.key}"
+        )
     if ax is None:
         fig = Figure(figsize=(12.0, 6.4), layout="constrained")
         axes = np.asarray(fig.subplots(1, 2), dtype=object)
@@ -152,29 +183,30 @@ def plot_plan_geometry(
         axes = np.ravel(np.asarray(ax, dtype=object))
         if axes.size != 2 or not all(isinstance(a, Axes) for a in axes):
             raise ValueError("plot_plan_geometry: ax must hold two matplotlib Axes")
-    qm = model.target_pose(plan.scenario.q_capture[:6])
+    qm = model.target_pose(plan.scenario.q_capture[: model.nqf])
     dqm = plan.scenario.dq_target
     poses = [("input pose", plan.original, np.asarray(plan.original.q_capture)),
              ("planned pose", plan.plan, np.asarray(plan.scenario.q_capture))]  # fmt: skip
-    caps = [capture(model, q, np.zeros(9), qm, dqm) for _, _, q in poses]
+    caps = [capture(model, q, np.zeros(model.nq), qm, dqm) for _, _, q in poses]
     geos = [_geometry(model, q, qm, model.mass_centre(q, qm)) for _, _, q in poses]
     lo, hi = _bounds(geos)
     longest = max(max(c.hand_impulse_norms()) for c in caps)
     scale = 0.12 * float(np.max(hi - lo)) / max(longest, 1e-300)
     for a, (label, cand, q), cap, geo in zip(axes, poses, caps, geos, strict=True):
         _draw_robot(a, geo, labels=a is axes[0])
-        _draw_hand_impulses(a, model.joint_positions(q), cap.impulse, scale)
+        _draw_hand_impulses(a, model.joint_positions(q), _hand_points(model), cap.impulse,
+                            scale)  # fmt: skip
         a.set_title(
             f"{label}: |P_L| + |P_R| = {cand.impulse:.4g} N s\n"
             f"energy lost {cand.energy_loss:.4g} J, dth0+ = {cand.base_rate:+.3g} rad/s\n"
-            rf"$\theta_0$ = {q[2] * _DEG:.1f} deg, $\theta_2$ = {q[4] * _DEG:.1f} deg, "
-            rf"$\theta_5$ = {q[7] * _DEG:.1f} deg", fontsize="medium",
+            + _angles_text(q, plan), fontsize="medium",
         )  # fmt: skip
         _plane_axes(a, lo, hi)
     if ax is None:
         fig = axes[0].figure
         fig.suptitle(f"Capture planner ({plan.objective}): scenario '{plan.scenario.name}', "
-                     f"target spin {dqm[2]:+.3g} rad/s", fontsize="large")  # fmt: skip
+                     f"robot '{plan.scenario.robot.name}', target spin {dqm[2]:+.3g} rad/s",
+                     fontsize="large")  # fmt: skip
         _legend_below(fig, [axes[0]])
     return axes
 
@@ -190,7 +222,7 @@ def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = N
     out_dir : pathlib.Path
         An existing directory.
     model : dualarm.Model, optional
-        Default ``dualarm.load_model(plan.scenario.params)``.
+        Of the plan's robot; default ``plan.scenario.robot.model(plan.scenario.params)``.
     run_id : str, optional
         The plan's id, written into each PNG (text chunk
         :data:`dualarm.io.rundir.PNG_RUN_ID`).
