@@ -28,6 +28,7 @@ from dualarm.sim import law
 
 from .bridge import SxBridge
 from .capture_kernels import capture_kernels
+from .contact_kernels import contact_step_kernel
 from .layouts import NQM, Sizes, build_layouts, check_law_sizes, vertcat
 from .topology import SymbolicModel, Topology, derive_model
 
@@ -169,8 +170,9 @@ def build_kernels(dv: Derivation, closed_loop: bool = True) -> list[Kernel]:
     """All kernels of ``dv``'s topology, in manifest order, group by group.
 
     Robot (``3 + N`` DOF), target, closure, the closed chain in ``qf`` (angle solver,
-    target pose), the composite model (Eqs. 11-21), momentum and energy, and last the
-    closed-loop RK4 step built on them.
+    target pose), the composite model (Eqs. 11-21), momentum and energy, the
+    closed-loop RK4 step built on them, the impact map (:mod:`derive.capture_kernels`)
+    and the compliant capture's contact step (:mod:`derive.contact_kernels`).
 
     Parameters
     ----------
@@ -195,6 +197,7 @@ def build_kernels(dv: Derivation, closed_loop: bool = True) -> list[Kernel]:
     if closed_loop:
         ks.kernels.append(build_closed_loop(ks.kernels, ks.layouts, ks.sizes, dv.topology))
     capture_kernels(ks, dv)  # the impact map and its derivatives (derive/capture_kernels.py)
+    ks.kernels.append(contact_step_kernel(ks, dv))  # the compliant capture's contact phase
     return ks.kernels
 
 
@@ -709,9 +712,7 @@ def _plant_function(fns: dict[str, ca.Function], layouts: dict[str, Layout], siz
     def deriv(q_: ca.SX, dq_: ca.SX) -> tuple[ca.SX, ca.SX]:
         Ut, _, _ = fns["velocity_maps"](q_, p_plant)
         rates = (Ut @ dq_)[3:]  # th1..thN
-        friction = -(dist["viscous"] * rates
-                     + dist["coulomb"] * ca.tanh(rates / dist["coulomb_velocity"]))  # fmt: skip
-        applied = tau + ca.vertcat(dist["base_torque"], friction)
+        applied = tau + ca.vertcat(dist["base_torque"], joint_friction(dist, rates))
         ddqf, r = fns["forward_dynamics"](q_, dq_, applied, p_plant)
         # Out of the right arm's reach the solver is clamped, not closed: make the state
         # NaN there, so that the C loop stops at that step instead of going on unphysically.
@@ -728,6 +729,14 @@ def _plant_function(fns: dict[str, ca.Function], layouts: dict[str, Layout], siz
     rec = _record(fns, layouts["step_record"], qf, dqf, tau, p_plant)
     return ca.Function("dualarm_plant_step", [qf, dqf, tau, dt, p_plant, p_dist],
                        [qf_next, dqf_next, rec], {"cse": True})  # fmt: skip
+
+
+def joint_friction(dist: dict[str, ca.SX], rates: ca.SX) -> ca.SX:
+    """The joint friction torques at the joint rates ``rates`` (th1..thN) [N m]:
+    ``-(viscous rates + coulomb tanh(rates / coulomb_velocity))``, the parts of ``dist``
+    (layout ``disturbance_parameters``; :meth:`dualarm.Disturbance.friction` at run time)."""
+    return -(dist["viscous"] * rates
+             + dist["coulomb"] * ca.tanh(rates / dist["coulomb_velocity"]))  # fmt: skip
 
 
 def _record(fns: dict[str, ca.Function], record: Layout, qf: ca.SX, dqf: ca.SX, tau: ca.SX,

@@ -99,7 +99,9 @@ def build_layouts(topology: Topology) -> dict[str, Layout]:
     -------
     dict[str, Layout]
         ``parameters``, ``closed_loop_state``, ``step_input``, ``step_record``,
-        ``closed_loop_parameters``, ``controller_constants``, ``disturbance_parameters``.
+        ``closed_loop_parameters``, ``controller_constants``, ``disturbance_parameters``,
+        and the compliant capture's ``contact_state``, ``contact_input``,
+        ``contact_parameters``, ``contact_record`` (:mod:`derive.contact_kernels`).
     """
     sz = Sizes.of(topology)
     n = topology.n
@@ -178,10 +180,60 @@ def build_layouts(topology: Topology) -> dict[str, Layout]:
         ),
         doc="Parameter vector p of the closed-loop RK4 step",
     )  # fmt: skip
+    contact = _contact_layouts(sz, q_names, torques, parameters, disturbance)
     return {
         lay.name: lay
-        for lay in (parameters, state, step_input, record, closed_loop, constants, disturbance)
+        for lay in (parameters, state, step_input, record, closed_loop, constants, disturbance,
+                    *contact)  # fmt: skip
     }
+
+
+def _contact_layouts(sz: Sizes, q_names: str, torques: str, parameters: Layout,
+                     disturbance: Layout) -> tuple[Layout, ...]:  # fmt: skip
+    """The vectors of the compliant capture's RK4 step ``contact_step``: free robot and
+    free target joined by a spring-damper at each hand (MODEL.md, "Compliant capture")."""
+    state = Layout(
+        "contact_state",
+        (
+            Field("q", (sz.nq,), f"free robot's coordinates [{q_names}] [m, rad]"),
+            Field("dq", (sz.nq,), "their rates [m/s, rad/s]"),
+            Field("qm", (NQM,), "free target's pose [xm, ym, thm] [m, m, rad]"),
+            Field("dqm", (NQM,), "its rates [m/s, m/s, rad/s]"),
+            Field("dissipated", (), "work the dampers took out since the first contact [J]"),
+            Field("impulse", (6,), "int wrench dt since the first contact [N s, N m s]"),
+        ),
+        doc="State x of the contact phase's RK4 step",
+    )  # fmt: skip
+    step_input = Layout(
+        "contact_input",
+        (
+            Field("dt", (), "step [s]"),
+            Field("tau", (sz.ntau,), f"motor torques [{torques}] held over the step [N m]"),
+        ),
+        doc="Input u of the contact phase's RK4 step",
+    )  # fmt: skip
+    params = Layout(
+        "contact_parameters",
+        (
+            Field("plant", (sz.np,), "the plant's physical parameters", layout=parameters.name),
+            Field("stiffness", (2,), "[k_lin N/m, k_rot N m/rad] of each hand's spring"),
+            Field("damping", (2,), "[c_lin N s/m, c_rot N m s/rad] of each hand's damper"),
+            Field("disturbance", (disturbance.size,),
+                  "friction and external base torque of the plant", layout=disturbance.name),
+        ),
+        doc="Parameter vector p of the contact phase's RK4 step",
+    )  # fmt: skip
+    record = Layout(
+        "contact_record",
+        (
+            Field("wrench", (6,), "[FxL, FyL, MzL, FxR, FyR, MzR] of the spring-dampers on the "
+                  "hands at the hand points, inertial frame [N, N, N m]"),
+            Field("delta", (6,), "hand poses minus grasp poses [xL, yL, phiL, xR, yR, phiR], "
+                  "angles wrapped [m, m, rad]"),
+        ),
+        doc="Record of the contact phase's RK4 step, at the state the step starts from",
+    )  # fmt: skip
+    return state, step_input, params, record
 
 
 def vertcat(layout: Layout, **parts: ca.SX | ca.MX | float) -> ca.SX | ca.MX:

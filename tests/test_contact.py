@@ -265,7 +265,6 @@ def test_lock_projects_onto_the_closure_in_the_mass_metric(default_run):
     assert default_run.energy[k0] < e_before
 
 
-@pytest.mark.slow  # ~30 s with the NumPy contact phase
 def test_stiff_limit_is_the_impact_map():
     """As the stiffness grows at a fixed damping ratio, the compliant run's dqf after
     the lock approaches the impulsive run's at the same time, monotonically; within 1 %
@@ -282,6 +281,26 @@ def test_stiff_limit_is_the_impact_map():
     assert all(a > b for a, b in zip(diffs, diffs[1:], strict=False)), diffs
     assert diffs[-1] < 0.01
     assert diffs[-1] < diffs[0] / 100
+
+
+def test_engines_agree_on_the_contact_phase(default_run):
+    """The compiled contact step (C, ``contact_step``) and the NumPy loop: the same
+    steps from the same state, to 1e-12; the lock and the closed chain after it too."""
+    compiled = dualarm.simulate(default_run.scenario, engine="compiled")
+    a, b = compiled.contact, default_run.contact
+    assert np.array_equal(a.t, b.t)
+    for key in ("q", "dq", "qm", "dqm", "wrench", "dissipated", "impulse"):
+        assert _rel(getattr(a, key), getattr(b, key)) < 1e-12, key
+    # delta: hand minus grasp pose, a difference of poses of ~1 m (angles of ~pi).
+    assert np.abs(a.delta - b.delta).max() < 1e-14
+    # The lock impulse: a small difference of momenta of ~3.5 N m s (the target's spin).
+    assert np.abs(a.lock_impulse - b.lock_impulse).max() < 1e-12 * 3.5
+    for key in ("q", "dqf", "qm", "momentum", "energy"):
+        assert _rel(getattr(compiled, key), getattr(default_run, key)) < 1e-12, key
+    assert np.abs(compiled.capture.dqf - default_run.capture.dqf).max() < 1e-14
+    # The kernel is in the robot's kernel set (built by make derive / dualarm build).
+    model = default_run.scenario.robot.model(default_run.scenario.params)
+    assert "contact_step" in model.kernels.names()
 
 
 def test_impulse_model_unchanged():

@@ -59,7 +59,8 @@ from .scenario import CaptureConfig, Disturbance, Scenario
 
 __all__ = [
     "STEPS_PER_PERIOD", "ContactPhase", "Lock", "contact_step", "contact_wrench",
-    "lock", "momentum_matrix", "project_closure", "simulate_contact", "target_wrench",
+    "disturbance_vector", "lock", "momentum_matrix", "project_closure", "simulate_contact",
+    "target_wrench",
 ]  # fmt: skip
 
 #: RK4 steps per shortest period ``2 pi / |lambda|_max`` of the linearized spring-damper
@@ -342,9 +343,12 @@ def contact_step(model: Model, q: np.ndarray, qm: np.ndarray, config: CaptureCon
 
 
 def simulate_contact(
-    model: Model, scenario: Scenario, progress: Callable[[int, int], None] | None = None
+    model: Model,
+    scenario: Scenario,
+    progress: Callable[[int, int], None] | None = None,
+    compiled: bool = False,
 ) -> tuple[ContactPhase, CaptureResult, np.ndarray]:
-    """The contact phase (RK4 in NumPy) and the lock of a compliant capture.
+    """The contact phase (RK4) and the lock of a compliant capture.
 
     Parameters
     ----------
@@ -355,7 +359,11 @@ def simulate_contact(
         contact are ``dq_robot``, ``dq_target``, the target's pose the one the first
         hand holds at ``q_capture``.
     progress : callable, optional
-        ``progress(steps_done, n_steps)`` every 1000 contact steps.
+        ``progress(steps_done, n_steps)`` every 1000 contact steps of the NumPy loop.
+    compiled : bool
+        Run the contact phase in C (the kernel ``contact_step``, one ``rollout``); else
+        (or when the robot's kernels have no ``contact_step``) the NumPy loop. Both take
+        the same steps from the same state; the lock is the same NumPy code.
 
     Returns
     -------
@@ -374,8 +382,58 @@ def simulate_contact(
     CaptureError
         The lock cannot close the chain.
     """
+    if compiled and "contact_step" in model.kernels.names():
+        rows, h, wrench, delta = _contact_rows_compiled(model, scenario)
+        return finish_contact(model, scenario, rows, h, wrench, delta)
     rows, h = _contact_rows(model, scenario, progress)
     return finish_contact(model, scenario, rows, h)
+
+
+def disturbance_vector(model: Model, layout: str, dist: Disturbance | None) -> np.ndarray:
+    """The plant's disturbance as a kernel parameter part (layout ``layout``,
+    ``disturbance_parameters``): zeros and the default velocity scale without one.
+
+    Parameters
+    ----------
+    model : Model
+    layout : str
+        The name of the part's layout in the model's kernels.
+    dist : Disturbance or None
+
+    Returns
+    -------
+    ndarray
+    """
+    d = dist if dist is not None else Disturbance(joints=model.topology.n)
+    return model.kernels.layout(layout).pack(
+        viscous=d.joint_viscous, coulomb=d.joint_coulomb,
+        coulomb_velocity=d.coulomb_velocity, base_torque=d.base_torque,
+    )  # fmt: skip
+
+
+def _contact_rows_compiled(model: Model, scenario: Scenario) -> tuple[np.ndarray, ...]:
+    """:func:`_contact_rows` in C: the states (NumPy's column order), the step, and the
+    wrench and ``delta`` of every state (the kernel's record)."""
+    ports = model.kernels.port_layouts("contact_step")
+    state, inputs, params, record = ports["x"], ports["u"], ports["p"], ports["record"]
+    x, h, n = contact_start(model, scenario)
+    nq, cfg = model.nq, scenario.capture
+    x0 = state.pack(q=x[:nq], dq=x[nq : 2 * nq], qm=x[2 * nq : 2 * nq + 3],
+                    dqm=x[2 * nq + 3 : 2 * nq + 6], dissipated=0.0,
+                    impulse=np.zeros(6))  # fmt: skip
+    pc = params.pack(
+        plant=np.fromiter(model.parameters.values(), float), stiffness=cfg.stiffness,
+        damping=cfg.damping, disturbance=disturbance_vector(
+            model, params.field("disturbance").layout or "", scenario.disturbance),
+    )  # fmt: skip
+    step = model.kernels.bind("contact_step", pc)
+    try:
+        X, R = step.rollout(x0, n, inputs.pack(dt=h, tau=np.zeros(model.ntau)))
+    except FloatingPointError as exc:
+        raise _contact_diverged(0.0, h, str(exc)) from None
+    s, r = state.split(X), record.split(R)
+    rows = np.column_stack([s["q"], s["dq"], s["qm"], s["dqm"], s["dissipated"], s["impulse"]])
+    return rows, h, r["wrench"], r["delta"]
 
 
 def contact_start(model: Model, scenario: Scenario) -> tuple[np.ndarray, float, int]:
@@ -418,26 +476,29 @@ def _contact_diverged(t: float, h: float, why: str) -> FloatingPointError:
                               f"{t:.6g} s (contact step {h:.3g} s; {why})")  # fmt: skip
 
 
-def finish_contact(model: Model, scenario: Scenario, X: np.ndarray,
-                   h: float) -> tuple[ContactPhase, CaptureResult, np.ndarray]:  # fmt: skip
+def finish_contact(
+    model: Model, scenario: Scenario, X: np.ndarray, h: float,
+    wrench: np.ndarray | None = None, delta: np.ndarray | None = None,
+) -> tuple[ContactPhase, CaptureResult, np.ndarray]:  # fmt: skip
     """The :class:`ContactPhase` of the contact states ``X`` (one row per step ``h``,
-    ``[q, dq, qm, dqm, E_d, impulse]``), the lock at the last, and the whole capture
-    (see :func:`simulate_contact`)."""
+    ``[q, dq, qm, dqm, E_d, impulse]``; their ``wrench`` and ``delta`` when known), the
+    lock at the last, and the whole capture (see :func:`simulate_contact`)."""
     nq, config = model.nq, scenario.capture
     q, dq = X[:, :nq], X[:, nq : 2 * nq]
     qm, dqm = X[:, 2 * nq : 2 * nq + 3], X[:, 2 * nq + 3 : 2 * nq + 6]
-    wrench, delta = np.empty((len(X), 6)), np.empty((len(X), 6))
-    for k in range(len(X)):
-        wrench[k], delta[k], _ = contact_wrench(model, q[k], dq[k], qm[k], dqm[k],
-                                                config.stiffness, config.damping)  # fmt: skip
+    if wrench is None or delta is None:
+        wrench, delta = np.empty((len(X), 6)), np.empty((len(X), 6))
+        for k in range(len(X)):
+            wrench[k], delta[k], _ = contact_wrench(model, q[k], dq[k], qm[k], dqm[k],
+                                                    config.stiffness, config.damping)  # fmt: skip
     t = np.arange(len(X)) * h
     locked = lock(model, q[-1], dq[-1], qm[-1], dqm[-1], when=float(t[-1]))
     e_lock = model.kinetic_energy(q[-1], dq[-1], qm[-1], dqm[-1]) + 0.5 * float(
         delta[-1] ** 2 @ _diagonal(config.stiffness)
     )
     contact = ContactPhase(
-        t=t, q=q.copy(), dq=dq.copy(), qm=qm.copy(), dqm=dqm.copy(), wrench=wrench,
-        delta=delta, dissipated=X[:, 2 * nq + 6].copy(), impulse=X[:, 2 * nq + 7 :].copy(),
+        t=t, q=q.copy(), dq=dq.copy(), qm=qm.copy(), dqm=dqm.copy(), wrench=wrench.copy(),
+        delta=delta.copy(), dissipated=X[:, 2 * nq + 6].copy(), impulse=X[:, 2 * nq + 7 :].copy(),
         lock_impulse=locked.capture.impulse.copy(), lock_shift=locked.shift,
         lock_energy_loss=float(e_lock - locked.capture.energy_after),
     )  # fmt: skip

@@ -29,7 +29,7 @@ from ..model.layout import Layout
 from ..model.model import ClosureError, Model
 from ..validate import ArgumentTypeError, choice, function, instance, whole
 from . import law
-from .contact import ContactPhase, simulate_contact
+from .contact import ContactPhase, disturbance_vector, simulate_contact
 from .control import ControllerConfig, FuzzyHinfController
 from .impact import CaptureResult, capture
 from .result import Result
@@ -114,7 +114,7 @@ def simulate(
                          f"{scenario.robot.name!r} is {scenario.robot.topology.key}")
     plant = scenario.robot.model(scenario.params) if model is None else model
     controller = make_controller(scenario)
-    start = _start(scenario, plant, controller)
+    start = _start(scenario, plant, controller, engine != "numpy")
     if engine != "numpy" and compilable:
         return _simulate_compiled(scenario, plant, start, controller, progress)
     return _simulate_numpy(scenario, plant, start, controller, progress)
@@ -150,15 +150,15 @@ class _Start:
     head: dict[str, np.ndarray] | None
 
 
-def _start(scenario: Scenario, plant: Model,
-           controller: FuzzyHinfController | None) -> _Start:  # fmt: skip
-    """The capture: the impact map at ``t = 0``, or the compliant contact phase and the
-    lock at ``capture.duration`` (:mod:`dualarm.sim.contact`), whose states fill the run's
-    samples before it."""
+def _start(scenario: Scenario, plant: Model, controller: FuzzyHinfController | None,
+           compiled: bool) -> _Start:  # fmt: skip
+    """The capture: the impact map at ``t = 0``, or the compliant contact phase (in C
+    when ``compiled``) and the lock at ``capture.duration`` (:mod:`dualarm.sim.contact`),
+    whose states fill the run's samples before it."""
     if scenario.contact_steps == 0:
         cap = _capture_state(scenario, plant)
         return _Start(cap, np.array(scenario.q_capture[: plant.nqf]), 0, None, None)
-    contact, cap, qf = simulate_contact(plant, scenario)
+    contact, cap, qf = simulate_contact(plant, scenario, compiled=compiled)
     k0 = scenario.contact_steps
     n_w = controller.n_states if controller is not None else 0
     return _Start(cap, qf, k0, contact, _contact_samples(plant, contact, k0, n_w))
@@ -508,10 +508,7 @@ def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray,
 def _disturbance_parts(plant: Model, lay: _StepLayouts, dist: Disturbance | None) -> np.ndarray:
     """The ``disturbance`` part of the closed-loop parameters, packed by field name (zeros,
     and the default velocity scale, without a disturbance)."""
-    d = dist if dist is not None else Disturbance(joints=plant.topology.n)
-    layout = plant.kernels.layout(lay.params.field("disturbance").layout or "")
-    return layout.pack(viscous=d.joint_viscous, coulomb=d.joint_coulomb,
-                       coulomb_velocity=d.coulomb_velocity, base_torque=d.base_torque)
+    return disturbance_vector(plant, lay.params.field("disturbance").layout or "", dist)
 
 
 def _control_inputs(lay: _StepLayouts, scenario: Scenario, n_free: int) -> np.ndarray:
