@@ -278,3 +278,44 @@ def test_two_five_drawing_has_every_link(two_five):
         assert [len(line.get_xydata()) - 1 for line in _arm_lines(ax)] == [2, 5]
         _check_drawing(ax, TWO_FIVE, model, q, qm)
         drawn += 1
+
+
+@pytest.mark.slow
+def test_two_five_time_plots_per_arm_and_the_tracked_right_arm_joints(two_five):
+    """The time plots of a 2 + 5 run (its arrays made up here: only their columns matter):
+    the left arm th1, th2, the right arm th3..th7; Fig. 5 tracks the right arm's
+    independent joints th3, th4 (``desired - actual``) and takes the closure's th5..th7
+    with respect to t = 0."""
+    model = two_five.model()
+    q0 = model.solve_closure(np.r_[0.2, 0.1, np.radians([0.0, -61.3, 103.8, -70.9, -16.7])])
+    scenario = dualarm.Scenario(robot=two_five, q_capture=q0, t_end=0.05, t_control=0.0,
+                                controller=dualarm.ControllerConfig(joints=7))  # fmt: skip
+    rng = np.random.default_rng(5)
+    n = 51
+    q = q0 + 0.1 * rng.standard_normal((n, 10))
+    arrays = {"t": np.linspace(0.0, 0.05, n), "q": q, "qf": q[:, :7],
+              "dqf": rng.standard_normal((n, 7)), "qm": rng.standard_normal((n, 3)),
+              "tau": rng.standard_normal((n, 8)), "qf_desired": q0[:7] + 0 * q[:, :7],
+              "momentum": np.zeros((n, 3)), "energy": np.ones(n), "closure": np.zeros(n),
+              "mass_centre": np.zeros((n, 2)), "weights": np.zeros((n, 15))}  # fmt: skip
+    result = dualarm.Result(**arrays, capture=None, scenario=scenario)
+    axes = viz.plot_joint_angles(result, list(Figure().subplots(2, 1).ravel()))
+    assert [list(_labelled(ax)) for ax in axes] == [
+        [rf"$\theta_{k}$" for k in (1, 2)],
+        [rf"$\theta_{k}$" for k in (3, 4, 5, 6, 7)],
+    ]
+    axes = viz.plot_torques(result, list(Figure().subplots(3, 2).ravel()))
+    assert [list(_labelled(ax)) for ax in axes[:, 0]] == [
+        [r"$\tau_0$"],
+        [rf"$\tau_{j}$" for j in (1, 2)],
+        [rf"$\tau_{j}$" for j in range(3, 8)],
+    ]
+    ax = viz.plot_right_arm_errors(result, Figure().add_subplot())
+    lines = list(_labelled(ax).values())
+    assert [ln.get_label() for ln in lines] == [rf"$e_{{\theta_{k}}}$" for k in range(3, 8)]
+    for k, line in zip((3, 4), lines[:2], strict=True):
+        np.testing.assert_array_equal(line.get_ydata(), (q0[2 + k] - q[:, 2 + k]) * DEG)
+    for k, line in zip((5, 6, 7), lines[2:], strict=True):
+        np.testing.assert_array_equal(line.get_ydata(), (q[0, 2 + k] - q[:, 2 + k]) * DEG)
+    assert ax.get_title() == (r"Joint tracking errors of the right arm ($\theta_3..\theta_4$ "
+                              r"tracked, $\theta_5..\theta_7$ w.r.t. angles at t = 0)")  # fmt: skip
