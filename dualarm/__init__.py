@@ -26,10 +26,13 @@ from .sim.impact import CaptureError, CaptureResult, capture, capture_kkt
 from .sim.scenario import CaptureConfig, Disturbance, Scenario
 from .sim.simulate import Result, simulate, simulate_many
 
-#: Names whose modules are imported when first used (PEP 562): the planner and the
-#: studies are not part of a run, and a run's start-up is most of its time.
+#: Names whose modules are imported when first used (PEP 562): the planner, the
+#: identification and the studies are not part of a run, and a run's start-up is most
+#: of its time.
 _LAZY = {
     "CapturePlan": ".sim.plan", "plan_capture": ".sim.plan",
+    "Identification": ".sim.identify", "IdentificationError": ".sim.identify",
+    "identify": ".sim.identify",
     "StudySpec": ".sim.study",
     "open_sweep": ".studies.sweep", "sensitivity": ".sim.sensitivity", "sweep": ".studies.sweep",
 }  # fmt: skip
@@ -60,6 +63,9 @@ __all__ = [
     "capture",
     "capture_kkt",
     "plan_capture",
+    "Identification",
+    "IdentificationError",
+    "identify",
     "load_result",
     "save_result",
     "simulate",

@@ -30,6 +30,7 @@ MODULES = (
     "dualarm.sim.result",
     "dualarm.sim.dataset",
     "dualarm.sim.sensitivity",
+    "dualarm.sim.identify",
     "dualarm.studies.sweep",
     "dualarm.io.fsio",
     "dualarm.io.results",
