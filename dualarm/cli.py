@@ -124,6 +124,7 @@ def format_summary(summary: dict) -> str:
         f"({100 * summary['energy_lost_fraction']:.1f} %)",
         f"  base rate jump {summary['base_rate_jump_rad_s']:+.6f} rad/s "
         f"({np.degrees(summary['base_rate_jump_rad_s']):+.4f} deg/s)",
+        *_contact_lines(summary.get("contact")),
         f"at t = {st['t_s']:.3f} s ({when}): th0 = {st['th0_deg']:+.4f} deg, "
         f"thm = {st['thm_deg']:+.4f} deg",
         "  qf  = " + np.array2string(np.array(st["qf"]), precision=5),
@@ -136,6 +137,27 @@ def format_summary(summary: dict) -> str:
         + np.array2string(np.array(summary["momentum_balance"]), precision=2),
     ]
     return "\n".join(lines)
+
+
+def _contact_lines(contact: dict | None) -> list[str]:
+    """The lines of a compliant capture's ``"contact"`` block (none for the impulse
+    model)."""
+    if contact is None:
+        return []
+    f, m, lock = contact["peak_force_N"], contact["peak_moment_Nm"], contact["lock_correction"]
+    return [
+        f"contact phase (compliant capture): {contact['duration_s']:.6g} s at a "
+        f"{contact['step_s']:.3g} s step",
+        f"  peak force  left {f[0]:.4g} N  right {f[1]:.4g} N; peak moment left {m[0]:.4g} "
+        f"N m  right {m[1]:.4g} N m",
+        f"  max separation {contact['max_separation_m']:.3g} m, misalignment "
+        f"{contact['max_misalignment_rad']:.3g} rad; dampers took "
+        f"{contact['energy_dissipated_J']:.4f} J",
+        f"  lock: separation {max(lock['separation_m']):.3g} m, misalignment "
+        f"{max(lock['misalignment_rad']):.3g} rad, coordinates moved {lock['max_shift']:.3g}, "
+        f"impulse max {np.abs(lock['impulse']).max():.3g} N s or N m s, "
+        f"{lock['energy_loss_J']:.3g} J",
+    ]
 
 
 #: A run's progress bar appears only after this long [s]: short runs stay silent.

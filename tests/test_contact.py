@@ -383,3 +383,117 @@ def test_simulate_many_carries_the_contact_phase():
     for key in contact_mod.ContactPhase.SERIES:
         assert np.array_equal(getattr(many[0].contact, key), getattr(serial.contact, key))
     assert np.array_equal(many[0].q, serial.q)
+
+
+# --------------------------------------------------------------------- result.nc, summary
+def test_result_file_round_trips_the_contact_phase(independent, tmp_path):
+    from dualarm.io.results import check_content, open_result
+
+    result = independent[0]
+    path = dualarm.save_result(result, tmp_path / "result.nc")
+    back = dualarm.load_result(path)
+    for key in (*contact_mod.ContactPhase.SERIES, "lock_impulse", "lock_shift"):
+        assert np.array_equal(getattr(back.contact, key), getattr(result.contact, key)), key
+    assert back.contact.lock_energy_loss == result.contact.lock_energy_loss
+    for key in dualarm.Result.ARRAYS:
+        assert np.array_equal(getattr(back, key), getattr(result, key)), key
+    assert back.summary() == result.summary()
+    ds = open_result(path)
+    assert ds.sizes["contact_time"] == len(result.contact.t)
+    assert ds["contact_time"].attrs["units"] == "s"
+    assert ds["contact_force"].dims == ("contact_time", "hand", "xy")
+    assert ds["contact_force"].attrs["units"] == "N"
+    np.testing.assert_array_equal(ds["contact_moment"].values, result.contact.wrench[:, [2, 5]])
+    # The content hash covers the contact variables: one value changed, or one dropped.
+    edited = ds.copy(deep=True)
+    edited["contact_force"].values[3, 1, 0] += 1.0
+    with pytest.raises(ValueError, match="differs from its SHA-256"):
+        check_content(edited)
+    with pytest.raises(ValueError, match="differs from its SHA-256"):
+        check_content(ds.drop_vars("lock_energy_loss"))
+    # An impulsive run's file has no contact dimension, and loads without a contact phase.
+    impulsive = dualarm.simulate(Scenario(**SHORT))
+    ds_i = open_result(dualarm.save_result(impulsive, tmp_path / "impulsive.nc"))
+    assert "contact_time" not in ds_i.sizes and not any(n.startswith(("contact", "lock"))
+                                                        for n in ds_i.variables)  # fmt: skip
+
+
+def test_summary_json_and_the_summary_command(tmp_path, capsys):
+    import json
+
+    text = _compliant(duration=0.01).to_toml()
+    path = _write(tmp_path, text)
+    out = tmp_path / "run"
+    assert cli_main(["run", str(path), "--out", str(out), "--no-figures", "--quiet"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    contact = summary["contact"]
+    assert set(contact) == {"peak_force_N", "peak_moment_Nm", "duration_s", "step_s",
+                            "max_separation_m", "max_misalignment_rad", "energy_dissipated_J",
+                            "lock_correction"}  # fmt: skip
+    result = dualarm.load_result(out)
+    c = result.contact
+    assert contact["peak_force_N"] == c.peak_force().tolist()
+    assert contact["step_s"] == c.step and contact["duration_s"] == pytest.approx(0.01)
+    w = c.wrench
+    assert contact["peak_force_N"][1] == np.hypot(w[:, 3], w[:, 4]).max()
+    assert contact["max_separation_m"] == max(
+        np.hypot(c.delta[:, 0], c.delta[:, 1]).max(), np.hypot(c.delta[:, 3], c.delta[:, 4]).max()
+    )
+    assert contact["energy_dissipated_J"] == c.dissipated[-1]
+    lock = contact["lock_correction"]
+    assert lock["impulse"] == c.lock_impulse.tolist()
+    assert lock["separation_m"][0] == np.hypot(*c.delta[-1, :2])
+    capsys.readouterr()
+    assert cli_main(["summary", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "contact phase (compliant capture): 0.01 s" in printed
+    assert f"peak force  left {contact['peak_force_N'][0]:.4g} N" in printed
+    # The impulse model's summary has no contact block and prints none.
+    impulsive = dualarm.simulate(Scenario(**SHORT))
+    from dualarm.cli import format_summary
+
+    assert "contact" not in format_summary(impulsive.summary())
+
+
+# --------------------------------------------------------------------- the 4 + 3 robot
+@pytest.fixture(scope="module")
+def four_three_kernels(tmp_path_factory):
+    """The 4 + 3 robot's kernels (contact_step included) in a fresh kernel root."""
+    from conftest import built_kernel_root
+
+    yield from built_kernel_root(tmp_path_factory, "four_three")
+
+
+def test_four_three_robot_compliant_capture(four_three_kernels, tmp_path):
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "four_three.toml"
+    sc = Scenario.from_toml(path).replace(
+        controller=None, t_end=0.1, t_control=0.1, capture=CaptureConfig(model="compliant")
+    )
+    model = sc.robot.model(sc.params)
+    assert "contact_step" in model.kernels.names()
+    compiled = dualarm.simulate(sc, engine="compiled")
+    numpy_run = dualarm.simulate(sc, engine="numpy")
+    a, b = compiled.contact, numpy_run.contact
+    assert a.q.shape[1] == 10  # 3 + 7 coordinates of the free robot
+    for key in ("q", "dq", "qm", "dqm", "wrench", "dissipated", "impulse"):
+        assert _rel(getattr(a, key), getattr(b, key)) < 1e-12, key
+    for key in ("q", "dqf", "qm"):
+        assert _rel(getattr(compiled, key), getattr(numpy_run, key)) < 1e-12, key
+    # Momentum through contact and lock, energy through the contact phase.
+    p0 = compiled.momentum[0]
+    assert np.abs(compiled.momentum - p0).max() < 1e-10 * max(1.0, np.abs(p0).max())
+    kinetic = np.array([model.kinetic_energy(*s) for s in zip(a.q, a.dq, a.qm, a.dqm,
+                                                              strict=True)])  # fmt: skip
+    balance = kinetic + a.spring_energy(sc.capture.stiffness) + a.dissipated - kinetic[0]
+    assert np.abs(balance).max() < 1e-8 * kinetic[0]
+    k0 = sc.contact_steps
+    assert compiled.closure[k0:].max() < 1e-12 and compiled.closure[1:k0].min() > 1e-7
+    # The stiff limit's neighbourhood: close to the impulsive run at the lock.
+    impulsive = dualarm.simulate(sc.replace(capture=None))
+    diff = np.linalg.norm(compiled.dqf[k0] - impulsive.dqf[k0])
+    assert diff < 1e-3 * np.linalg.norm(impulsive.capture.dqf)
+    back = dualarm.load_result(dualarm.save_result(compiled, tmp_path / "result.nc"))
+    assert np.array_equal(back.contact.wrench, a.wrench)
+    assert back.summary() == compiled.summary()

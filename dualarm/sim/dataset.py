@@ -13,6 +13,11 @@ rule), ``hand`` (``left``, ``right``); for a robot of ``N`` joints (:func:`label
 ``joint`` is ``th1..thN``, ``left_joint`` its independent joints
 (``RobotTopology.independent_joints``), ``actuator`` ``tau0..tauN`` and ``weight``
 ``W0_0..W(N-3)_{R-1}``.
+
+A compliant capture adds the dimension ``contact_time`` (s, its coordinate variable: the
+contact phase at its own step) with the :class:`~dualarm.sim.contact.ContactPhase`
+variables of :data:`CONTACT` and the lock's of :data:`LOCK`; an impulsive run's file has
+neither.
 """
 
 from __future__ import annotations
@@ -74,8 +79,10 @@ class Variable:
         Variable name in the file.
     source : str
         Attribute of the Result (or CaptureResult) it comes from.
-    cols : slice, int or None
-        Which columns (the last axis) of the source; ``None``: all of it.
+    cols : slice, int, str or None
+        Which columns (the last axis) of the source; ``None``: all of it; ``"linear"``,
+        ``"angular"``: of a per-hand ``[x, y, angle] x 2`` source, the ``(hand, xy)``
+        or the ``(hand,)`` part.
     dims : tuple of str
         Dimensions after ``time`` (none for a scalar series).
     units : str
@@ -86,7 +93,7 @@ class Variable:
 
     name: str
     source: str
-    cols: slice | int | None
+    cols: slice | int | str | None
     dims: tuple[str, ...]
     units: str
     long_name: str
@@ -140,9 +147,9 @@ def _before_and_after(
 
 #: The impact (no time dimension).
 CAPTURE: tuple[Variable, ...] = (
-    Variable("capture_linear_impulse", "impulse", None, ("hand", "xy"), "N s",
+    Variable("capture_linear_impulse", "impulse", "linear", ("hand", "xy"), "N s",
              "linear impulse of the target on each hand (inertial frame)"),
-    Variable("capture_angular_impulse", "impulse", None, ("hand",), "N m s",
+    Variable("capture_angular_impulse", "impulse", "angular", ("hand",), "N m s",
              "angular impulse of the target on each hand"),
     *_before_and_after(
         "dq_before", "dq",
@@ -169,13 +176,71 @@ CAPTURE: tuple[Variable, ...] = (
 )  # fmt: skip
 
 
-def _impulse_columns(name: str, impulse: np.ndarray) -> np.ndarray:
-    """``[PxL, PyL, MzL, PxR, PyR, MzR]`` split by unit: (2, 2) linear, (2,) angular."""
-    per_hand = np.asarray(impulse, dtype=float).reshape(2, 3)
-    return per_hand[:, :2] if name == "capture_linear_impulse" else per_hand[:, 2]
+def _contact_variables(prefix: str, q: str, dq: str, qm: str, dqm: str,
+                       what: str) -> tuple[Variable, ...]:  # fmt: skip
+    """The robot's and target's coordinates and rates of the contact phase (`what`: whose
+    they are), split by unit as :data:`SERIES` splits a run's."""
+    return (
+        Variable(f"{prefix}base_position", q, _XY, ("xy",), "m", f"base position ({what})"),
+        Variable(f"{prefix}base_attitude", q, _TH, (), "rad", f"base attitude ({what})"),
+        Variable(f"{prefix}joint_angle", q, slice(3, None), ("joint",), "rad",
+                 f"joint angles ({what})"),
+        Variable(f"{prefix}base_velocity", dq, _XY, ("xy",), "m/s", f"base velocity ({what})"),
+        Variable(f"{prefix}base_rate", dq, _TH, (), "rad/s", f"base attitude rate ({what})"),
+        Variable(f"{prefix}joint_rate", dq, slice(3, None), ("joint",), "rad/s",
+                 f"joint rates ({what})"),
+        Variable(f"{prefix}target_position", qm, _XY, ("xy",), "m", f"target position ({what})"),
+        Variable(f"{prefix}target_attitude", qm, _TH, (), "rad", f"target attitude ({what})"),
+        Variable(f"{prefix}target_velocity", dqm, _XY, ("xy",), "m/s",
+                 f"target velocity ({what})"),
+        Variable(f"{prefix}target_rate", dqm, _TH, (), "rad/s", f"target rate ({what})"),
+    )  # fmt: skip
 
 
-def _take(array: np.ndarray, cols: slice | int | None) -> np.ndarray:
+#: The contact phase of a compliant capture (dimension ``contact_time``, after it).
+CONTACT: tuple[Variable, ...] = (
+    *_contact_variables("contact_", "q", "dq", "qm", "dqm", "contact phase, free bodies"),
+    Variable("contact_force", "wrench", "linear", ("hand", "xy"), "N",
+             "spring-damper force on each hand at its hand point (inertial frame)"),
+    Variable("contact_moment", "wrench", "angular", ("hand",), "N m",
+             "spring-damper moment on each hand"),
+    Variable("contact_separation", "delta", "linear", ("hand", "xy"), "m",
+             "hand point minus grasp point (inertial frame)"),
+    Variable("contact_misalignment", "delta", "angular", ("hand",), "rad",
+             "hand angle minus grasp frame angle, wrapped"),
+    Variable("contact_dissipated", "dissipated", None, (), "J",
+             "work the dampers took out since the first contact"),
+    Variable("contact_linear_impulse", "impulse", "linear", ("hand", "xy"), "N s",
+             "time integral of the force on each hand since the first contact"),
+    Variable("contact_angular_impulse", "impulse", "angular", ("hand",), "N m s",
+             "time integral of the moment on each hand since the first contact"),
+)  # fmt: skip
+
+#: The lock at the end of the contact phase (no dimension of time).
+LOCK: tuple[Variable, ...] = (
+    Variable("lock_linear_impulse", "lock_impulse", "linear", ("hand", "xy"), "N s",
+             "linear impulse of the target on each hand at the lock"),
+    Variable("lock_angular_impulse", "lock_impulse", "angular", ("hand",), "N m s",
+             "angular impulse of the target on each hand at the lock"),
+    Variable("lock_base_shift", "lock_shift", _XY, ("xy",), "m",
+             "base position moved by the lock's projection onto the closure"),
+    Variable("lock_base_attitude_shift", "lock_shift", _TH, (), "rad",
+             "base attitude moved by the lock"),
+    Variable("lock_joint_shift", "lock_shift", slice(3, -3), ("joint",), "rad",
+             "joint angles moved by the lock"),
+    Variable("lock_target_shift", "lock_shift", slice(-3, -1), ("xy",), "m",
+             "target position moved by the lock"),
+    Variable("lock_target_attitude_shift", "lock_shift", -1, (), "rad",
+             "target attitude moved by the lock"),
+    Variable("lock_energy_loss", "lock_energy_loss", None, (), "J",
+             "kinetic + spring energy before the lock minus kinetic energy after"),
+)  # fmt: skip
+
+
+def _take(array: np.ndarray, cols: slice | int | str | None) -> np.ndarray:
+    if isinstance(cols, str):  # per hand [x, y, angle] x 2
+        per_hand = array.reshape(*array.shape[:-1], 2, 3)
+        return per_hand[..., :2] if cols == "linear" else per_hand[..., 2]
     return array if cols is None else array[..., cols]
 
 
@@ -219,9 +284,10 @@ def file_layout(
         Every dimension and its length.
     coords : list of FileVariable
         The coordinate variables: ``time`` [s] and the label coordinates of
-        :data:`LABELS` and ``weight``.
+        :data:`LABELS` and ``weight`` (and ``contact_time`` [s] of a compliant capture).
     data_vars : list of FileVariable
-        Every variable of :data:`SERIES` and :data:`CAPTURE`, in that order.
+        Every variable of :data:`SERIES` and :data:`CAPTURE`, in that order (then those of
+        :data:`CONTACT` and :data:`LOCK` of a compliant capture).
     global_attrs : dict
         ``Conventions``, ``title``, ``format``, ``format_version``, ``scenario_name``,
         ``scenario_toml`` and `attrs`.
@@ -242,10 +308,7 @@ def file_layout(
         data_vars.append(FileVariable(v.name, ("time", *v.dims), values, _var_attrs(v)))
     cap = result.capture
     for v in CAPTURE:
-        value = getattr(cap, v.source)
-        if v.source == "impulse":
-            value = _impulse_columns(v.name, value)
-        values = _take(np.asarray(value, dtype=float), v.cols)
+        values = _take(np.asarray(getattr(cap, v.source), dtype=float), v.cols)
         data_vars.append(FileVariable(v.name, v.dims, values, _var_attrs(v)))
     n_sub = topology.n - 2
     n_rules = result.weights.shape[1] // n_sub
@@ -256,6 +319,18 @@ def file_layout(
     coords = [FileVariable("time", ("time",), np.asarray(result.t, dtype=float), time_attrs)]
     coords += [FileVariable(d, (d,), np.array(values, dtype=str), {})
                for d, values in names.items()]  # fmt: skip
+    contact = result.contact
+    if contact is not None:
+        coords.append(FileVariable("contact_time", ("contact_time",), contact.t.copy(),
+                                   {"units": "s", "long_name": "time since the first contact "
+                                    "(the contact phase's own step)"}))  # fmt: skip
+        for v in CONTACT:
+            values = _take(np.asarray(getattr(contact, v.source), dtype=float), v.cols)
+            data_vars.append(FileVariable(v.name, ("contact_time", *v.dims), values,
+                                          _var_attrs(v)))  # fmt: skip
+        for v in LOCK:
+            values = _take(np.asarray(getattr(contact, v.source), dtype=float), v.cols)
+            data_vars.append(FileVariable(v.name, v.dims, values, _var_attrs(v)))
     dims = {c.name: c.values.shape[0] for c in coords}
     global_attrs = {
         "Conventions": CONVENTIONS,
@@ -370,8 +445,30 @@ def from_dataset(ds: xr.Dataset) -> Result:
         **{k: float(v) for k, v in cap_arrays.items() if k.startswith("energy")},
     )
     return Result(
-        t=np.array(ds["time"].values, dtype=float), capture=cap, scenario=scenario, **arrays
+        t=np.array(ds["time"].values, dtype=float), capture=cap, scenario=scenario, **arrays,
+        contact=_contact(ds, scenario, topology),
     )
+
+
+def _contact(ds: xr.Dataset, scenario: Any, topology: Any) -> Any:
+    """The :class:`~dualarm.sim.contact.ContactPhase` of the file (``None`` without the
+    dimension ``contact_time``, which a compliant capture's file must have)."""
+    from .contact import ContactPhase
+
+    compliant = scenario.contact_steps > 0
+    if "contact_time" not in ds.dims:
+        if compliant:
+            raise ValueError("variable 'contact_time' missing (the scenario's capture is "
+                             "compliant)")  # fmt: skip
+        return None
+    missing = [v.name for v in (*CONTACT, *LOCK) if v.name not in ds]
+    if missing:
+        raise ValueError(f"variable {missing[0]!r} missing")
+    arrays = _assemble(ds, CONTACT, {"contact_time": ds.sizes["contact_time"]}, topology)
+    lock = _assemble(ds, LOCK, {}, topology)
+    return ContactPhase(t=np.array(ds["contact_time"].values, dtype=float), **arrays,
+                        lock_impulse=lock["lock_impulse"], lock_shift=lock["lock_shift"],
+                        lock_energy_loss=float(lock["lock_energy_loss"]))  # fmt: skip
 
 
 def _widths(topology: Any) -> dict[str, int]:
@@ -379,7 +476,8 @@ def _widths(topology: Any) -> dict[str, int]:
     nq, nqf = topology.nq, topology.nqf
     return {"q": nq, "dqf": nqf, "qm": 3, "qf_desired": nqf, "momentum": 3, "dqm_before": 3,
             "dqm": 3, "momentum_before": 3, "momentum_after": 3, "dq": nq,
-            "dq_before": nq}  # fmt: skip
+            "dq_before": nq, "wrench": 6, "delta": 6, "impulse": 6, "lock_impulse": 6,
+            "lock_shift": nq + 3}  # fmt: skip
 
 
 def _assemble(ds: xr.Dataset, variables: tuple[Variable, ...], lead: dict[str, int],
@@ -390,18 +488,17 @@ def _assemble(ds: xr.Dataset, variables: tuple[Variable, ...], lead: dict[str, i
     shape0 = tuple(lead.values())
     for v in variables:
         value = np.array(ds[v.name].values, dtype=float)
-        if v.source == "impulse":
-            imp = out.setdefault("impulse", np.zeros((2, 3)))
-            if v.name == "capture_linear_impulse":
-                imp[:, :2] = value
+        if isinstance(v.cols, str):  # per hand [x, y, angle] x 2
+            arr = out.setdefault(v.source, np.zeros((*shape0, 6)))
+            per_hand = arr.reshape(*shape0, 2, 3)
+            if v.cols == "linear":
+                per_hand[..., :2] = value
             else:
-                imp[:, 2] = value
+                per_hand[..., 2] = value
             continue
         if v.cols is None:
             out[v.source] = value
             continue
         arr = out.setdefault(v.source, np.zeros((*shape0, widths[v.source])))
         arr[..., v.cols] = value
-    if "impulse" in out:
-        out["impulse"] = out["impulse"].reshape(6)
     return out
