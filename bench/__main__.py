@@ -452,6 +452,22 @@ def flight_computer_run(bench: Bench) -> None:
         )  # fmt: skip
 
 
+def compliant_capture_run(bench: Bench) -> None:
+    """The paper run with the compliant capture of the default spring-damper (issue 20:
+    its contact phase in C at its own step, then the lock) against the impulsive paper run
+    (<= 1.5x)."""
+    paper = dualarm.Scenario.paper()
+    compliant = paper.replace(capture=dualarm.CaptureConfig(model="compliant"))
+    impulsive = per_run_s(lambda: dualarm.simulate(paper))
+    ours = per_run_s(lambda: dualarm.simulate(compliant))
+    bench.figures["compliant_paper_run_s"] = ours
+    steps = len(dualarm.simulate(compliant).contact.t) - 1
+    bench.table.add(
+        f"paper run, compliant capture ({steps} contact steps + lock)", ours * 1e3, "ms",
+        "the impulsive paper run", impulsive * 1e3, "<= 1.5x",
+    )  # fmt: skip
+
+
 def memory(bench: Bench) -> None:
     """Peak resident memory of the paper run in a fresh process."""
     mem = peak_memory_mb()
@@ -615,8 +631,8 @@ def main() -> int:
     from dualarm.progress import bar, enabled
 
     bench = Bench.seeded(dualarm.load_model())
-    steps = (per_call_peers, per_run_peers, flight_computer_run, batch, sweep_throughput,
-             sweep_memory, memory, capture_planner, startup)  # fmt: skip
+    steps = (per_call_peers, per_run_peers, flight_computer_run, compliant_capture_run, batch,
+             sweep_throughput, sweep_memory, memory, capture_planner, startup)  # fmt: skip
     with bar(len(steps), "make bench", enabled(), unit="step") as done:
         for step in steps:
             done.set_postfix_str(step.__name__)
