@@ -1,7 +1,8 @@
 """Command line: ``dualarm run [SCENARIO.toml] [--out DIR]``, ``dualarm summary DIR``,
 ``dualarm animate DIR --out capture.mp4``, ``dualarm export-mjcf [SCENARIO.toml] --out
 model.xml``, ``dualarm plan [SCENARIO.toml] --objective impulse --out DIR``, ``dualarm
-inspect``, ``dualarm build ROBOT.toml [--out DIR]``, ``dualarm --version``.
+inspect``, ``dualarm build ROBOT.toml [--out DIR]``, ``dualarm identify RUN_DIR
+[--out DIR]``, ``dualarm --version``.
 
 Every failure ends with one line ``dualarm: error: <what>`` on stderr and exit status 2,
 without a traceback (``dualarm --debug ...`` shows it); an interrupt exits with 130, and
@@ -527,6 +528,56 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _identify_replaceable(directory: Path) -> str | None:
+    """``None`` if ``directory`` is an identification directory of ``dualarm identify``,
+    else why not."""
+    from .io.rundir import replaceable
+
+    why = replaceable(directory)
+    if why is None and not (directory / "identification.json").is_file():
+        why = "it is a dualarm run directory, not an identification (no identification.json)"
+    return why
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    """``dualarm identify RUN_DIR [--rate HZ] [--noise A R P V] [--seed N] [--window T0 T1]
+    [--out DIR]``: the captured target of a saved run identified from the robot's own
+    measurements (:func:`dualarm.identify`); identification.json, scenario.toml (the
+    run's, its controller's nominal model the estimates), identification.png."""
+    from .io.fsio import staged_directory
+    from .io.results import load_result
+    from .io.rundir import new_run_id, read_manifest, refuse_inside_run
+    from .studies.identification import format_identification, identify_run, write_identification
+
+    rate = _number_arg("rate", args.rate)
+    noise = None if args.noise is None else [
+        _number_arg(f"noise[{i}]", v) for i, v in enumerate(args.noise)]  # fmt: skip
+    window = None if args.window is None else tuple(
+        _number_arg(f"window[{i}]", v) for i, v in enumerate(args.window))  # fmt: skip
+    try:
+        seed = int(args.seed)
+    except ValueError:
+        raise ValueError(f"seed: expected a whole number, got {args.seed!r}") from None
+    source = read_manifest(args.run)["run_id"]  # every file checked
+    result = load_result(args.run)
+    if not result.scenario.robot.is_paper:
+        _other_robot(result.scenario, args)
+    out = args.out if args.out is not None else Path("out") / (
+        safe_component(result.scenario.name) + "-identify")  # fmt: skip
+    refuse_inside_run(out, "--out", "write the identification elsewhere")
+    run_id = new_run_id()
+    with staged_directory(out, what="--out", replaceable=_identify_replaceable) as stage:
+        run = identify_run(result, rate=rate, noise=noise, seed=seed, window=window)
+        names = _write(out, "the identification",
+                       lambda: write_identification(run, stage, run_id, source))  # fmt: skip
+    print(format_identification(run, f"run {args.run} ({source})"))
+    print(f"wrote (`dualarm run {out / 'scenario.toml'}` runs the controller with the "
+          "estimates):")  # fmt: skip
+    for name in names:
+        print(f"  {out / name}")
+    return 0
+
+
 def _topology_lines(robot: Any) -> list[str]:
     """The robot's name, topology key, arms (links, joints), elbow and vector sizes."""
     topo, names = robot.topology, robot.description.arm_names
@@ -729,6 +780,21 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", type=Path,
                     help="output directory (default: out/<scenario name>-plan)")
     pl.set_defaults(func=cmd_plan)
+    ide = sub.add_parser("identify", help="identify the captured target (mass, mass centre, "
+                         "inertia) of a saved run from the robot's own measurements")
+    ide.add_argument("run", type=Path, help="a run directory written by `dualarm run`")
+    ide.add_argument("--rate", default="100", help="measurement rate [Hz], dividing the "
+                     "run's sample rate (default 100)")
+    ide.add_argument("--noise", nargs=4, metavar=("A", "R", "P", "V"),
+                     help="std of white measurement noise: angles [rad], rates [rad/s], "
+                     "base position [m], base velocity [m/s] (default none)")
+    ide.add_argument("--seed", default="0", help="seed of the noise (default 0)")
+    ide.add_argument("--window", nargs=2, metavar=("T0", "T1"),
+                     help="the samples from T0 to T1 [s] after the capture (default all)")
+    ide.add_argument("--out", type=Path,
+                     help="output directory (default: out/<scenario name>-identify)")
+    ide.add_argument("--quiet", action="store_true", help="no progress bar")
+    ide.set_defaults(func=cmd_identify)
     ins = sub.add_parser("inspect", help="print a robot's topology, kernels, parameters and "
                          "equations file")
     ins.add_argument("--params", type=Path, help="parameter TOML file (default: the paper's; "

@@ -32,9 +32,11 @@ MODULES = (
     "dualarm.sim.sensitivity",
     "dualarm.sim.identify",
     "dualarm.studies.sweep",
+    "dualarm.studies.identification",
     "dualarm.io.fsio",
     "dualarm.io.results",
     "dualarm.viz.plots",
+    "dualarm.viz.identplots",
 )
 
 _UNDERLINE = re.compile(r"^-{3,}$")

@@ -59,6 +59,8 @@ __all__ = [
     "THETA_NAMES",
     "centre_in_grasp_frame",
     "identify",
+    "identify_windows",
+    "momentum_map",
     "target_regressor",
     "target_truth",
 ]
@@ -838,3 +840,52 @@ def identify(result: Result, rate: float = 100.0, noise: Any = None, seed: int =
         rate=rate, noise=noise, seed=seed, t=samples.t, residuals=residuals,
         scenario=result.scenario,
     )  # fmt: skip
+
+
+def identify_windows(result: Result, lengths: Any = None, rate: float = 100.0,
+                     noise: Any = None, seed: int = 0, window: Any = None
+                     ) -> list[Identification]:  # fmt: skip
+    """The identification over growing windows ``(t0, t0 + L)``: how the estimates and
+    their standard errors grow with the window. The measurements (and their noise) are
+    the same samples in every window (:func:`identify`).
+
+    Parameters
+    ----------
+    result : Result
+    lengths : array_like, optional
+        Window lengths [s], > 0 (a window past ``t1`` ends there); default 10 spaced
+        geometrically from 0.25 s (or ``t1 - t0``, if shorter) to ``t1 - t0``.
+    rate, noise, seed
+        As :func:`identify`.
+    window : (float, float), optional
+        ``(t0, t1)`` [s], as :func:`identify`'s; default the closed chain's whole run.
+
+    Returns
+    -------
+    list of Identification
+        By increasing length; the windows whose data do not determine the target
+        (:class:`IdentificationError`) are left out.
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :func:`identify`; a length that is not a finite number > 0.
+    """
+    result = check_result(result)
+    t0, t1 = _window(result, window, result.scenario.contact_steps)
+    t0 = max(t0, float(result.t[result.scenario.contact_steps]))
+    full = t1 - t0
+    if lengths is None:
+        lengths = np.geomspace(min(0.25, full), full, 10) if full > 0 else np.zeros(0)
+    lengths = np.atleast_1d(np.asarray(lengths, dtype=float))
+    if lengths.ndim != 1 or np.any(~np.isfinite(lengths)) or np.any(lengths <= 0):
+        raise ValueError(f"lengths: window lengths must be finite numbers > 0 s, got "
+                         f"{show(lengths.tolist())}")  # fmt: skip
+    out = []
+    for length in np.sort(lengths):
+        try:
+            out.append(identify(result, rate=rate, noise=noise, seed=seed,
+                                window=(t0, min(t0 + float(length), t1))))  # fmt: skip
+        except IdentificationError:
+            continue
+    return out
