@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 # derivation can depend on set iteration order.
 DERIVE := PYTHONHASHSEED=0 $(BIN)/python -m derive
 
-.PHONY: all venv derive test test-all run bench study inspect clean
+.PHONY: all venv derive test test-all run bench study identify-study inspect clean
 
 all: test
 
@@ -48,6 +48,10 @@ test-all:
 ## run: the paper's capture scenario into out/paper/
 study: $(STAMP)
 	$(BIN)/python bench/control_study.py
+
+# identify-study: the flight computer with a wrong nominal target, then the identified one
+identify-study: $(STAMP)
+	$(BIN)/python bench/identify_study.py
 
 run: $(STAMP)
 	$(BIN)/dualarm run --out out/paper
