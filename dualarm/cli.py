@@ -528,6 +528,50 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0
 
 
+def _limit_replaceable(directory: Path) -> str | None:
+    """``None`` if ``directory`` is a directory of ``dualarm capture-limit``, else why not."""
+    from .io.rundir import replaceable
+
+    why = replaceable(directory)
+    if why is None and not (directory / "limit.json").is_file():
+        why = "it is a dualarm run directory, not a capture limit (no limit.json)"
+    return why
+
+
+def cmd_capture_limit(args: argparse.Namespace) -> int:
+    """``dualarm capture-limit SCENARIO --out DIR``: the scenario's compliant capture at
+    growing stiffness (:func:`dualarm.sim.contact.capture_limit`); limit.json, limit.png,
+    the table on stdout."""
+    from .build import ensure_kernels
+    from .io.fsio import atomic_write_text, staged_directory
+    from .io.rundir import MANIFEST, new_run_id, write_manifest
+    from .model.robot import packaged_robots
+    from .progress import enabled
+    from .sim.contact import capture_limit
+    from .sim.scenario import Scenario
+    from .viz.contactplots import write_limit_figure
+
+    scenario = Scenario.from_toml(args.scenario)
+    robot = scenario.robot
+    if not robot.is_paper:
+        source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
+        ensure_kernels(robot, source=source, progress=enabled(False))
+    out = args.out if args.out is not None else Path("out") / (
+        safe_component(scenario.name) + "-limit")  # fmt: skip
+    run_id = new_run_id()
+    with staged_directory(out, what="--out", replaceable=_limit_replaceable) as stage:
+        limit = capture_limit(scenario)
+        text = json.dumps({"run_id": run_id, **limit.as_dict()}, indent=2) + "\n"
+        _write(out, "limit.json", lambda: atomic_write_text(stage / "limit.json", text))
+        _write(out, "limit.png", lambda: write_limit_figure(limit, stage, run_id=run_id))
+        _write(out, MANIFEST, lambda: write_manifest(stage, run_id))
+    print(limit.table())
+    print("wrote:")
+    for name in ("limit.json", "limit.png", MANIFEST):
+        print(f"  {out / name}")
+    return 0
+
+
 def _identify_replaceable(directory: Path) -> str | None:
     """``None`` if ``directory`` is an identification directory of ``dualarm identify``,
     else why not."""
@@ -780,6 +824,13 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", type=Path,
                     help="output directory (default: out/<scenario name>-plan)")
     pl.set_defaults(func=cmd_plan)
+    lim = sub.add_parser("capture-limit", help="the scenario's compliant capture at "
+                         "stiffnesses from 1e3 to 1e8 N/m against the impact map (its limit)")
+    lim.add_argument("scenario", type=Path, help="scenario TOML file (its [capture] the base; "
+                     "default spring-damper for an impulsive one)")
+    lim.add_argument("--out", type=Path,
+                     help="output directory (default: out/<scenario name>-limit)")
+    lim.set_defaults(func=cmd_capture_limit)
     ide = sub.add_parser("identify", help="identify the captured target (mass, mass centre, "
                          "inertia) of a saved run from the robot's own measurements")
     ide.add_argument("run", type=Path, help="a run directory written by `dualarm run`")

@@ -497,3 +497,67 @@ def test_four_three_robot_compliant_capture(four_three_kernels, tmp_path):
     back = dualarm.load_result(dualarm.save_result(compiled, tmp_path / "result.nc"))
     assert np.array_equal(back.contact.wrench, a.wrench)
     assert back.summary() == compiled.summary()
+
+
+# --------------------------------------------------------------------- capture-limit, figures
+def test_capture_limit_command(tmp_path, capsys):
+    import json
+
+    path = _write(tmp_path, Scenario(**SHORT).to_toml())  # impulsive: the default spring
+    out = tmp_path / "limit"
+    assert cli_main(["capture-limit", str(path), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "k_lin N/m" in printed and "impulse model: mean force" in printed
+    assert sorted(p.name for p in out.iterdir()) == ["limit.json", "limit.png", "manifest.json"]
+    doc = json.loads((out / "limit.json").read_text())
+    rows = doc["rows"]
+    ks = [r["stiffness"][0] for r in rows]
+    assert ks == list(contact_mod.LIMIT_STIFFNESS)
+    # Rotational stiffness scaled alike, damping at a fixed ratio (C ~ sqrt(k)).
+    for r in rows:
+        assert r["stiffness"][1] == pytest.approx(r["stiffness"][0] / 10, rel=1e-12)
+        assert r["damping"][0] == pytest.approx(2e4 * math.sqrt(r["stiffness"][0] / 1e6))
+    diffs = [r["dqf_difference"] for r in rows]
+    assert all(a > b for a, b in zip(diffs, diffs[1:], strict=False)), diffs
+    assert diffs[-1] < 0.01
+    # The damper's first push, c v_rel (the grasp point's speed 0.35 rad/s x 0.5 m), is
+    # the peak force here; the impulse duration falls as the stiffness grows.
+    for r in rows:
+        assert r["peak_force_N"][0] == pytest.approx(r["damping"][0] * 0.175, rel=1e-9)
+    durations = [r["impulse_duration_s"][0] for r in rows]
+    assert all(a > b for a, b in zip(durations, durations[1:], strict=False))
+    # The row at the default stiffness is the default compliant run's.
+    run = dualarm.simulate(_compliant())
+    row = rows[ks.index(1e6)]
+    assert row["peak_force_N"] == run.contact.peak_force().tolist()
+    assert row["step_s"] == run.contact.step
+    from PIL import Image
+
+    assert Image.open(out / "limit.png").size[0] > 600
+    # A second run replaces the directory; a foreign directory is refused in one line.
+    assert cli_main(["capture-limit", str(path), "--out", str(out)]) == 0
+    foreign = tmp_path / "notes"
+    foreign.mkdir()
+    (foreign / "mine.txt").write_text("x")
+    capsys.readouterr()
+    assert cli_main(["capture-limit", str(path), "--out", str(foreign)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and err.startswith("dualarm: error: ")
+    assert (foreign / "mine.txt").read_text() == "x"
+
+
+def test_contact_figure(default_run, tmp_path):
+    from dualarm.viz.contactplots import plot_contact, write_contact_figure
+
+    axes = plot_contact(default_run)
+    assert len(axes) == 2
+    c = default_run.contact
+    force = axes[0].get_lines()[0].get_ydata()
+    np.testing.assert_allclose(force, np.hypot(c.wrench[:, 0], c.wrench[:, 1]), rtol=1e-15)
+    # The impulse model's mean force over the same duration, beside it.
+    mean = axes[0].get_lines()[1].get_ydata()[0]
+    assert mean == pytest.approx(default_run.summary()["impulse_left_hand"]["norm_Ns"] / 0.05,
+                                 rel=1e-2)  # fmt: skip
+    assert write_contact_figure(default_run, tmp_path).name == "contact.png"
+    with pytest.raises(ValueError, match="impulse model"):
+        plot_contact(dualarm.simulate(Scenario(**SHORT)))
