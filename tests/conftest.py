@@ -4,6 +4,7 @@ takes ``derivation`` or ``derived_kernels``)."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -157,17 +158,30 @@ def write_generated(out_dir: Path, derivation, kernels) -> dict:
     return codegen.write_generated(out_dir, derivation=derivation, kernels=kernels)
 
 
-def built_kernel_root(tmp_path_factory, *robots, closed_loop: bool | None = None
-                      ) -> Iterator[Path]:  # fmt: skip
-    """A fresh kernel root, named by ``DUALARM_KERNELS`` while the caller's module fixture
-    lives, holding the kernels of ``robots`` (robot sources for
-    :func:`dualarm.build.build_kernels`), with no robot held from another root."""
+def shared_kernel_root(tmp_path_factory) -> Path:
+    """The test session's kernel root: one directory for every module and xdist worker of
+    the session (the workers' base temporary directories share a parent), so a topology's
+    kernels are built once per session (``build_kernels`` holds a lock per topology and
+    finds a set another worker built meanwhile)."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "dualarm-kernels"
+    root.mkdir(exist_ok=True)
+    return root
+
+
+def built_kernel_root(tmp_path_factory, *robots, closed_loop: bool | None = None,
+                      fresh: bool = False) -> Iterator[Path]:  # fmt: skip
+    """A kernel root named by ``DUALARM_KERNELS`` while the caller's module fixture lives,
+    holding the kernels of ``robots`` (robot sources for
+    :func:`dualarm.build.build_kernels`), with no robot held from another root: the
+    session's shared root (:func:`shared_kernel_root`), or with ``fresh`` a new one (for a
+    module that changes what is in it)."""
     pytest.importorskip("sympy")
     pytest.importorskip("casadi")
     from dualarm.build import build_kernels
     from dualarm.model import kernels, model
 
-    root = tmp_path_factory.mktemp("kernels")
+    root = tmp_path_factory.mktemp("kernels") if fresh else shared_kernel_root(tmp_path_factory)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(kernels.KERNELS_ENV, str(root))
         mp.setattr(model, "_ROBOTS", {})

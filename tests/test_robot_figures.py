@@ -6,8 +6,8 @@ figures are sized by the robot: one line per joint and per torque, named ``th1..
 and ``tau0..tau7``; the capture geometry draws every link of each arm, checked against
 the robot file read here (shoulders, link lengths, grasp frames), the joint angles
 (each link along its absolute angle, MODEL.md) and the model's hand poses. Its kernels
-(``closed_loop_step`` included) are built once per module into a temporary
-``DUALARM_KERNELS``, as in tests/test_robot_run.py.
+(``closed_loop_step`` included) are built once per test session into its shared
+``DUALARM_KERNELS`` (:func:`conftest.built_kernel_root`).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ PAPER_FIGURES = {
 
 @pytest.fixture(scope="module")
 def kernel_root(tmp_path_factory):
-    """The 4 + 3 kernels, closed-loop step included, in a fresh kernel root."""
+    """The 4 + 3 kernels, closed-loop step included, in the session's kernel root."""
     yield from built_kernel_root(tmp_path_factory, "four_three")
 
 

@@ -6,8 +6,8 @@ written here (asymmetric shoulders, mass centres off the links' middles, tilted 
 frames) against independent routes: Pinocchio built from the same description
 (tests/oracles.py), a KKT solve of the impact and of the constrained ``3 + N + 3``
 system written here, momentum and energy. The 4 + 3 and 2 + 5 kernels are built once per
-module (without ``closed_loop_step``) into a temporary ``DUALARM_KERNELS``; the tests
-that take them share one xdist group."""
+test session into its shared ``DUALARM_KERNELS`` (:func:`conftest.built_kernel_root`); the
+tests that take them share one xdist group."""
 
 from __future__ import annotations
 
@@ -32,9 +32,9 @@ ROBOTS = {"paper": "paper", "four_three": "four_three", "two_five": TWO_FIVE}
 
 @pytest.fixture(scope="module")
 def kernel_root(tmp_path_factory):
-    """The 4 + 3 and 2 + 5 kernels (model only), built into a fresh kernel root that
+    """The 4 + 3 and 2 + 5 kernels in the session's kernel root, which
     ``DUALARM_KERNELS`` names for the module's tests."""
-    yield from built_kernel_root(tmp_path_factory, "four_three", TWO_FIVE, closed_loop=False)
+    yield from built_kernel_root(tmp_path_factory, "four_three", TWO_FIVE)
 
 
 @pytest.fixture(scope="module", params=list(ROBOTS))

@@ -35,7 +35,7 @@ MARGIN = 0.1
 
 @pytest.fixture(scope="module")
 def kernel_root(tmp_path_factory):
-    """The 4 + 3 kernels, closed-loop step included, in a fresh kernel root."""
+    """The 4 + 3 kernels, closed-loop step included, in the session's kernel root."""
     yield from built_kernel_root(tmp_path_factory, "four_three")
 
 

@@ -5,7 +5,7 @@ the NumPy engines agree over a controlled run, the momentum balance and the clos
 over a torque-free drift, the result file round-trips, ``dualarm run`` runs it,
 ``dualarm export-mjcf`` writes a MuJoCo model that follows it (issue 19, step 6) and
 ``dualarm inspect --robot`` prints it. Its kernels (``closed_loop_step`` included) are
-built once per module into a temporary ``DUALARM_KERNELS``; the tests that take them
+built once per test session into its shared ``DUALARM_KERNELS``; the tests that take them
 share one xdist group. Bad input (sizes, parameter names, reach) needs no kernels.
 """
 
@@ -39,7 +39,7 @@ def _fresh_robots(mp: pytest.MonkeyPatch) -> None:
 
 @pytest.fixture(scope="module")
 def kernel_root(tmp_path_factory):
-    """The 4 + 3 kernels, closed-loop step included, in a fresh kernel root that
+    """The 4 + 3 kernels, closed-loop step included, in the session's kernel root that
     ``DUALARM_KERNELS`` names for the module's tests."""
     yield from built_kernel_root(tmp_path_factory, "four_three")
 

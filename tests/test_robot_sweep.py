@@ -119,7 +119,7 @@ def no_cluster(*args, **kwargs):
 
 @pytest.fixture(scope="module")
 def kernel_root(tmp_path_factory):
-    """The 4 + 3 kernels in a fresh kernel root that ``DUALARM_KERNELS`` names for the
+    """The 4 + 3 kernels in the session's kernel root that ``DUALARM_KERNELS`` names for the
     module's tests (and so for the worker processes they start)."""
     yield from built_kernel_root(tmp_path_factory, "four_three")
 

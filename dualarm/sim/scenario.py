@@ -701,25 +701,6 @@ class Scenario:
         """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
         return dataclasses.replace(self, **changes)
 
-    def require_paper_robot(self, what: str) -> None:
-        """Refuse, for what handles the paper's robot only so far (figures, animation,
-        planning, studies, MJCF export), a scenario of another robot.
-
-        Parameters
-        ----------
-        what : str
-            What refuses it, first in the message (``"figures"``, ``"plan"``...).
-
-        Raises
-        ------
-        ValueError
-            One line naming the robot.
-        """
-        if not self.robot.is_paper:
-            raise ValueError(
-                f"{what}: handles the paper's robot only so far; scenario {self.name!r} "
-                f"names robot {self.robot.name!r} ({self.robot.topology.key})")
-
     # ------------------------------------------------------------------ constructors
     @classmethod
     def paper(cls) -> Scenario:
