@@ -561,3 +561,16 @@ def test_contact_figure(default_run, tmp_path):
     assert write_contact_figure(default_run, tmp_path).name == "contact.png"
     with pytest.raises(ValueError, match="impulse model"):
         plot_contact(dualarm.simulate(Scenario(**SHORT)))
+
+
+def test_sweep_metrics_peak_force(default_run):
+    from dualarm.studies.sweep import METRICS, sample_metrics
+
+    assert METRICS["peak_force_left"][0] == "N" and "peak_force_right" in METRICS
+    got = sample_metrics(default_run)
+    w = default_run.contact.wrench
+    assert got["peak_force_left"] == np.hypot(w[:, 0], w[:, 1]).max()
+    assert got["peak_force_right"] == np.hypot(w[:, 3], w[:, 4]).max()
+    impulsive = sample_metrics(dualarm.simulate(Scenario(**SHORT)))
+    assert np.isnan(impulsive["peak_force_left"]) and np.isnan(impulsive["peak_force_right"])
+    assert set(got) == set(METRICS)

@@ -108,3 +108,18 @@ def peak_torque(result: Result) -> float:
     from .result import check_result
 
     return float(np.abs(check_result(result).tau).max())
+
+
+@shared_docs
+def peak_contact_force(result: Result) -> np.ndarray:
+    """``[left, right]``: the largest ``|[Fx, Fy]|`` on each hand during a compliant
+    capture's contact phase (:meth:`dualarm.ContactPhase.peak_force`) [N]; NaN for the
+    impulse model.
+
+    {params_result_returns}
+    ndarray, shape (2,)
+    """
+    from .result import check_result
+
+    contact = check_result(result).contact
+    return np.full(2, np.nan) if contact is None else contact.peak_force()

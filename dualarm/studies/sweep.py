@@ -54,6 +54,10 @@ def _metric_table(controlled: str) -> dict[str, tuple[str, str]]:
         "final_error": ("rad", f"largest |qf_desired - qf| over {controlled} in the last 1 s"),
         "settle_time": ("s", "time since the impact from which every |qf_desired - qf| over "
                         f"{controlled} stays below 1e-3 rad (NaN: never)"),
+        "peak_force_left": ("N", "largest |[Fx, Fy]| on the left hand in a compliant "
+                            "capture's contact phase (NaN: the impulse model)"),
+        "peak_force_right": ("N", "largest |[Fx, Fy]| on the right hand in a compliant "
+                             "capture's contact phase (NaN: the impulse model)"),
     }  # fmt: skip
 
 
@@ -138,6 +142,7 @@ def sample_metrics(result) -> dict[str, float]:
 
     cap = check_result(result).capture
     left, right = cap.hand_impulse_norms()
+    force = _metrics.peak_contact_force(result)
     return {
         "energy_loss": float(cap.energy_loss),
         "impulse_norm_left": left,
@@ -146,6 +151,8 @@ def sample_metrics(result) -> dict[str, float]:
         "peak_torque": _metrics.peak_torque(result),
         "final_error": _metrics.final_error(result, window=1.0),
         "settle_time": _metrics.settle_time(result, tolerance=_metrics.SETTLE_TOLERANCE),
+        "peak_force_left": float(force[0]),
+        "peak_force_right": float(force[1]),
     }
 
 
