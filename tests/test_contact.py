@@ -574,3 +574,18 @@ def test_sweep_metrics_peak_force(default_run):
     impulsive = sample_metrics(dualarm.simulate(Scenario(**SHORT)))
     assert np.isnan(impulsive["peak_force_left"]) and np.isnan(impulsive["peak_force_right"])
     assert set(got) == set(METRICS)
+
+
+def test_run_figures_include_contact_png(tmp_path):
+    import json
+
+    from dualarm.viz.plots import figure_names
+
+    path = _write(tmp_path, _compliant(duration=0.01).to_toml())
+    out = tmp_path / "run"
+    assert cli_main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs == sorted(figure_names(False, contact=True))
+    assert "contact.png" in pngs
+    assert "contact.png" in json.loads((out / "manifest.json").read_text())["files"]
+    assert "contact.png" not in figure_names(True)

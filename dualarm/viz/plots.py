@@ -869,20 +869,27 @@ def _figures(model: Model | None) -> tuple[tuple[str, Callable[[Result], object]
     )
 
 
-def figure_names(with_controller: bool) -> list[str]:
+def figure_names(with_controller: bool, contact: bool = False) -> list[str]:
     """File names :func:`write_figures` writes for a run with or without a controller.
 
     Parameters
     ----------
     with_controller : bool
         Whether the run's scenario has a controller.
+    contact : bool
+        Whether the run's capture is compliant (``contact.png`` last).
 
     Returns
     -------
     list of str
         PNG file names, in the order they are written.
     """
-    return [name for name, _, needs in _figures(None) if with_controller or not needs]
+    names = [name for name, _, needs in _figures(None) if with_controller or not needs]
+    return [*names, CONTACT_FIGURE] if contact else names
+
+
+#: The compliant capture's figure (:func:`dualarm.viz.contactplots.plot_contact`).
+CONTACT_FIGURE = "contact.png"
 
 
 def _save(fig: Figure, path: Path, run_id: str | None = None) -> Path:
@@ -984,10 +991,11 @@ def write_figures(
     (:func:`plot_torques`) and the paper's Figs. 3-5: ``figure3_attitude_errors.png``
     (:func:`plot_attitude_errors`), ``figure4_left_arm_errors.png``
     (:func:`plot_left_arm_errors`), ``figure5_right_arm_errors.png``
-    (:func:`plot_right_arm_errors`). Each is the function's own figure, rendered by the
-    Agg canvas at :data:`DPI` dpi (no backend is selected) and written atomically (a
-    hidden temporary file in ``out_dir`` that is then renamed), so a reader never sees a
-    half-written image.
+    (:func:`plot_right_arm_errors`); with a compliant capture last ``contact.png``
+    (:func:`dualarm.viz.contactplots.plot_contact`). Each is the function's own figure,
+    rendered by the Agg canvas at :data:`DPI` dpi (no backend is selected) and written
+    atomically (a hidden temporary file in ``out_dir`` that is then renamed), so a reader
+    never sees a half-written image.
 
     Parameters
     ----------
@@ -1023,6 +1031,10 @@ def write_figures(
     out_dir.mkdir(parents=True, exist_ok=True)
     ctrl = _has_controller(result)
     todo = [(name, plot) for name, plot, needs in _figures(model) if ctrl or not needs]
+    if result.contact is not None:
+        from .contactplots import plot_contact
+
+        todo.append((CONTACT_FIGURE, plot_contact))
     jobs = min(len(todo), _workers())
     with bar(len(todo), "figures", progress, unit="fig") as shown:
         if jobs > 1:
