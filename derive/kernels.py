@@ -23,6 +23,7 @@ import numpy as np
 import sympy as sp
 
 from dualarm.model import layout as _layout_module
+from dualarm.model import topology as _topology_module
 from dualarm.model.layout import Layout
 from dualarm.sim import law
 
@@ -33,9 +34,10 @@ from .layouts import NQM, Sizes, build_layouts, check_law_sizes, vertcat
 from .topology import SymbolicModel, Topology, derive_model
 
 #: Runtime modules the derivation reads besides derive/ itself: the law it traces into
-#: the closed-loop kernel and the layouts it writes into the manifest. Their names go
-#: into ``manifest.json["traced_modules"]``; the derive hash covers their sources.
-TRACED_MODULES = (law, _layout_module)
+#: the closed-loop kernel, the layouts it writes into the manifest and the topology that
+#: sizes and names everything. Their names go into ``manifest.json["traced_modules"]``;
+#: the derive hash covers their sources.
+TRACED_MODULES = (law, _layout_module, _topology_module)
 
 #: The SymPy results of one topology (kept for ``equations.md`` and the tests).
 Derivation = SymbolicModel

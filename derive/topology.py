@@ -29,20 +29,18 @@ a 7 + 7 robot to seconds.
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
 
 import sympy as sp
 
+# The topology's ranges and branches, re-exported for derive/ (one definition, the runtime's).
+from dualarm.model.topology import ELBOWS as ELBOWS
+from dualarm.model.topology import N_LEFT_RANGE as N_LEFT_RANGE
+from dualarm.model.topology import N_RIGHT_RANGE as N_RIGHT_RANGE
+from dualarm.model.topology import RobotTopology
 from dualarm.validate import number, show
-
-#: Elbow branches of the angle solver: the sign of the second arm's joint ``N - 1``.
-ELBOWS: tuple[str, ...] = ("positive", "negative")
-#: Links per arm: the second arm needs three for the closed-form solver.
-N_LEFT_RANGE: tuple[int, int] = (1, 7)
-N_RIGHT_RANGE: tuple[int, int] = (3, 7)
 
 #: The paper's 26 parameters (``dualarm.PARAM_NAMES``, the fields of ``dualarm.Params``), for
 #: :func:`paper_parameters`.
@@ -59,98 +57,8 @@ PAPER_PARAM_NAMES: tuple[str, ...] = (
 # --------------------------------------------------------------------------------------
 
 
-def _count(name: str, value: object, bounds: tuple[int, int]) -> int:
-    """``value`` as an int in ``bounds`` (inclusive); TypeError / ValueError naming it."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name}: expected an integer, got {show(value)}")
-    lo, hi = bounds
-    if not lo <= int(value) <= hi:
-        raise ValueError(f"{name}: expected an integer in [{lo}, {hi}], got {show(value)}")
-    return int(value)
-
-
-@dataclass(frozen=True)
-class Topology:
-    """The shape of a planar dual-arm robot.
-
-    Parameters
-    ----------
-    n_left : int
-        Links (revolute joints) of the first arm, 1..7.
-    n_right : int
-        Links of the second arm, 3..7; its last three joints are the ones the angle
-        solver gives after capture.
-    elbow : {"positive", "negative"}
-        Branch of the angle solver: the second arm's joint ``N - 1`` in ``[0, pi]``
-        (the paper's ``th5 > 0``) or in ``[-pi, 0]``.
-
-    Raises
-    ------
-    TypeError
-        ``n_left`` or ``n_right`` is not an integer, ``elbow`` not a string.
-    ValueError
-        A count out of its range, or an unknown ``elbow``.
-    """
-
-    n_left: int
-    n_right: int
-    elbow: str = "positive"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "n_left", _count("n_left", self.n_left, N_LEFT_RANGE))
-        object.__setattr__(self, "n_right", _count("n_right", self.n_right, N_RIGHT_RANGE))
-        if not isinstance(self.elbow, str):
-            raise TypeError(f"elbow: expected a string, got {show(self.elbow)}")
-        if self.elbow not in ELBOWS:
-            raise ValueError(f"elbow: expected one of {', '.join(ELBOWS)}, got {show(self.elbow)}")
-
-    @property
-    def n(self) -> int:
-        """Number of joints ``N``."""
-        return self.n_left + self.n_right
-
-    @property
-    def nq(self) -> int:
-        """Number of robot coordinates, ``3 + N``."""
-        return 3 + self.n
-
-    @property
-    def arms(self) -> tuple[tuple[int, ...], tuple[int, ...]]:
-        """Joint (= link) numbers of the first and the second arm."""
-        return tuple(range(1, self.n_left + 1)), tuple(range(self.n_left + 1, self.n + 1))
-
-    @property
-    def independent_joints(self) -> tuple[int, ...]:
-        """Joints kept after capture: the first arm's and the second arm's first
-        ``n_right - 3``."""
-        first, second = self.arms
-        return first + second[:-3]
-
-    @property
-    def dependent_joints(self) -> tuple[int, ...]:
-        """The second arm's last three joints, given by the angle solver."""
-        return self.arms[1][-3:]
-
-    @property
-    def q_names(self) -> tuple[str, ...]:
-        """``x0, y0, th0, th1..thN``."""
-        return ("x0", "y0", "th0", *(f"th{k}" for k in range(1, self.n + 1)))
-
-    @property
-    def qf_names(self) -> tuple[str, ...]:
-        """The independent coordinates after capture (``N`` of them)."""
-        return ("x0", "y0", "th0", *(f"th{k}" for k in self.independent_joints))
-
-    @property
-    def param_names(self) -> tuple[str, ...]:
-        """Names of the parameter vector, in order (``14 + 4 N`` entries)."""
-        ks = range(1, self.n + 1)
-        return (
-            "m0", "I0", "sx1", "sy1", "sx2", "sy2",
-            *(f"l{k}" for k in ks), *(f"c{k}" for k in ks),
-            *(f"m{k}" for k in ks), *(f"I{k}" for k in ks),
-            "mm", "Im", "gx1", "gy1", "ga1", "gx2", "gy2", "ga2",
-        )  # fmt: skip
+#: The topology: the runtime's class, one definition of the shapes and names for both.
+Topology = RobotTopology
 
 
 def paper_parameters(values: Mapping[str, float]) -> dict[str, float]:

@@ -153,11 +153,10 @@ def _law_sized(topology: RobotTopology) -> bool:
     (``derive.layouts.check_law_sizes``; ``False`` without the ``[derive]`` extra)."""
     try:
         from derive.layouts import check_law_sizes
-        from derive.topology import Topology
     except ImportError:
         return False
     try:
-        check_law_sizes(Topology(topology.n_left, topology.n_right, topology.elbow))
+        check_law_sizes(topology)
     except ValueError:
         return False
     return True
@@ -173,17 +172,16 @@ def _derive(topology: RobotTopology, closed_loop: bool | None) -> tuple[Any, boo
     (`closed_loop`, or when ``None`` whether the law can be traced for `topology`)."""
     from derive.codegen import check_versions
     from derive.kernels import derive_symbolic
-    from derive.topology import Topology, derive_model
+    from derive.topology import derive_model
 
     try:
         check_versions()
     except SystemExit as exc:
         raise KernelError(str(exc), remedy="pip install 'dualarm[derive]'") from None
-    topo = Topology(topology.n_left, topology.n_right, topology.elbow)
     if closed_loop is None:
         closed_loop = _law_sized(topology)
     # derive_symbolic refuses a topology the law is not sized for (ValueError)
-    return (derive_symbolic(topo) if closed_loop else derive_model(topo)), closed_loop
+    return (derive_symbolic(topology) if closed_loop else derive_model(topology)), closed_loop
 
 
 def _codegen(derivation: Any, closed_loop: bool, stage: Path) -> None:

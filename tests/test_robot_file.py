@@ -51,16 +51,18 @@ def general_robot() -> R.RobotDescription:
 
 @pytest.mark.parametrize("n_left, n_right", [(3, 3), (4, 3), (2, 5), (7, 7), (1, 3)])
 @pytest.mark.parametrize("elbow", ["positive", "negative"])
-def test_topology_names_are_derive_topologys(n_left, n_right, elbow):
+def test_topology_is_the_derivations_and_sizes_its_names(n_left, n_right, elbow):
     pytest.importorskip("sympy")
     from derive.topology import Topology
 
-    ours, theirs = R.RobotTopology(n_left, n_right, elbow), Topology(n_left, n_right, elbow)
-    assert ours.param_names == theirs.param_names
+    ours = R.RobotTopology(n_left, n_right, elbow)
+    assert Topology is R.RobotTopology  # one definition for derive/ and the runtime
+    assert ours.param_names[:6] == ("m0", "I0", "sx1", "sy1", "sx2", "sy2")
+    assert ours.param_names[-8:] == ("mm", "Im", "gx1", "gy1", "ga1", "gx2", "gy2", "ga2")
+    assert ours.arms == (tuple(range(1, n_left + 1)), tuple(range(n_left + 1, ours.n + 1)))
+    assert ours.dependent_joints == ours.arms[1][-3:]
+    assert ours.q_names == ("x0", "y0", "th0", *(f"th{k}" for k in range(1, ours.n + 1)))
     assert len(ours.param_names) == 14 + 4 * ours.n
-    for name in ("n", "nq", "arms", "independent_joints", "dependent_joints", "q_names",
-                 "qf_names"):  # fmt: skip
-        assert getattr(ours, name) == getattr(theirs, name), name
     assert ours.nqf == len(ours.qf_names) == ours.n
     assert ours.actuator_names == tuple(f"tau{k}" for k in range(ours.n + 1))
     assert ours.n_actuators == len(ours.actuator_names)

@@ -127,14 +127,14 @@ def test_topology_sizes_and_names():
 @pytest.mark.parametrize(
     ("args", "error", "match"),
     [
-        (("3", 3), TypeError, "n_left: expected an integer, got '3'"),
+        (("3", 3), TypeError, r"n_left: expected a whole number from 1 to 7, got '3' \(str\)"),
         ((3.0, 3), TypeError, "n_left"),
         ((True, 3), TypeError, "n_left"),
-        ((0, 3), ValueError, r"n_left: expected an integer in \[1, 7\], got 0"),
+        ((0, 3), ValueError, r"n_left: expected a whole number from 1 to 7, got 0$"),
         ((8, 3), ValueError, "n_left"),
-        ((3, 2), ValueError, r"n_right: expected an integer in \[3, 7\], got 2"),
+        ((3, 2), ValueError, r"n_right: expected a whole number from 3 to 7, got 2$"),
         ((3, 8), ValueError, "n_right"),
-        ((3, 3, "up"), ValueError, "elbow: expected one of positive, negative, got 'up'"),
+        ((3, 3, "up"), ValueError, "elbow: expected one of 'positive', 'negative', got 'up'"),
         ((3, 3, 1), TypeError, "elbow"),
     ],
 )

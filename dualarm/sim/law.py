@@ -100,7 +100,7 @@ class LawSizes:
 
         Parameters
         ----------
-        topology : derive.topology.Topology or dualarm.model.robot.RobotTopology
+        topology : dualarm.model.topology.RobotTopology
             Anything with the number of joints ``n``.
 
         Returns
