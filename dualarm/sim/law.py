@@ -54,12 +54,11 @@ N_DEPENDENT = 3
 
 @dataclass(frozen=True)
 class LawSizes:
-    """The sizes of the law for a closed chain of ``n_joints`` joints (MODEL.md, "Any
-    robot of a robot file").
+    """The sizes of the law for a closed chain of ``n_joints`` joints.
 
-    One subsystem per ``th0`` and per independent joint ``th1..th(N-3)`` (``x0``, ``y0``
-    have no input); the torque distribution over all ``N`` joints; the compiled law's
-    :data:`N_RULES_COMPILED` rules per subsystem.
+    MODEL.md, "Any robot of a robot file". One subsystem per ``th0`` and per independent
+    joint ``th1..th(N-3)`` (``x0``, ``y0`` have no input); the torque distribution over all
+    ``N`` joints; the compiled law's :data:`N_RULES_COMPILED` rules per subsystem.
 
     Parameters
     ----------
@@ -106,6 +105,7 @@ class LawSizes:
         Returns
         -------
         LawSizes
+            The sizes for ``topology.n`` joints.
         """
         return cls(topology.n)
 
@@ -126,8 +126,10 @@ class LawSizes:
 
     @property
     def n_measured(self) -> int:
-        """Measured signals that carry sensor noise, the subsystems' coordinates then
-        their rates: ``2 (N - 2)``."""
+        """Measured signals that carry sensor noise: ``2 (N - 2)``.
+
+        The subsystems' coordinates, then their rates.
+        """
         return 2 * self.n_subsystems
 
     @property
@@ -137,11 +139,12 @@ class LawSizes:
 
 
 def constants_layout(sizes: LawSizes) -> Layout:
-    """The controller constants vector ``c`` of the law of ``sizes``: :func:`pack`
-    writes it, :func:`unpack` reads it, and the compiled closed-loop kernel takes it as
-    the ``controller`` part of its ``p``. Declared here only; ``derive/`` writes it into
-    ``manifest.json["layouts"]`` (the runtime checks that the compiled kernels read this
-    very layout).
+    """The layout of the controller constants vector ``c`` of the law of ``sizes``.
+
+    :func:`pack` writes it, :func:`unpack` reads it, and the compiled closed-loop kernel
+    takes it as the ``controller`` part of its ``p``. Declared here only; ``derive/`` writes
+    it into ``manifest.json["layouts"]`` (the runtime checks that the compiled kernels read
+    this very layout).
 
     Parameters
     ----------
@@ -221,6 +224,11 @@ class NumpyOps:
         ----------
         a, b : float
             The operands.
+
+        Returns
+        -------
+        float
+            ``max(a, b)``.
         """
         return max(a, b)
 
@@ -232,6 +240,11 @@ class NumpyOps:
         ----------
         a, b : float
             The operands.
+
+        Returns
+        -------
+        float
+            ``min(a, b)``.
         """
         return min(a, b)
 
@@ -263,6 +276,11 @@ class NumpyOps:
             The condition.
         a, b : float
             Values for a true and a false ``cond``.
+
+        Returns
+        -------
+        float
+            ``a`` or ``b``.
         """
         return a if cond else b
 
@@ -276,6 +294,11 @@ class NumpyOps:
             Row by row.
         j : int
             Column index.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+            ``table[:, j]``.
         """
         return np.asarray(table, dtype=float)[:, j]
 
@@ -290,6 +313,11 @@ class NumpyOps:
         ----------
         a, b : array_like, shape (n,)
             The vectors.
+
+        Returns
+        -------
+        float
+            ``sum(a * b)``.
         """
         return float(np.dot(a, b))
 
@@ -301,6 +329,11 @@ class NumpyOps:
         ----------
         parts : sequence of array_like
             The vectors.
+
+        Returns
+        -------
+        list
+            Their entries, in order.
         """
         return list(np.concatenate([np.atleast_1d(v) for v in parts]))
 
@@ -314,14 +347,20 @@ class NumpyOps:
             The condition.
         if_true, if_false : callable
             No arguments, each returning a list of scalars of one length.
+
+        Returns
+        -------
+        list
+            What the chosen callable returns.
         """
         return list(if_true() if cond else if_false())
 
     @staticmethod
     def bounded_lsq(A: Sequence[Sequence[Any]], b: Sequence[Any], lo: Sequence[Any],
                     hi: Sequence[Any], x0: Sequence[Any]) -> list[Any]:  # fmt: skip
-        """``argmin ||A x - b||^2`` subject to ``lo <= x <= hi`` (``A`` of full column
-        rank): :func:`scipy.optimize.lsq_linear`, bounded-variable least squares.
+        """``argmin ||A x - b||^2`` subject to ``lo <= x <= hi``, ``A`` of full column rank.
+
+        :func:`scipy.optimize.lsq_linear`, bounded-variable least squares.
 
         Parameters
         ----------
@@ -337,6 +376,7 @@ class NumpyOps:
         Returns
         -------
         list of float, length n
+            The minimizer ``x``, within the bounds.
         """
         from scipy.optimize import lsq_linear
 
@@ -368,7 +408,7 @@ def reference(ops, t: Any, q0: Any, dq0: Any, goal: Any, t0: Any, T: Any) -> tup
 
     Parameters
     ----------
-    ops
+    ops : type
         The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
         ``derive/``).
     t : scalar
@@ -412,7 +452,7 @@ def fuzzy_basis(ops, y: Sequence[Any], centres, inv_widths) -> Any:
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     y : sequence of scalar, length n
         Fuzzy inputs (for :func:`subsystem`, ``[q, dq, q_d, dq_d, ddq_d]``, positions
@@ -447,28 +487,31 @@ def subsystem(
     fuzzy_on: Any,
     robust_on: Any,
 ) -> tuple[Any, Any, Any]:
-    r"""One decentralized subsystem: its own (measured) signals in, its acceleration
-    command out.
+    r"""One decentralized subsystem: its own (measured) signals in, its command out.
+
+    The command is an acceleration.
 
     .. math:: e = [q_d - q,\ \dot q_d - \dot q],\quad s = B^T P e,\quad
               v = \ddot q_d + K e + W^T\xi(y) + s/\lambda
 
     Parameters
     ----------
-    ops
+    ops : type
         The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
         ``derive/``).
     q : scalar
         The subsystem's measured coordinate (th0 or an independent joint th1..th(N-3)) [rad].
     dq : scalar
         Its measured rate [rad/s].
-    ref
-        ``(q_d, dq_d, ddq_d, q*)``: the reference now and its goal (membership centre).
-    gains
-        ``[k1, k2, p11, p12, p22]``.
+    ref : tuple of 4 scalars
+        ``(q_d, dq_d, ddq_d, q*)``: the reference now and its goal (membership centre)
+        [rad, rad/s, rad/s^2, rad].
+    gains : sequence of 5 scalars
+        ``[k1, k2, p11, p12, p22]``: the gains :math:`K = [k_1, k_2]` [1/s^2, 1/s] and the
+        Riccati solution :math:`P`.
     W : vector, length n_rules
         The subsystem's adaptive fuzzy weights :math:`W_i` [rad/s^2].
-    basis
+    basis : callable
         ``y -> xi``: :func:`fuzzy_basis` with the memberships bound.
     lam : scalar
         :math:`\lambda` of the robust term :math:`s/\lambda` (> 0).
@@ -505,6 +548,7 @@ def omega(S: Sequence[Sequence[Any]]) -> list[list[Any]]:
     Returns
     -------
     list of lists of scalar, shape (N - 3, N)
+        :math:`\Omega`, row by row.
     """
     n_dep, n_indep = len(S), len(S[0])
     return [[1.0 if r == c else 0.0 for c in range(n_indep)] + [S[c][r] for c in range(n_dep)]
@@ -512,12 +556,14 @@ def omega(S: Sequence[Sequence[Any]]) -> list[list[Any]]:
 
 
 def distribute(ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z) -> list[Any]:
-    r"""Weighted minimum norm (Eq. 39): :math:`Z\Omega^T(\Omega Z\Omega^T)^{-1}\bar\tau_b`,
+    r"""Joint torques of weighted minimum norm (Eq. 39).
+
+    :math:`\tau = Z\Omega^T(\Omega Z\Omega^T)^{-1}\bar\tau_b`,
     :math:`\Omega = [I_{N-3}\ \ S^T]`, ``S = G_R^-1 G_L``; returns ``[tau1..tauN]``.
 
     Parameters
     ----------
-    ops
+    ops : type
         The scalar operations backend (:class:`NumpyOps`, or the CasADi twin in
         ``derive/``).
     S : sequence of sequences of scalar, shape (3, N - 3)
@@ -545,8 +591,9 @@ def distribute(ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z) -> l
 def bounded_distribute(
     ops, S: Sequence[Sequence[Any]], taubar_b: Sequence[Any], Z_root, lo, hi, x0
 ) -> list[Any]:
-    r"""Arm torques within their bounds that deliver :math:`\bar\tau_b` as closely as
-    they can (the distribution when the weighted minimum norm would exceed a limit).
+    r"""Arm torques within their bounds that deliver :math:`\bar\tau_b` as closely as they can.
+
+    The distribution when the weighted minimum norm would exceed a limit.
 
     .. math:: \min_{lo \le \tau \le hi}\ \|\Omega\tau - \bar\tau_b\|^2
               + \mu\,\tau^T Z^{-1}\tau,\qquad \mu = 10^{-6}
@@ -560,7 +607,7 @@ def bounded_distribute(
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend.
     S : sequence of sequences of scalar, shape (3, N - 3)
         ``G_R^-1 G_L``, row by row [1].
@@ -588,12 +635,13 @@ def bounded_distribute(
 
 
 def ldl_solve(ops, A: Sequence[Sequence[Any]], b: Sequence[Any]) -> list[Any]:
-    """``A^-1 b`` for a symmetric positive definite ``A`` by an unpivoted ``L D L^T``
-    factorization, in plain arithmetic (no branch, no square root).
+    """``A^-1 b`` for a symmetric positive definite ``A`` by an unpivoted ``L D L^T``.
+
+    The factorization is in plain arithmetic (no branch, no square root).
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend (unused: only arithmetic).
     A : sequence of sequences of scalar, shape (n, n)
         Symmetric positive definite, row by row (the lower triangle is read).
@@ -603,6 +651,7 @@ def ldl_solve(ops, A: Sequence[Sequence[Any]], b: Sequence[Any]) -> list[Any]:
     Returns
     -------
     list of scalar, length n
+        ``x`` with ``A x = b``.
     """
     n = len(b)
     L = [[0.0] * n for _ in range(n)]
@@ -625,7 +674,7 @@ def active_set_start(ops, A, b, lo, hi, x0) -> dict[str, Any]:
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend.
     A : sequence of sequences of scalar, shape (m, n)
         Full column rank, row by row.
@@ -666,12 +715,13 @@ def _first_min(ops, values: Sequence[Any], start: Any) -> tuple[Any, list[Any]]:
 
 
 def active_set_step(ops, st: dict[str, Any]) -> dict[str, Any]:
-    """One iteration of :func:`active_set_lsq` (branch-free): ``st`` as
-    :func:`active_set_start` returns it, the iterate replaced.
+    """One iteration of :func:`active_set_lsq` (branch-free).
+
+    ``st`` as :func:`active_set_start` returns it, the iterate replaced.
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend.
     st : dict
         The data and the iterate.
@@ -723,22 +773,21 @@ def active_set_step(ops, st: dict[str, Any]) -> dict[str, Any]:
 
 
 def active_set_lsq(ops, A, b, lo, hi, x0, iterations: int = N_ACTIVE_SET) -> list[Any]:
-    r"""``argmin ||A x - b||^2`` subject to ``lo <= x <= hi`` by a primal active-set
-    method of a fixed number of iterations, branch-free (what the compiled law runs).
+    r"""``argmin ||A x - b||^2`` subject to ``lo <= x <= hi`` by a primal active-set method.
 
-    With :math:`H = A^T A` (positive definite), :math:`g = A^T b`, from the feasible
-    ``x0`` and the working set of the entries of ``x0`` on a bound
-    (:func:`active_set_start`), each iteration (:func:`active_set_step`) minimizes over
-    the free entries, the others held on their bounds; if that point is feasible it is
-    taken, and the held entry whose multiplier has the wrong sign (the most negative) is
-    freed; otherwise the step stops at the first bound it meets, and that entry joins
-    the working set. Once the working set is the optimal one, every further iteration
-    leaves ``x`` as it is, so the result is exact (the unique optimum) as soon as
-    ``iterations`` suffice, and within the bounds in any case.
+    A fixed number of iterations, branch-free (what the compiled law runs). With
+    :math:`H = A^T A` (positive definite), :math:`g = A^T b`, from the feasible ``x0`` and
+    the working set of the entries of ``x0`` on a bound (:func:`active_set_start`), each
+    iteration (:func:`active_set_step`) minimizes over the free entries, the others held on
+    their bounds; if that point is feasible it is taken, and the held entry whose multiplier
+    has the wrong sign (the most negative) is freed; otherwise the step stops at the first
+    bound it meets, and that entry joins the working set. Once the working set is the
+    optimal one, every further iteration leaves ``x`` as it is, so the result is exact (the
+    unique optimum) as soon as ``iterations`` suffice, and within the bounds in any case.
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend (``where``, ``fmin``, ``fmax``).
     A : sequence of sequences of scalar, shape (m, n)
         Full column rank, row by row.
@@ -754,6 +803,8 @@ def active_set_lsq(ops, A, b, lo, hi, x0, iterations: int = N_ACTIVE_SET) -> lis
     Returns
     -------
     list of scalar, length n
+        The iterate after ``iterations`` steps: the minimizer once they suffice, within
+        the bounds in any case.
     """
     st = active_set_start(ops, A, b, lo, hi, x0)
     for _ in range(iterations):
@@ -822,7 +873,7 @@ def command_stage(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
@@ -865,12 +916,13 @@ def command_stage(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
 
 
 def bounded_arms(ops, cmd: dict[str, Any], S, k) -> list[Any]:
-    """The joint torques of :func:`bounded_distribute` for a :func:`command_stage` result
-    (what runs when ``cmd["over"]``).
+    """The joint torques of :func:`bounded_distribute` for a :func:`command_stage` result.
+
+    What runs when ``cmd["over"]``.
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend.
     cmd : dict
         :func:`command_stage`'s result.
@@ -901,7 +953,7 @@ def finish_stage(ops, cmd: dict[str, Any], arms: Sequence[Any], z: Sequence[Any]
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend.
     cmd : dict
         :func:`command_stage`'s result.
@@ -950,7 +1002,7 @@ def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
@@ -977,12 +1029,13 @@ def control_terms(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequenc
 
 
 def weight_rates(ops, t: Any, qf: Sequence[Any], dqf: Sequence[Any], z: Sequence[Any], k):
-    r"""The continuous-time adaptive law :math:`\dot W_i = \eta\,s_i\,\xi_i` (Eq. 32 with
-    MODEL.md's sign), of which a sample's update is the forward-Euler step.
+    r"""The continuous-time adaptive law :math:`\dot W_i = \eta\,s_i\,\xi_i`.
+
+    Eq. (32) with MODEL.md's sign; a sample's update is its forward-Euler step.
 
     Parameters
     ----------
-    ops
+    ops : type
         The operations backend (:class:`NumpyOps`, or the CasADi twin in ``derive/``).
     t : scalar
         Time since the impact [s].
@@ -1010,8 +1063,9 @@ def pack(
     config, input_scale: np.ndarray, P: np.ndarray, goal: np.ndarray,
     q0: np.ndarray, dq0: np.ndarray, t0: float, period: float, Z_root: np.ndarray,
 ) -> np.ndarray:  # fmt: skip
-    """The constants vector ``c`` for a :class:`~dualarm.control.ControllerConfig`
-    (paper's three rules); no torque limit is encoded as 1e300. ``q0``, ``dq0``, ``t0``:
+    """The constants vector ``c`` for a :class:`~dualarm.sim.control.ControllerConfig`.
+
+    The paper's three rules; no torque limit is encoded as 1e300. ``q0``, ``dq0``, ``t0``:
     the state at the controller start, where a blended reference begins. The sizes
     (:class:`LawSizes`) are those of ``goal``: ``N - 2`` subsystems.
 
@@ -1026,7 +1080,8 @@ def pack(
     goal : ndarray, shape (N - 2,)
         Desired th0, th1..th(N-3) (the paper: th0, th1, th2, th3) [rad].
     q0, dq0 : ndarray, shape (N - 2,)
-        th0..th(N-3) and their rates at the controller start [rad, rad/s].
+        The coordinates th0..th(N-3) and their rates at the controller start
+        [rad, rad/s].
     t0 : float
         Controller start time [s].
     period : float
@@ -1074,6 +1129,7 @@ def z_root(Z: Any) -> np.ndarray:
     Returns
     -------
     ndarray, shape (N, N)
+        ``R``.
     """
     Z_inv = np.linalg.inv(np.asarray(Z, dtype=float))
     return np.linalg.cholesky(0.5 * (Z_inv + Z_inv.T)).T
