@@ -7,7 +7,7 @@ STAMP  := $(VENV)/.installed-stamp
 # derivation can depend on set iteration order.
 DERIVE := PYTHONHASHSEED=0 $(BIN)/python -m derive
 
-.PHONY: all venv derive test test-all run bench study identify-study inspect clean
+.PHONY: all venv derive test test-all docs run bench study identify-study inspect clean
 
 all: test
 
@@ -18,7 +18,7 @@ KERNEL_SOURCES := setup.py dualarm/model/_kcall.c generated/manifest.json $(wild
 $(STAMP): pyproject.toml $(KERNEL_SOURCES)
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test,derive]'
+	$(BIN)/python -m pip install -q -e '.[test,derive,docs]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -45,6 +45,12 @@ test: $(STAMP)
 test-all:
 	$(MAKE) test TESTS=all
 
+## docs: the documentation site into docs/_build/html (strict: a warning or a broken
+## reference fails it); the gallery's examples run, each again only when it changed
+SPHINXOPTS ?=
+docs: $(STAMP)
+	$(BIN)/sphinx-build -W --keep-going -n -b html $(SPHINXOPTS) docs docs/_build/html
+
 ## run: the paper's capture scenario into out/paper/
 study: $(STAMP)
 	$(BIN)/python bench/control_study.py
@@ -64,4 +70,4 @@ inspect: $(STAMP)
 	$(BIN)/dualarm inspect
 
 clean:
-	rm -rf out .pytest_cache .ruff_cache
+	rm -rf out .pytest_cache .ruff_cache docs/_build docs/auto_examples docs/gen_modules docs/api/generated

@@ -1,0 +1,281 @@
+"""Sphinx configuration of the dualarm documentation site (``make docs``).
+
+The build is strict (``sphinx-build -W --keep-going -n``): every warning, and every
+reference that does not resolve, fails it. Pages are Markdown (MyST); the API reference
+is autodoc + numpydoc, its lists made from ``__all__`` (:mod:`docs.api` below); the
+command line comes from :func:`dualarm.cli.build_parser` (sphinx-argparse); the gallery
+(sphinx-gallery) runs every example of ``docs/examples`` at build time.
+"""
+
+from __future__ import annotations
+
+import builtins
+import importlib
+import logging
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+# The gallery's figures are drawn off screen, whatever the machine's default backend;
+# here only: the package itself never selects a backend.
+import matplotlib
+
+matplotlib.use("Agg")
+
+DOCS = Path(__file__).resolve().parent
+ROOT = DOCS.parent
+import dualarm  # noqa: E402  (after the backend)
+
+# -- Project -------------------------------------------------------------------------
+
+project = "dualarm"
+author = "The dualarm developers"
+copyright = "The dualarm developers"  # noqa: A001
+release = dualarm.__version__
+version = ".".join(release.split(".")[:2])
+
+# -- General -------------------------------------------------------------------------
+
+extensions = [
+    "sphinx.ext.autodoc",
+    "sphinx.ext.autosummary",
+    "numpydoc",
+    "sphinx.ext.intersphinx",
+    "sphinx.ext.mathjax",
+    "sphinx_gallery.gen_gallery",
+    "sphinxarg.ext",
+    "myst_parser",
+]
+
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+root_doc = "index"
+templates_path = ["_templates"]
+exclude_patterns = [
+    "_build",
+    "Thumbs.db",
+    ".DS_Store",
+    # sphinx-gallery's sources (it writes the pages into auto_examples/) and its
+    # timing table (no page links to it)
+    "examples",
+    "sg_execution_times.rst",
+    "auto_examples/*.ipynb",
+    "auto_examples/*.py",
+    "auto_examples/*.zip",
+    "auto_examples/*.md5",
+    "auto_examples/*.codeobj.json",
+]
+nitpicky = True  # also -n in make docs
+default_role = "py:obj"
+
+# -- MyST ----------------------------------------------------------------------------
+
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
+myst_heading_anchors = 3  # [link](page.md#a-section) for headings down to ###
+
+# -- HTML ----------------------------------------------------------------------------
+
+html_theme = "furo"
+html_title = f"dualarm {release}"
+html_static_path = ["_static"]
+html_show_sourcelink = False
+
+# -- autodoc, autosummary, numpydoc --------------------------------------------------
+
+autodoc_default_options = {
+    "members": True,
+    "member-order": "bysource",
+    "show-inheritance": True,
+}
+# The numpydoc sections give each parameter's type, shape and unit; the signature
+# stays the call as written (its hints repeat the docstring, less precisely).
+autodoc_typehints = "none"
+autodoc_class_signature = "mixed"
+autodoc_preserve_defaults = True
+autosummary_generate = True
+autosummary_imported_members = False
+autosummary_ignore_module_all = False
+
+numpydoc_show_class_members = False  # autodoc's :members: lists them once
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = False
+numpydoc_attributes_as_param_list = True
+
+# -- Intersphinx, online and offline -------------------------------------------------
+#
+# Where the documentation sites are reachable, references to these packages link to
+# their pages. This machine and CI reach package registries only, so there the
+# inventories cannot be fetched, and two things would fail a strict build although
+# nothing in dualarm's documentation is wrong:
+#
+# 1. intersphinx's own "failed to reach any of the inventories" warning. Sphinx logs it
+#    with no type, so ``suppress_warnings`` cannot name it (only typed warnings can be
+#    suppressed); a filter on the intersphinx logger (_OfflineInventory) turns that one
+#    record into an INFO line, before any handler (with it -W's) sees it.
+# 2. every reference into that package (``numpy.ndarray``), now unresolved under -n.
+#    A ``warn-missing-reference`` handler (_external_fallback) keeps such a reference as
+#    plain text, without a warning, only if its inventory failed to load AND the target
+#    really exists: it is imported (``numpy.ndarray``, ``xarray.Dataset.to_netcdf``; for
+#    Python, builtins and standard-library modules). A misspelt external name
+#    (``numpy.ndaray``) and every reference to dualarm's own names still fail the build;
+#    where an inventory did load, its misses fail the build as always.
+#
+# The inventories fetched online are cached in docs/_build/doctrees (intersphinx's cache)
+# for intersphinx_cache_limit days.
+
+intersphinx_mapping = {
+    "python": ("https://docs.python.org/3", None),
+    "numpy": ("https://numpy.org/doc/stable", None),
+    "scipy": ("https://docs.scipy.org/doc/scipy", None),
+    "xarray": ("https://docs.xarray.dev/en/stable", None),
+    "matplotlib": ("https://matplotlib.org/stable", None),
+    "dask": ("https://docs.dask.org/en/stable", None),
+    "distributed": ("https://distributed.dask.org/en/stable", None),
+}
+intersphinx_timeout = 10
+#: the top-level modules each inventory documents (None: Python's builtins and stdlib)
+EXTERNAL_PACKAGES: dict[str, tuple[str, ...] | None] = {
+    "python": None,
+    "numpy": ("numpy",),
+    "scipy": ("scipy",),
+    "xarray": ("xarray",),
+    "matplotlib": ("matplotlib", "mpl_toolkits"),
+    "dask": ("dask",),
+    "distributed": ("distributed",),
+}
+
+
+class _OfflineInventory(logging.Filter):
+    """Turn intersphinx's untyped "failed to reach any of the inventories" warning into
+    an INFO record (see above); every other record passes unchanged."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno == logging.WARNING and "failed to reach any of the inventories" in str(
+            record.msg
+        ):
+            record.levelno, record.levelname = logging.INFO, "INFO"
+            record.msg = "intersphinx (offline: its references are shown as text): " + str(
+                record.msg
+            )
+            record.nonl = False
+        return True
+
+
+def _imports(target: str) -> bool:
+    """Whether the dotted name `target` is an object that exists (imported)."""
+    parts = target.split(".")
+    for split in range(len(parts), 0, -1):
+        try:
+            obj: Any = importlib.import_module(".".join(parts[:split]))
+        except ImportError:
+            continue
+        try:
+            for attr in parts[split:]:
+                obj = getattr(obj, attr)
+        except AttributeError:
+            return False
+        return True
+    return False
+
+
+def _external_owner(target: str) -> str | None:
+    """The intersphinx project (a key of EXTERNAL_PACKAGES) that documents `target`."""
+    top = target.split(".")[0]
+    for name, packages in EXTERNAL_PACKAGES.items():
+        if packages is None:
+            if ("." not in target and hasattr(builtins, target)) or (
+                "." in target and top in sys.stdlib_module_names
+            ):
+                return name
+        elif top in packages:
+            return name
+    return None
+
+
+def _external_fallback(app: Any, domain: Any, node: Any) -> bool | None:
+    """``warn-missing-reference``: True (no warning) for a real object of a package whose
+    inventory is unreachable; None (the warning stands) for anything else."""
+    if domain is None or domain.name != "py":
+        return None
+    target = node.get("reftarget", "")
+    owner = _external_owner(target)
+    if owner is None or owner in app.env.intersphinx_named_inventory:
+        return None
+    return True if _imports(target) else None
+
+
+# -- sphinx-gallery ------------------------------------------------------------------
+
+sphinx_gallery_conf = {
+    "examples_dirs": "examples",
+    "gallery_dirs": "auto_examples",
+    # every example runs at build time (not only plot_*.py); an example that raises
+    # fails the build
+    "filename_pattern": r"\.py$",
+    "ignore_pattern": r"__init__\.py|/_",
+    "within_subsection_order": "FileNameSortKey",
+    "download_all_examples": False,  # each page offers its .py and its .ipynb
+    "remove_config_comments": True,
+    "doc_module": ("dualarm",),
+    "backreferences_dir": "gen_modules/backreferences",
+    "matplotlib_animations": True,
+    "show_memory": False,
+    "plot_gallery": "True",
+}
+
+# -- sphinx-argparse -----------------------------------------------------------------
+#
+# docs/cli.md renders dualarm.cli.build_parser(). sphinx-argparse reads each help string
+# as reStructuredText, but they are the plain text `dualarm --help` prints ("|P_L|" would
+# be a substitution, "`dualarm run`" a cross-reference): each is turned into the rST of
+# that text (specials escaped, a `quoted` command an inline literal) before rendering.
+
+
+def _plain_to_rst(text: str) -> str:
+    """The reStructuredText that shows the plain text `text` as written."""
+    parts = re.split(r"`([^`]+)`", text)
+    return "".join(
+        f"``{part}``" if odd else re.sub(r"([\\*|_`])", r"\\\1", part)
+        for odd, part in ((i % 2 == 1, p) for i, p in enumerate(parts))
+    )
+
+
+def _plain_help(data: Any) -> Any:
+    """sphinx-argparse's parser data with every help and description as rST of its text."""
+    if isinstance(data, dict):
+        return {
+            key: _plain_to_rst(value)
+            if key in ("help", "description", "epilog") and isinstance(value, str)
+            else _plain_help(value)
+            for key, value in data.items()
+        }
+    if isinstance(data, list):
+        return [_plain_help(item) for item in data]
+    return data
+
+
+def _patch_argparse() -> None:
+    import sphinxarg.ext
+
+    parse_parser = sphinxarg.ext.parse_parser
+    if getattr(parse_parser, "_plain_help", False):
+        return
+
+    def parse(*args: Any, **kwargs: Any) -> Any:
+        return _plain_help(parse_parser(*args, **kwargs))
+
+    parse._plain_help = True  # type: ignore[attr-defined]
+    sphinxarg.ext.parse_parser = parse
+
+
+# -- Hooks ---------------------------------------------------------------------------
+
+
+def setup(app: Any) -> dict[str, Any]:
+    from sphinx.util import logging as sphinx_logging
+
+    # the logger intersphinx's modules log through (sphinx.ext.intersphinx._shared.LOGGER)
+    sphinx_logging.getLogger("sphinx.ext.intersphinx").logger.addFilter(_OfflineInventory())
+    app.connect("warn-missing-reference", _external_fallback)
+    _patch_argparse()
+    return {"parallel_read_safe": True, "parallel_write_safe": True}
