@@ -75,10 +75,12 @@ PROJECTION_TOL = 1e-14
 
 @dataclass(frozen=True, eq=False)
 class ContactPhase:
-    """The contact phase of a compliant capture, at its own RK4 step (``k`` samples from
-    ``t = 0`` to ``t = duration``, the last one the state just before the lock).
+    """The contact phase of a compliant capture, at its own RK4 step.
 
-    Attributes
+    ``k`` samples from ``t = 0`` to ``t = duration``, the last one the state just before
+    the lock.
+
+    Parameters
     ----------
     t : ndarray (k,)
         Time since the first contact [s].
@@ -132,21 +134,39 @@ class ContactPhase:
         return float(self.t[-1])
 
     def peak_force(self) -> np.ndarray:
-        """``[left, right]``: the largest ``|[Fx, Fy]|`` on each hand [N]."""
+        """The largest ``|[Fx, Fy]|`` on each hand.
+
+        Returns
+        -------
+        ndarray (2,)
+            ``[left, right]`` [N].
+        """
         w = self.wrench
         return np.array([np.hypot(w[:, 0], w[:, 1]).max(), np.hypot(w[:, 3], w[:, 4]).max()])
 
     def peak_moment(self) -> np.ndarray:
-        """``[left, right]``: the largest ``|Mz|`` on each hand [N m]."""
+        """The largest ``|Mz|`` on each hand.
+
+        Returns
+        -------
+        ndarray (2,)
+            ``[left, right]`` [N m].
+        """
         return np.abs(self.wrench[:, [2, 5]]).max(axis=0)
 
     def separation(self) -> np.ndarray:
-        """``(k, 2)``: ``|p_hand - p_grasp|`` of each hand [m]."""
+        """The distance ``|p_hand - p_grasp|`` of each hand from its grasp point.
+
+        Returns
+        -------
+        ndarray (k, 2)
+            Left and right, at each sample [m].
+        """
         d = self.delta
         return np.c_[np.hypot(d[:, 0], d[:, 1]), np.hypot(d[:, 3], d[:, 4])]
 
     def spring_energy(self, stiffness: np.ndarray) -> np.ndarray:
-        """``(k,)``: ``1/2 delta^T K delta`` of both springs [J].
+        """The energy ``1/2 delta^T K delta`` of both springs.
 
         Parameters
         ----------
@@ -156,6 +176,7 @@ class ContactPhase:
         Returns
         -------
         ndarray (k,)
+            At each sample [J].
         """
         K = _diagonal(np.asarray(stiffness, dtype=float))
         return 0.5 * (self.delta**2) @ K
@@ -237,6 +258,7 @@ def contact_wrench(model: Model, q: np.ndarray, dq: np.ndarray, qm: np.ndarray,
     Parameters
     ----------
     model : Model
+        The robot's model.
     q, dq : ndarray (nq,)
         Robot coordinates and rates [m, rad, m/s, rad/s].
     qm, dqm : ndarray (3,)
@@ -303,8 +325,10 @@ class _Rates:
 
 def contact_step(model: Model, q: np.ndarray, qm: np.ndarray, config: CaptureConfig,
                  dt: float) -> tuple[float, int]:  # fmt: skip
-    r"""The contact phase's RK4 step: ``dt / m``, the largest that is at most a
-    :data:`STEPS_PER_PERIOD`-th of the shortest period of the spring-damper.
+    r"""The contact phase's RK4 step ``dt / m``.
+
+    The largest that is at most a :data:`STEPS_PER_PERIOD`-th of the shortest period of the
+    spring-damper.
 
     The relative motion :math:`\delta` linearized at ``(q, qm)``:
     :math:`\ddot\delta = -W(K\delta + C\dot\delta)`, :math:`W = J D^{-1} J^T + J_m D_m^{-1}
@@ -315,6 +339,7 @@ def contact_step(model: Model, q: np.ndarray, qm: np.ndarray, config: CaptureCon
     Parameters
     ----------
     model : Model
+        The robot's model.
     q : ndarray (nq,)
         Robot coordinates at the capture [m, rad].
     qm : ndarray (3,)
@@ -368,6 +393,7 @@ def simulate_contact(
     Returns
     -------
     contact : ContactPhase
+        The contact phase, up to the state just before the lock.
     capture : CaptureResult
         The whole capture, contact and lock: the velocities after the lock, the
         impulse ``int F dt`` plus the lock's, the energies and momenta before the
@@ -390,19 +416,24 @@ def simulate_contact(
 
 
 def disturbance_vector(model: Model, layout: str, dist: Disturbance | None) -> np.ndarray:
-    """The plant's disturbance as a kernel parameter part (layout ``layout``,
-    ``disturbance_parameters``): zeros and the default velocity scale without one.
+    """The plant's disturbance as a kernel parameter part.
+
+    The part of layout ``layout`` (``disturbance_parameters``): zeros and the default
+    velocity scale without a disturbance.
 
     Parameters
     ----------
     model : Model
+        The plant (its kernels hold the layout).
     layout : str
         The name of the part's layout in the model's kernels.
     dist : Disturbance or None
+        The scenario's disturbance, or none.
 
     Returns
     -------
     ndarray
+        The part's values, in the order of the layout.
     """
     d = dist if dist is not None else Disturbance(joints=model.topology.n)
     return model.kernels.layout(layout).pack(
@@ -437,8 +468,25 @@ def _contact_rows_compiled(model: Model, scenario: Scenario) -> tuple[np.ndarray
 
 
 def contact_start(model: Model, scenario: Scenario) -> tuple[np.ndarray, float, int]:
-    """The contact phase's initial state ``x0 = [q, dq, qm, dqm, 0, 0 (6)]``, its step and
-    its number of steps (``duration / step``)."""
+    """The contact phase's initial state, its step and its number of steps.
+
+    Parameters
+    ----------
+    model : Model
+        The plant (the scenario's robot).
+    scenario : Scenario
+        With a compliant ``capture``.
+
+    Returns
+    -------
+    x0 : ndarray (2 nq + 13,)
+        ``[q, dq, qm, dqm, 0, 0 (6)]``: the state at the first contact, the dampers'
+        work and the hands' impulse zero [m, rad, m/s, rad/s, J, N s, N m s].
+    h : float
+        The contact step (:func:`contact_step`) [s].
+    n : int
+        The number of contact steps, ``duration / h``.
+    """
     q0 = np.array(scenario.q_capture)
     qm0 = model.target_pose(q0[: model.nqf])
     h, m = contact_step(model, q0, qm0, scenario.capture, scenario.dt)
@@ -480,9 +528,32 @@ def finish_contact(
     model: Model, scenario: Scenario, X: np.ndarray, h: float,
     wrench: np.ndarray | None = None, delta: np.ndarray | None = None,
 ) -> tuple[ContactPhase, CaptureResult, np.ndarray]:  # fmt: skip
-    """The :class:`ContactPhase` of the contact states ``X`` (one row per step ``h``,
-    ``[q, dq, qm, dqm, E_d, impulse]``; their ``wrench`` and ``delta`` when known), the
-    lock at the last, and the whole capture (see :func:`simulate_contact`)."""
+    """The :class:`ContactPhase` of the contact states, the lock and the whole capture.
+
+    Parameters
+    ----------
+    model : Model
+        The plant (the scenario's robot).
+    scenario : Scenario
+        With a compliant ``capture``.
+    X : ndarray (k, 2 nq + 13)
+        The contact states, one row per step ``h``: ``[q, dq, qm, dqm, E_d, impulse]``
+        [m, rad, m/s, rad/s, J, N s, N m s]; the lock is at the last.
+    h : float
+        The contact step [s].
+    wrench, delta : ndarray (k, 6), optional
+        The states' spring-damper wrench and hand offsets (:func:`contact_wrench`) when
+        known; computed from ``X`` otherwise [N, N m; m, rad].
+
+    Returns
+    -------
+    contact : ContactPhase
+        The contact phase.
+    capture : CaptureResult
+        The whole capture, contact and lock (as :func:`simulate_contact`'s).
+    qf : ndarray (N,)
+        The closed chain's coordinates after the lock [m, rad].
+    """
     nq, config = model.nq, scenario.capture
     q, dq = X[:, :nq], X[:, nq : 2 * nq]
     qm, dqm = X[:, 2 * nq : 2 * nq + 3], X[:, 2 * nq + 3 : 2 * nq + 6]
@@ -536,6 +607,7 @@ def project_closure(model: Model, q: np.ndarray, qm: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     model : Model
+        The robot's model.
     q : ndarray (nq,)
         Robot coordinates (the chain not closed) [m, rad].
     qm : ndarray (3,)
@@ -576,14 +648,18 @@ def project_closure(model: Model, q: np.ndarray, qm: np.ndarray) -> np.ndarray:
 
 
 def momentum_matrix(model: Model, q: np.ndarray, qm: np.ndarray) -> np.ndarray:
-    """``P`` (3, nq + 3): ``[px, py, Lz about O] = P [dq; dqm]`` at ``(q, qm)``, column by
-    column from :meth:`Model.momentum` (linear in the rates).
+    """The momentum matrix ``P``: ``[px, py, Lz about O] = P [dq; dqm]`` at ``(q, qm)``.
+
+    Column by column from :meth:`Model.momentum` (linear in the rates).
 
     Parameters
     ----------
     model : Model
+        The robot's model.
     q : ndarray (nq,)
+        Robot coordinates [m, rad].
     qm : ndarray (3,)
+        Target pose [m, m, rad].
 
     Returns
     -------
@@ -599,7 +675,7 @@ def momentum_matrix(model: Model, q: np.ndarray, qm: np.ndarray) -> np.ndarray:
 class Lock:
     """The grippers' lock (:func:`lock`).
 
-    Attributes
+    Parameters
     ----------
     qf : ndarray (N,)
         The projected closed configuration [m, rad].
@@ -630,6 +706,7 @@ def lock(model: Model, q: np.ndarray, dq: np.ndarray, qm: np.ndarray, dqm: np.nd
     Parameters
     ----------
     model : Model
+        The robot's model.
     q, dq : ndarray (nq,)
         The robot just before the lock [m, rad, m/s, rad/s].
     qm, dqm : ndarray (3,)
@@ -640,6 +717,7 @@ def lock(model: Model, q: np.ndarray, dq: np.ndarray, qm: np.ndarray, dqm: np.nd
     Returns
     -------
     Lock
+        The closed configuration, the shift to it and the impact map there.
 
     Raises
     ------
@@ -676,7 +754,7 @@ LIMIT_STIFFNESS = (1e3, 1e4, 1e5, 1e6, 1e7, 1e8)
 class CaptureLimit:
     """The same compliant capture at growing stiffness (:func:`capture_limit`).
 
-    Attributes
+    Parameters
     ----------
     scenario : Scenario
         The scenario (its capture the base of the scaling).
@@ -707,8 +785,14 @@ class CaptureLimit:
         return float(self.scenario.capture.duration)
 
     def as_dict(self) -> dict[str, Any]:
-        """``limit.json``: the scenario's name, the duration, the scaling, the impulsive
-        reference and the rows (JSON-ready, SI units)."""
+        """The content of ``limit.json``.
+
+        Returns
+        -------
+        dict
+            The scenario's name, the duration, the scaling, the impulsive reference and
+            the rows (JSON-ready, SI units).
+        """
         return {
             "scenario": self.scenario.name,
             "duration_s": self.duration,
@@ -719,7 +803,13 @@ class CaptureLimit:
         }
 
     def table(self) -> str:
-        """The rows as a plain-text table."""
+        """The rows as a plain-text table.
+
+        Returns
+        -------
+        str
+            A header, one line per stiffness and the impulse model's line.
+        """
         head = (f"{'k_lin N/m':>10} {'step s':>9} {'peak F L N':>11} {'peak F R N':>11} "
                 f"{'impulse s':>10} {'max sep m':>10} {'|ddqf| rel':>11}")  # fmt: skip
         lines = [head]
@@ -738,8 +828,9 @@ class CaptureLimit:
 
 def capture_limit(scenario: Scenario,
                   stiffness: tuple[float, ...] = LIMIT_STIFFNESS) -> CaptureLimit:  # fmt: skip
-    """The scenario's compliant capture at each linear stiffness of ``stiffness``, the
-    rotational one scaled alike and the damping at a fixed damping ratio
+    """The scenario's compliant capture at each linear stiffness of ``stiffness``.
+
+    The rotational stiffness scaled alike and the damping at a fixed damping ratio
     (``C = C0 sqrt(k / k0)``, ``k0``, ``C0`` the scenario's, or the defaults of
     :class:`~dualarm.sim.scenario.CaptureConfig` for an impulsive scenario), each run to
     just after the lock, against the impulsive run at the same time.
@@ -755,6 +846,7 @@ def capture_limit(scenario: Scenario,
     Returns
     -------
     CaptureLimit
+        The rows, one per stiffness, and the impulsive reference.
 
     Raises
     ------
