@@ -68,19 +68,22 @@ MAX_RESULT_BYTES = 4 * 2**30
 
 
 def bytes_per_sample(controller: ControllerConfig | None, n_joints: int = 6) -> int:
-    """Memory of one recorded sample of a run [bytes]: ``15 + 5 N`` float64 values
-    (:data:`RECORD_FLOATS` for the paper's ``N = 6``) plus the controller's adaptive
-    weights (``N - 2`` per fuzzy rule).
+    """Memory of one recorded sample of a run [bytes].
+
+    ``15 + 5 N`` float64 values (:data:`RECORD_FLOATS` for the paper's ``N = 6``) plus the
+    controller's adaptive weights (``N - 2`` per fuzzy rule).
 
     Parameters
     ----------
     controller : ControllerConfig or None
+        The run's controller (its rules size the weights); ``None``: no weights.
     n_joints : int
         Joints ``N`` of the robot (default 6, the paper's).
 
     Returns
     -------
     int
+        Bytes per sample.
     """
     sizes = LawSizes(n_joints)
     floats = RECORD_FLOATS + 5 * (sizes.n_joints - 6)
@@ -111,8 +114,9 @@ def _vector(name: str, value: Any, n: int) -> np.ndarray:
 
 
 def vector_sizes(n_joints: int) -> dict[str, int]:
-    """Lengths of the scenario's vectors for a robot of ``n_joints`` joints (the paper's:
-    :data:`SIZES`).
+    """The lengths of the scenario's vectors for a robot of ``n_joints`` joints.
+
+    The paper's: :data:`SIZES`.
 
     Parameters
     ----------
@@ -197,16 +201,17 @@ def _per_joint(name: str, value: Any, unit: str, n: int = 6) -> np.ndarray:
 
 @dataclass(frozen=True, eq=False)
 class Disturbance:
-    r"""What acts on the plant besides the actuators, and the noise on what the controller
-    measures. The controller never sees these parameters (its model has no friction, no
-    external torque), only the noisy measurements.
+    r"""What acts on the plant besides the actuators, and the noise on what is measured.
+
+    The controller never sees these parameters (its model has no friction, no external
+    torque), only the noisy measurements.
 
     Joint friction on each of the six joints th1..th6, from the joint rates
     ``dq = U^T dqf``, enters the closed chain like the motor torques:
 
     .. math:: \tau_{f,j} = -(c_{v,j}\,\dot q_j + c_{c,j}\tanh(\dot q_j / v_s))
 
-    Attributes
+    Parameters
     ----------
     joint_viscous : ndarray (6,)
         Viscous friction coefficients ``c_v`` of th1..th6 [N m s/rad], >= 0.
@@ -276,15 +281,17 @@ class Disturbance:
         Returns
         -------
         ndarray, shape (6,)
+            :math:`\tau_{f,j}` of th1..th6 [N m].
         """
         dq = np.asarray(dq_joints, dtype=float)
         return -(self.joint_viscous * dq
                  + self.joint_coulomb * np.tanh(dq / self.coulomb_velocity))  # fmt: skip
 
     def measurement_noise(self, n_samples: int) -> np.ndarray:
-        """The noise of ``n_samples`` samples, (n_samples, 2 (N - 2)) (the paper: 8): row
-        ``j`` is added at the ``j``-th sample of the law to ``[th0..th3 (rad), their rates
-        (rad/s)]`` (another robot: its subsystems' coordinates, then their rates).
+        """The measurement noise of ``n_samples`` samples of the law.
+
+        Row ``j`` is added at the ``j``-th sample of the law to ``[th0..th3 (rad), their
+        rates (rad/s)]`` (another robot: its subsystems' coordinates, then their rates).
 
         Drawn as ``Generator(PCG64(seed)).standard_normal((n_samples, 2 (N - 2)))``, scaled
         per column by ``sensor_noise``; zeros (no draw) without noise.
@@ -297,6 +304,7 @@ class Disturbance:
         Returns
         -------
         ndarray, shape (n_samples, 2 (N - 2))
+            The noise (the paper: 8 columns) [rad, rad/s].
         """
         sizes = LawSizes(self.joints)
         if not self.noisy:
@@ -319,6 +327,7 @@ class Disturbance:
         Returns
         -------
         Disturbance
+            The checked settings.
 
         Raises
         ------
@@ -329,7 +338,13 @@ class Disturbance:
         return cls(**data, joints=joints)
 
     def as_mapping(self) -> dict[str, Any]:
-        """The settings as plain data (SI units), the inverse of :meth:`from_mapping`."""
+        """The settings as plain data (SI units), the inverse of :meth:`from_mapping`.
+
+        Returns
+        -------
+        dict
+            The ``[disturbance]`` table's keys and values.
+        """
         return {
             "joint_viscous": self.joint_viscous.tolist(),
             "joint_coulomb": self.joint_coulomb.tolist(),
@@ -340,7 +355,18 @@ class Disturbance:
         }
 
     def replace(self, **changes: Any) -> Disturbance:
-        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
+        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        Disturbance
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -386,7 +412,7 @@ class CaptureConfig:
     closed chain goes on. The spring and damper are ignored by the impulse model (they
     are still checked, and kept in the file).
 
-    Attributes
+    Parameters
     ----------
     model : {"impulse", "compliant"}
         The capture model.
@@ -432,6 +458,7 @@ class CaptureConfig:
         Returns
         -------
         CaptureConfig
+            The checked settings.
 
         Raises
         ------
@@ -442,12 +469,29 @@ class CaptureConfig:
         return cls(**data)
 
     def as_mapping(self) -> dict[str, Any]:
-        """The settings as plain data (SI units), the inverse of :meth:`from_mapping`."""
+        """The settings as plain data (SI units), the inverse of :meth:`from_mapping`.
+
+        Returns
+        -------
+        dict
+            The ``[capture]`` table's keys and values.
+        """
         return {"model": self.model, "stiffness": self.stiffness.tolist(),
                 "damping": self.damping.tolist(), "duration": self.duration}  # fmt: skip
 
     def replace(self, **changes: Any) -> CaptureConfig:
-        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
+        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        CaptureConfig
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -461,7 +505,7 @@ class Scenario:
 
     Every vector is sized by the robot's ``N`` joints (the paper's: ``N = 6``).
 
-    Attributes
+    Parameters
     ----------
     params : Params or dict
         The plant: robot and target (the controller has its own nominal model). For the
@@ -488,6 +532,7 @@ class Scenario:
     qf_desired : ndarray (N,) or None
         Desired configuration of the controller; ``None``: the capture configuration.
     name : str
+        The scenario's name (a run directory's default name).
     disturbance : Disturbance or None
         Friction, external base torque and sensor noise; ``None``: none.
     robot : Robot
@@ -615,8 +660,10 @@ class Scenario:
 
     @property
     def contact_steps(self) -> int:
-        """Steps ``dt`` of a compliant capture's contact phase (``0`` for the impulse
-        model): the closed chain starts at sample ``contact_steps``."""
+        """Steps ``dt`` of a compliant capture's contact phase (``0`` for the impulse model).
+
+        The closed chain starts at sample ``contact_steps``.
+        """
         cap = self.capture
         return 0 if cap is None or not cap.compliant else round(cap.duration / self.dt)
 
@@ -698,14 +745,31 @@ class Scenario:
         return np.array(self.q_capture[:n] if self.qf_desired is None else self.qf_desired)
 
     def replace(self, **changes: Any) -> Scenario:
-        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
+        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        Scenario
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
     # ------------------------------------------------------------------ constructors
     @classmethod
     def paper(cls) -> Scenario:
-        """MODEL.md's scenario with the documented controller settings (``[controller]``
-        defaults of :class:`ControllerConfig`)."""
+        """The paper's scenario: MODEL.md's, with the documented controller settings.
+
+        Returns
+        -------
+        Scenario
+            Named ``paper``, with the ``[controller]`` defaults of
+            :class:`ControllerConfig`.
+        """
         return cls(name="paper", controller=ControllerConfig())
 
     @classmethod
@@ -800,8 +864,14 @@ class Scenario:
         return cls.from_mapping(data, base=Path(path).parent)
 
     def as_mapping(self) -> dict[str, Any]:
-        """The scenario as plain data (SI units), the inverse of :meth:`from_mapping`
-        (a robot that is not the paper's as an inline ``robot`` table)."""
+        """The scenario as plain data (SI units), the inverse of :meth:`from_mapping`.
+
+        Returns
+        -------
+        dict
+            The scenario file's tables and keys; a robot that is not the paper's as an
+            inline ``robot`` table.
+        """
         out: dict[str, Any] = {
             "name": self.name,
             "t_control": self.t_control,
@@ -827,8 +897,16 @@ class Scenario:
         return out
 
     def to_toml(self) -> str:
-        """TOML text that :meth:`from_toml` reads back to an equal scenario (``tomli_w``:
-        floats written with ``repr``, which round-trips exactly; any string escaped)."""
+        """TOML text that :meth:`from_toml` reads back to an equal scenario.
+
+        Written by ``tomli_w``: floats with ``repr``, which round-trips exactly; any string
+        escaped.
+
+        Returns
+        -------
+        str
+            The scenario file.
+        """
         return tomli_w.dumps(self.as_mapping())
 
 
@@ -843,5 +921,6 @@ def scenarios_equal(a: Scenario, b: Scenario) -> bool:
     Returns
     -------
     bool
+        Whether every field is equal.
     """
     return a.as_mapping() == b.as_mapping()
