@@ -105,9 +105,10 @@ def _check_key(where: str, key: str) -> None:
 class Distribution:
     """How one input varies.
 
-    Attributes
+    Parameters
     ----------
     kind : {"uniform", "loguniform", "normal", "choice"}
+        The distribution.
     args : tuple of float
         ``(lo, hi)``, ``(lo, hi)`` (both > 0), ``(mean, std)``, or the choices.
     """
@@ -129,6 +130,7 @@ class Distribution:
         Returns
         -------
         Distribution
+            The checked distribution.
 
         Raises
         ------
@@ -168,8 +170,9 @@ class Distribution:
         return cls(kind, vals)
 
     def ppf(self, u: np.ndarray) -> np.ndarray:
-        """The quantile function at ``u`` in [0, 1] (the value below which a fraction
-        ``u`` of the distribution lies).
+        """The quantile function at ``u`` in [0, 1].
+
+        The value below which a fraction ``u`` of the distribution lies.
 
         Parameters
         ----------
@@ -206,6 +209,9 @@ class Distribution:
         Returns
         -------
         ndarray
+            ``n`` levels of a continuous input (evenly spaced for ``uniform``, log-spaced
+            for ``loguniform``, the mid-quantiles of ``normal``); every choice of a
+            ``choice``.
         """
         if self.kind == "choice":
             return np.asarray(self.args)
@@ -221,6 +227,7 @@ class Distribution:
         Returns
         -------
         str
+            The kind and its arguments.
         """
         return f"{self.kind} [{', '.join(f'{v:g}' for v in self.args)}]"
 
@@ -230,6 +237,7 @@ class Distribution:
         Returns
         -------
         dict
+            One entry, the kind to the list of its arguments.
         """
         return {self.kind: list(self.args)}
 
@@ -245,7 +253,7 @@ def _is_real(value: Any) -> bool:
 class Target:
     """Where a spec key lands in the scenario document, and how its value is written.
 
-    Attributes
+    Parameters
     ----------
     key : str
         The key as written in the spec (``"params.mm"``).
@@ -277,6 +285,7 @@ def parse_key(where: str, key: str) -> list[tuple[str, tuple[int, ...]]]:
     Returns
     -------
     list of (name, indices)
+        Each dotted part's name and its indices.
 
     Raises
     ------
@@ -353,9 +362,10 @@ def _si_vector(doc: dict, base: str, joints: int) -> list[float]:
 
 
 def document_robot(doc: dict) -> Any:
-    """The robot of a scenario document: its ``robot`` entry (a path, relative to the
-    working directory, a packaged name or an inline table), read once and put back in
-    the document as the :class:`~dualarm.model.model.Robot`; the paper's when absent.
+    """The robot of a scenario document, read once and put back in it.
+
+    Its ``robot`` entry (a path, relative to the working directory, a packaged name or an
+    inline table) becomes the :class:`~dualarm.model.model.Robot`; the paper's when absent.
 
     Parameters
     ----------
@@ -365,6 +375,7 @@ def document_robot(doc: dict) -> Any:
     Returns
     -------
     Robot
+        The document's robot.
     """
     if doc.get("robot") is None:
         return _robot(None)
@@ -373,17 +384,20 @@ def document_robot(doc: dict) -> Any:
 
 
 def parameter_names(robot: Any) -> tuple[str, ...]:
-    """The names ``params.<name>`` and ``controller.nominal.<name>`` take for ``robot``:
-    the paper's 26 (:data:`~dualarm.model.params.PARAM_NAMES`) for the paper's robot,
-    else :attr:`~dualarm.model.robot.RobotTopology.param_names`.
+    """The names ``params.<name>`` and ``controller.nominal.<name>`` take for ``robot``.
+
+    The paper's 26 (:data:`~dualarm.model.params.PARAM_NAMES`) for the paper's robot, else
+    :attr:`~dualarm.model.robot.RobotTopology.param_names`.
 
     Parameters
     ----------
     robot : Robot
+        The study's robot.
 
     Returns
     -------
     tuple of str
+        The parameter names.
     """
     return PARAM_NAMES if robot.is_paper else robot.topology.param_names
 
@@ -456,8 +470,10 @@ def _resolve_controller(where: str, doc: dict, parts) -> Target:
 
 
 def resolve(where: str, doc: dict, key: str) -> Target:
-    """Where ``key`` lands in the scenario document ``doc`` (which may be changed to hold
-    it: a missing ``[params]`` table, a vector put in SI units).
+    """Where ``key`` lands in the scenario document ``doc``.
+
+    The document may be changed to hold it: a missing ``[params]`` table added, a vector
+    put in SI units.
 
     Parameters
     ----------
@@ -471,6 +487,7 @@ def resolve(where: str, doc: dict, key: str) -> Target:
     Returns
     -------
     Target
+        The key's place in the document and its conversion.
 
     Raises
     ------
@@ -547,7 +564,7 @@ def _is_distribution(value: dict) -> bool:
 class StudySpec:
     """A validated study: the scenario, what varies, and how it is sampled.
 
-    Attributes
+    Parameters
     ----------
     text : str
         The spec as written (stored with the results).
@@ -559,7 +576,9 @@ class StudySpec:
     samples : int
         As in the spec (see :attr:`n_samples` for the count).
     seed : int
+        The seed of the design (``random``, ``sobol``).
     method : {"random", "sobol", "grid"}
+        How the inputs are sampled.
     fixed : dict
         Key -> value.
     vary : dict
@@ -594,6 +613,7 @@ class StudySpec:
         Returns
         -------
         StudySpec
+            The validated spec.
 
         Raises
         ------
@@ -626,6 +646,7 @@ class StudySpec:
         Returns
         -------
         StudySpec
+            The validated spec.
 
         Raises
         ------
@@ -701,6 +722,7 @@ class StudySpec:
         Returns
         -------
         ndarray or None
+            Shape (n, d), in the unit hypercube; ``None`` for a ``grid``.
         """
         d = len(self.vary)
         if self.method == "random":
@@ -723,6 +745,7 @@ class StudySpec:
         Returns
         -------
         ndarray
+            Shape (n, d), in the keys' own units.
         """
         dists = list(self.vary.values())
         if self.method == "grid":
@@ -753,13 +776,15 @@ class StudySpec:
         return scenario_for(self.document, self.targets, values)
 
     def fingerprint(self) -> str:
-        """SHA-256 of what the results depend on: the scenario (with ``[fixed]``), the
-        varied keys and their distributions, the method, the sample count and the seed
-        (not the comments or layout of the spec text).
+        """SHA-256 of what the results depend on.
+
+        The scenario (with ``[fixed]``), the varied keys and their distributions, the
+        method, the sample count and the seed (not the comments or layout of the spec text).
 
         Returns
         -------
         str
+            The hex digest.
         """
         canon = {
             "format": SPEC_FORMAT,
@@ -788,6 +813,7 @@ def scenario_for(document: dict, targets: tuple[Target, ...], values: np.ndarray
     Returns
     -------
     Scenario
+        The checked scenario.
     """
     doc = dict(document)  # copied only along the paths set (a deep copy costs ~2 ms)
     for target, value in zip(targets, values, strict=True):
