@@ -88,8 +88,9 @@ PAPER_JOINTS = 6
 
 
 def controlled(n_joints: int) -> tuple[int, ...]:
-    """Indices into ``qf`` of the subsystems of a robot of ``n_joints`` joints: ``th0``
-    and the independent joints, ``2 .. N - 1`` (:class:`~dualarm.sim.law.LawSizes`).
+    """The indices into ``qf`` of the subsystems of a robot of ``n_joints`` joints.
+
+    ``th0`` and the independent joints, ``2 .. N - 1`` (:class:`~dualarm.sim.law.LawSizes`).
 
     Parameters
     ----------
@@ -99,6 +100,7 @@ def controlled(n_joints: int) -> tuple[int, ...]:
     Returns
     -------
     tuple of int
+        ``(2, 3, ..., N - 1)``.
     """
     return tuple(range(2, 2 + law.LawSizes(n_joints).n_subsystems))
 A_DI = np.array([[0.0, 1.0], [0.0, 0.0]])
@@ -129,7 +131,7 @@ class ControllerConfig:
     subsystem are the paper's settings (the same gains for every subsystem, ``Z`` the
     identity); an array of another length is refused naming the field.
 
-    Attributes
+    Parameters
     ----------
     K : ndarray (N - 2, 2)
         ``[k_i1, k_i2]`` per subsystem (the paper: th0, th1, th2, th3), ``u_d = qdd_d + K e``
@@ -303,6 +305,7 @@ class ControllerConfig:
         Returns
         -------
         ControllerConfig
+            The checked settings.
 
         Raises
         ------
@@ -355,7 +358,18 @@ class ControllerConfig:
         return out
 
     def replace(self, **changes: Any) -> ControllerConfig:
-        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`)."""
+        """A copy with some fields changed (validated again, as :func:`dataclasses.replace`).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values.
+
+        Returns
+        -------
+        ControllerConfig
+            The copy.
+        """
         import dataclasses
 
         return dataclasses.replace(self, **changes)
@@ -513,9 +527,30 @@ def distribute_torques(S: np.ndarray, taubar_b: np.ndarray, Z: np.ndarray) -> np
 
 @dataclass
 class ControlOutput:
-    """One sample of the law: applied torques, the signals behind them and the next
-    adaptive weights (the paper robot's sizes below; a robot of ``N`` joints has ``N + 1``
-    torques, ``N`` generalized forces and ``N - 2`` subsystems)."""
+    r"""One sample of the law: the torques, the signals behind them and the next weights.
+
+    The paper robot's sizes below; a robot of ``N`` joints has ``N + 1`` torques, ``N``
+    generalized forces and ``N - 2`` subsystems, each of ``n_rules`` fuzzy rules.
+
+    Parameters
+    ----------
+    tau : ndarray (7,)
+        Applied torques ``[tau0, tau1..tau6]``, within the limits [N m].
+    taubar : ndarray (6,)
+        Commanded generalized force on ``qf`` [N m].
+    v : ndarray (4,)
+        Acceleration commands of the subsystems th0..th3 [rad/s^2].
+    e : ndarray (4, 2)
+        Tracking errors ``[q_d - q, dq_d - dq]`` of the subsystems [rad, rad/s].
+    xi : ndarray (4, n_rules)
+        Fuzzy basis :math:`\xi(y)` of each subsystem.
+    delivered : ndarray (4,)
+        Generalized forces of th0..th3 the torques deliver [N m].
+    frozen : ndarray (4,)
+        True for a subsystem whose adaptation is frozen (anti-windup).
+    z_next : ndarray (4 n_rules,)
+        Adaptive weights of the next sample [rad/s^2].
+    """
 
     tau: np.ndarray  # (7,) [N m], within the limits
     taubar: np.ndarray  # (6,) commanded generalized force on qf [N m]
@@ -528,8 +563,9 @@ class ControlOutput:
 
 
 def reduced_inertia(Mbar: np.ndarray, n_joints: int = PAPER_JOINTS) -> np.ndarray:
-    r"""The inertia that the controlled coordinates see when the base translation moves
-    freely: the Schur complement of ``Mbar`` eliminating ``x0, y0``.
+    r"""The inertia that the controlled coordinates see when the base translation moves freely.
+
+    The Schur complement of ``Mbar`` eliminating ``x0, y0``:
 
     .. math:: M_s = M_{aa} - M_{au} M_{uu}^{-1} M_{ua},\quad a = (th_0..th_3),\ u = (x_0, y_0)
 
@@ -558,6 +594,7 @@ class FuzzyHinfController:
     Parameters
     ----------
     config : ControllerConfig
+        The gains and the fuzzy system.
     qf_desired : ndarray (N,)
         Constant desired configuration (the capture configuration by default).
     period : float, optional
@@ -621,8 +658,9 @@ class FuzzyHinfController:
         self._dq0 = np.array(dqf, dtype=float)[list(self.controlled)]
 
     def reference(self, t: float | None) -> np.ndarray:
-        """``(N - 2, 3)``: ``[q_d, dq_d, ddq_d]`` of the subsystems (the paper's
-        th0..th3) at ``t`` (``None``: the goal).
+        """The reference ``[q_d, dq_d, ddq_d]`` of the subsystems at ``t``.
+
+        The paper's th0..th3; ``t = None``: the goal.
 
         Parameters
         ----------
@@ -644,12 +682,20 @@ class FuzzyHinfController:
         )
 
     def initial_state(self) -> np.ndarray:
-        """Adaptive weights ``W_i`` (all zero at the start), flattened ((N - 2) rules,)."""
+        """The adaptive weights ``W_i`` at the start: all zero.
+
+        Returns
+        -------
+        ndarray ((N - 2) n_rules,)
+            The weights, flattened [rad/s^2].
+        """
         return np.zeros(self.n_states)
 
     def desired_history(self, t: np.ndarray, n_free: int) -> np.ndarray:
-        """``qf_desired`` (n, N) on the time grid ``t``: the goal, and from sample
-        ``n_free`` on (controller on) the reference of the controlled coordinates.
+        """The desired ``qf`` on the time grid ``t``.
+
+        The goal, and from sample ``n_free`` on (controller on) the reference of the
+        controlled coordinates.
 
         Parameters
         ----------
@@ -711,9 +757,11 @@ class FuzzyHinfController:
     def evaluate(
         self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None = None
     ) -> ControlOutput:
-        """One sample of the law (:mod:`dualarm.law`) from the measured state and the
-        adaptive weights ``z`` at time ``t`` [s] (``t = None``: the reference at its
-        goal): the torques to hold until the next sample, and the next weights.
+        """One sample of the law (:mod:`dualarm.sim.law`).
+
+        From the measured state and the adaptive weights ``z`` at time ``t`` [s]
+        (``t = None``: the reference at its goal): the torques to hold until the next
+        sample, and the next weights.
 
         {params_law_returns}
         ControlOutput
@@ -741,8 +789,9 @@ class FuzzyHinfController:
     def state_derivative(
         self, qf: np.ndarray, dqf: np.ndarray, z: np.ndarray, t: float | None = None
     ) -> np.ndarray:
-        r"""Continuous adaptive law :math:`\dot W_i = \eta (e_i^T P_i B) \xi_i`,
-        flattened (4 N,); a sample's update is ``z + period * rate`` (unless frozen).
+        r"""The continuous adaptive law :math:`\dot W_i = \eta (e_i^T P_i B) \xi_i`.
+
+        Flattened (4 N,); a sample's update is ``z + period * rate`` (unless frozen).
 
         {params_law_returns}
         ndarray, shape (4 N,)
@@ -753,7 +802,13 @@ class FuzzyHinfController:
         return np.array(law.weight_rates(law.NumpyOps, t_law, qf, dqf, z, k))
 
     def constants(self) -> np.ndarray:
-        """The constants vector of the compiled closed-loop kernel (:func:`law.pack`)."""
+        """The constants vector of the compiled closed-loop kernel.
+
+        Returns
+        -------
+        ndarray
+            ``c`` (:func:`dualarm.sim.law.pack`).
+        """
         return law.pack(
             self.config, self.input_scale, self.P, self._goal, self._q0, self._dq0, self._t0,
             self.period, self._z_root,
