@@ -82,10 +82,12 @@ NOISE_NAMES: tuple[str, ...] = ("angle_rad", "rate_rad_s", "position_m", "veloci
 
 
 class IdentificationError(ValueError):
-    """Data that do not determine the target's parameters: the target at rest, a window
-    of one sample, a design whose condition number exceeds :data:`CONDITION_LIMIT`. The
-    message names what the run does not excite (``"the run does not excite the target's
-    inertia: ..."``)."""
+    """Data that do not determine the target's parameters.
+
+    The target at rest, a window of one sample, a design whose condition number exceeds
+    :data:`CONDITION_LIMIT`. The message names what the run does not excite (``"the run
+    does not excite the target's inertia: ..."``).
+    """
 
 
 # --------------------------------------------------------------------------- geometry
@@ -131,8 +133,7 @@ def _values(scenario: Scenario, params: Params | Mapping[str, Any] | None = None
 
 
 def target_truth(scenario: Scenario) -> dict[str, float]:
-    """The target of a run's plant: ``{"mm", "cx", "cy", "Im"}`` (kg, m, m, kg m^2), the
-    centre in the first grasp frame (:func:`centre_in_grasp_frame`).
+    """The target of a run's plant: its mass, mass centre and inertia.
 
     Parameters
     ----------
@@ -142,6 +143,8 @@ def target_truth(scenario: Scenario) -> dict[str, float]:
     Returns
     -------
     dict[str, float]
+        ``{"mm", "cx", "cy", "Im"}`` [kg, m, m, kg m^2], the centre in the first grasp frame
+        (:func:`centre_in_grasp_frame`).
     """
     instance("scenario", scenario, Scenario, "dualarm.Scenario")
     values = _values(scenario)
@@ -150,10 +153,10 @@ def target_truth(scenario: Scenario) -> dict[str, float]:
 
 
 def target_regressor(hand: np.ndarray, twist: np.ndarray) -> np.ndarray:
-    r"""The target's momenta and mass moment as linear maps of ``theta = [mm, mm cx,
-    mm cy, I_g]``, at each sample: ``Y @ theta = [p_mx, p_my, L_m, S_mx, S_my]``.
+    r"""The target's momenta and mass moment as linear maps of its parameters.
 
-    See the module's equations: ``p_m = mm v + omega perp(R a)``, ``L_m = mm r x v +
+    At each sample ``Y @ theta = [p_mx, p_my, L_m, S_mx, S_my]``, ``theta = [mm, mm cx,
+    mm cy, I_g]``. See the module's equations: ``p_m = mm v + omega perp(R a)``, ``L_m = mm r x v +
     omega r . R a + (R a) x v + I_g omega`` (about O), ``S_m = mm r_m = mm r + R a``,
     ``a = mm c``, ``R = R(phi)`` of the hand (the first grasp frame once grasped).
 
@@ -192,7 +195,7 @@ def target_regressor(hand: np.ndarray, twist: np.ndarray) -> np.ndarray:
 class Identification:
     """The target identified from a run: estimates, their standard errors, the fit.
 
-    Attributes
+    Parameters
     ----------
     mm : float
         Mass [kg].
@@ -218,6 +221,7 @@ class Identification:
     theta : ndarray, shape (9,)
         The least-squares unknowns, :data:`THETA_NAMES` (``S0`` at ``t = 0``).
     theta_covariance : ndarray, shape (9, 9)
+        The covariance of ``theta``.
     window : tuple[float, float]
         Times of the first and last sample used [s].
     rate : float
@@ -262,8 +266,11 @@ class Identification:
 
     @property
     def momenta(self) -> dict[str, Any]:
-        """The constants: ``{"p0": [px, py] N s, "L0": N m s (about O, at t = 0),
-        "S0": [x, y] kg m (the mass moment at t = 0)}``."""
+        """The constants of the balances, estimated with the target.
+
+        ``{"p0": [px, py] N s, "L0": N m s (about O, at t = 0), "S0": [x, y] kg m (the mass
+        moment at t = 0)}``.
+        """
         th = self.theta
         return {"p0": th[4:6].tolist(), "L0": float(th[6]), "S0": th[7:9].tolist()}
 
@@ -278,7 +285,14 @@ class Identification:
         )
 
     def to_dict(self) -> dict[str, Any]:
-        """The identification as JSON-ready data (SI units; no arrays of samples)."""
+        """The identification as JSON-ready data.
+
+        Returns
+        -------
+        dict
+            The estimates, their standard errors and the fit, SI units; no arrays of
+            samples.
+        """
         return {
             "estimates": self.estimates,
             "std": dict(self.std),
@@ -477,8 +491,9 @@ class _Kinematics:
 
 
 def momentum_map(model: Model, q: np.ndarray) -> np.ndarray:
-    r"""The robot's own momentum as a linear map of its rates: ``[px, py, Lz] = P dq``
-    (3, nq), ``Lz`` about O.
+    r"""The robot's own momentum as a linear map of its rates: ``[px, py, Lz] = P dq``.
+
+    ``P`` is (3, nq), ``Lz`` about O.
 
     ``x0, y0`` are the base mass centre O0 and every body turns about O0 with ``th0``,
     so the first three rows of ``D dq`` are the linear momentum and the angular momentum
@@ -489,6 +504,7 @@ def momentum_map(model: Model, q: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     model : Model
+        The robot's model.
     q : ndarray, shape (nq,)
         Robot coordinates [m, rad].
 
@@ -758,6 +774,7 @@ def identify(result: Result, rate: float = 100.0, noise: Any = None, seed: int =
     Returns
     -------
     Identification
+        The estimates, their standard errors and the fit.
 
     Raises
     ------
@@ -845,18 +862,24 @@ def identify(result: Result, rate: float = 100.0, noise: Any = None, seed: int =
 def identify_windows(result: Result, lengths: Any = None, rate: float = 100.0,
                      noise: Any = None, seed: int = 0, window: Any = None
                      ) -> list[Identification]:  # fmt: skip
-    """The identification over growing windows ``(t0, t0 + L)``: how the estimates and
-    their standard errors grow with the window. The measurements (and their noise) are
-    the same samples in every window (:func:`identify`).
+    """The identification over growing windows ``(t0, t0 + L)``.
+
+    How the estimates and their standard errors change with the window. The measurements
+    (and their noise) are the same samples in every window (:func:`identify`).
 
     Parameters
     ----------
     result : Result
+        A run, as :func:`identify`'s.
     lengths : array_like, optional
         Window lengths [s], > 0 (a window past ``t1`` ends there); default 10 spaced
         geometrically from 0.25 s (or ``t1 - t0``, if shorter) to ``t1 - t0``.
-    rate, noise, seed
-        As :func:`identify`.
+    rate : float
+        Measurement rate [Hz], as :func:`identify`'s.
+    noise : array_like (4,), optional
+        Standard deviations of the measurement noise, as :func:`identify`'s.
+    seed : int
+        Seed of the noise, as :func:`identify`'s.
     window : (float, float), optional
         ``(t0, t1)`` [s], as :func:`identify`'s; default the closed chain's whole run.
 
