@@ -117,8 +117,10 @@ def joint_names(topology: RobotTopology) -> tuple[str, ...]:
 
 
 def elbow_joints(topology: RobotTopology) -> tuple[int, ...]:
-    """The joints whose ``|sin|`` the elbow margin bounds: the first arm's ``nL - 1``
-    (when ``nL >= 2``) and the second arm's ``N - 1`` (the solver's branch joint).
+    """The joints whose ``|sin|`` the elbow margin bounds.
+
+    The first arm's ``nL - 1`` (when ``nL >= 2``) and the second arm's ``N - 1`` (the
+    solver's branch joint).
 
     Parameters
     ----------
@@ -146,13 +148,12 @@ def _perp(angle: float) -> np.ndarray:
 
 @shared_docs
 class GraspedPoses:
-    """The robot poses whose hands hold a target fixed in the world, ``q(d)``, from the
-    kernels.
+    """The robot poses ``q(d)`` whose hands hold a target fixed in the world.
 
-    ``d`` (``N - 3``) are the closed chain's independent joints; ``th0`` sets the first
-    hand's angle, ``(x0, y0)`` its position (the target pose from a base at the origin,
-    shifted), and the closed-form solver ``solve_closure`` the second arm's last three
-    joints (module docstring).
+    From the kernels. ``d`` (``N - 3``) are the closed chain's independent joints; ``th0``
+    sets the first hand's angle, ``(x0, y0)`` its position (the target pose from a base at
+    the origin, shifted), and the closed-form solver ``solve_closure`` the second arm's last
+    three joints (module docstring).
 
     Parameters
     ----------
@@ -192,8 +193,9 @@ class GraspedPoses:
         self._p_col, self._w_col = topo.n - 1, topo.n + 1
 
     def independent(self, d: np.ndarray) -> np.ndarray:
-        """The closed-chain coordinates ``qf`` of decisions ``d``: the base pose that
-        puts the first hand on its grasp frame, then ``d``.
+        """The closed-chain coordinates ``qf`` of decisions ``d``.
+
+        The base pose that puts the first hand on its grasp frame, then ``d``.
 
         Parameters
         ----------
@@ -217,9 +219,10 @@ class GraspedPoses:
         return qf
 
     def pose(self, d: np.ndarray) -> tuple[np.ndarray, Any]:
-        """The robot poses ``q`` of decisions ``d`` and the wrist distances ``r`` of the
-        second arm's solver (unchecked: out of reach the solver's clamped pose, whose
-        second hand misses its grasp frame).
+        """The robot poses ``q`` of decisions ``d`` and the second arm's wrist distances ``r``.
+
+        Unchecked: out of reach, the solver's clamped pose, whose second hand misses its
+        grasp frame.
 
         Parameters
         ----------
@@ -247,8 +250,9 @@ class GraspedPoses:
         return q.reshape(*qf.shape[:-1], -1), r.reshape(qf.shape[:-1])
 
     def closed(self, d: np.ndarray) -> np.ndarray:
-        """The grasped pose of decision ``d``, checked (``Model.solve_closure``), with
-        every angle wrapped into ``[-pi, pi)``.
+        """The grasped pose of decision ``d``, checked (``Model.solve_closure``).
+
+        Every angle wrapped into ``[-pi, pi)``.
 
         Parameters
         ----------
@@ -267,9 +271,10 @@ class GraspedPoses:
         return q
 
     def cosine(self, r: Any) -> Any:
-        """The second arm's law-of-cosines value ``c = (r^2 - l_a^2 - l_b^2) / (2 l_a
-        l_b)`` of wrist distances ``r`` (links ``N - 2``, ``N - 1``): ``cos th_{N-1}`` in
-        reach, ``|c| > 1`` out of it.
+        """The second arm's law-of-cosines value ``c`` of wrist distances ``r``.
+
+        ``c = (r^2 - l_a^2 - l_b^2) / (2 l_a l_b)`` (links ``N - 2``, ``N - 1``):
+        ``cos th_{N-1}`` in reach, ``|c| > 1`` out of it.
 
         Parameters
         ----------
@@ -285,8 +290,7 @@ class GraspedPoses:
         return (r * r - la * la - lb * lb) / (2.0 * la * lb)
 
     def elbow_cosine(self, q: np.ndarray, r: float) -> tuple[float, np.ndarray]:
-        r"""The second arm's law-of-cosines value ``c`` and ``dc/dd`` (N - 3,), in and
-        out of reach.
+        r"""The second arm's law-of-cosines value ``c`` and ``dc/dd``, in and out of reach.
 
         ``c`` (:meth:`cosine`) is ``cos th_{N-1}`` in reach. Its derivative, with ``u``
         the unit vector from joint ``N - 2`` to joint ``N`` (``joint_positions``; on the
@@ -340,6 +344,7 @@ def pose_jacobian(model: Model, q: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     model : Model
+        The robot's model.
     q : array_like, shape (nq,)
         A grasped pose [m, rad].
 
@@ -362,7 +367,7 @@ def pose_jacobian(model: Model, q: np.ndarray) -> np.ndarray:
 class Candidate:
     """A local optimum of the planner (or any capture pose, evaluated).
 
-    Attributes
+    Parameters
     ----------
     q_capture : ndarray (nq,)
         The pose [m, rad].
@@ -373,7 +378,7 @@ class Candidate:
     impulse : float
         ``|P_L| + |P_R|`` [N s].
     energy_loss : float
-        [J].
+        Kinetic energy lost in the impact [J].
     base_rate : float
         ``dth0`` after the impact (signed) [rad/s].
     runs : bool or None
@@ -397,6 +402,7 @@ class Candidate:
         Returns
         -------
         dict
+            The fields, and ``q_capture_deg``.
         """
         deg = self.q_capture.copy()
         deg[2:] = np.degrees(deg[2:])
@@ -412,7 +418,7 @@ class Candidate:
 class PoseSamples:
     """The feasible sampled poses and their three outputs (for the Pareto figure).
 
-    Attributes
+    Parameters
     ----------
     decision : ndarray (n, N - 3)
         Their independent joints ``d`` [rad].
@@ -446,6 +452,7 @@ class PoseSamples:
         Returns
         -------
         ndarray (n,)
+            One value per feasible sample, in the objective's unit.
         """
         return {"impulse": self.impulse, "energy_loss": self.energy_loss,
                 "base_rate": np.abs(self.base_rate)}[name]  # fmt: skip
@@ -455,12 +462,13 @@ class PoseSamples:
 class CapturePlan:
     """What :func:`plan_capture` found.
 
-    Attributes
+    Parameters
     ----------
     scenario : Scenario
         The input scenario with the planned ``q_capture`` (and ``name`` + ``"-planned"``),
         runnable as is.
     objective : str
+        The objective minimized (:data:`OBJECTIVES`).
     value : float
         The objective at the plan [N s, J or rad/s], from :attr:`capture`.
     capture : CaptureResult
@@ -472,7 +480,9 @@ class CapturePlan:
     samples : PoseSamples
         The feasible sampled poses.
     zero_base_rotation : bool
+        Whether ``dth0 = 0`` after the impact was required.
     elbow_margin : float
+        The lower bound on the elbows' ``|sin|`` that was imposed.
     joint_limits : dict
         ``{joint: (lower, upper)}`` [rad] that were imposed.
     elapsed : float
@@ -522,6 +532,8 @@ class CapturePlan:
         Returns
         -------
         dict
+            The settings, the planned pose and its impact, the input's pose, every
+            candidate and the sampling's summary (SI units).
         """
         what, unit = OBJECTIVES[self.objective]
         best = self.samples.objective(self.objective)
@@ -787,6 +799,7 @@ def sample_poses(poses: GraspedPoses, dqm: np.ndarray, elbow_margin: float,
     Returns
     -------
     PoseSamples
+        The feasible decisions and their outputs, and every decision drawn.
     """
     n = 1 << max(0, math.ceil(math.log2(n)))
     prob = _Problem(poses, np.asarray(dqm, dtype=float), "impulse", False, elbow_margin,
@@ -963,6 +976,7 @@ def plan_capture(
     Returns
     -------
     CapturePlan
+        The plan, its candidates and the sampled poses.
 
     Raises
     ------
