@@ -43,7 +43,7 @@ class CaptureError(ValueError):
 class CaptureResult:
     """What the impact did.
 
-    Attributes
+    Parameters
     ----------
     dqf : ndarray (nqf,)
         Post-impact reduced velocity (the paper's ``[dx0, dy0, dth0, dth1, dth2, dth3]``)
@@ -105,7 +105,13 @@ class CaptureResult:
         return self.impulse / number("duration", duration, minimum=0.0)
 
     def hand_impulse_norms(self) -> tuple[float, float]:
-        """``(|P_L|, |P_R|)``: magnitude of the linear impulse on each hand [N s]."""
+        """The magnitude of the linear impulse on each hand.
+
+        Returns
+        -------
+        tuple of float
+            ``(|P_L|, |P_R|)`` [N s].
+        """
         return float(np.hypot(*self.impulse[:2])), float(np.hypot(*self.impulse[3:5]))
 
     def as_dict(self) -> dict[str, object]:
@@ -144,12 +150,15 @@ def _state(model, q, dq, qm, dqm) -> tuple[np.ndarray, ...]:
 
 
 def check_contact(model: Model, q: np.ndarray, qm: np.ndarray, tol: float = CONTACT_TOL) -> None:
-    """Refuse a capture whose hands are not on the grasp points, or whose second arm is
-    not on the angle solver's branch (the closed chain could not continue from it).
+    """Refuse a capture whose hands are not on the grasp points, or off the solver's branch.
+
+    The second arm must be on the angle solver's branch (else the closed chain could not
+    continue from it).
 
     Parameters
     ----------
     model : Model
+        The robot's model.
     q : ndarray, shape (nq,)
         Robot coordinates ``[x0, y0, th0, th1..thN]`` at the capture [m, rad].
     qm : ndarray, shape (3,)
@@ -224,12 +233,18 @@ def capture(
     Parameters
     ----------
     model : Model
+        The robot's model.
     {q_contact}
     dq : array_like (nq,)
         Pre-impact robot velocity (need not satisfy the closure) [m/s, rad/s].
     {qm_dqm}
     tol : float
         Largest distance between hands and grasp points that counts as contact.
+
+    Returns
+    -------
+    CaptureResult
+        The post-impact velocities, the impulse on each hand, the energies and momenta.
 
     Raises
     ------
@@ -302,6 +317,7 @@ def capture_kkt(
     Parameters
     ----------
     model : Model
+        The robot's model.
     {q_contact}
     dq : array_like (nq,)
         Pre-impact robot velocity [m/s, rad/s].

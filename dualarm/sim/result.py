@@ -24,33 +24,47 @@ __all__ = ["Result", "check_result"]
 
 @dataclass(frozen=True, eq=False)
 class Result:
-    """A simulated run, sampled every ``dt`` from ``t = 0`` (just after the impact; for
-    a compliant capture, the first contact: until ``capture.duration`` the samples are
-    the contact phase's free robot and target, ``closure`` their largest separation
-    ``|delta|``, and the closed chain starts at the lock).
+    """A simulated run, sampled every ``dt`` from ``t = 0``.
+
+    ``t = 0`` is just after the impact; for a compliant capture, the first contact: until
+    ``capture.duration`` the samples are the contact phase's free robot and target,
+    ``closure`` their largest separation ``|delta|``, and the closed chain starts at the
+    lock.
 
     The shapes are the paper robot's; a robot of ``N`` joints has ``qf``, ``dqf``,
     ``qf_desired`` (n, N), ``q`` (n, 3 + N), ``tau`` (n, N + 1) and ``weights``
     (n, (N - 2) R) for ``R`` fuzzy rules.
 
-    Attributes
+    Parameters
     ----------
-    t : (n,) [s]
-    qf, dqf : (n, 6) closed-chain coordinates and rates [m, rad, m/s, rad/s]
-    q : (n, 9) robot configuration [m, rad]
-    qm : (n, 3) target pose [m, m, rad]
-    tau : (n, 7) applied torques ``[tau0, tau1..tau6]`` held from ``t[k]`` to ``t[k+1]`` [N m]
-    qf_desired : (n, 6) desired configuration [m, rad]
-    momentum : (n, 3) ``[px, py, Lz about O]`` of robot + target [N s, N m s]
-    energy : (n,) kinetic energy of robot + target [J]
-    closure : (n,) largest closure residual |c_R - c_L| [m or rad]
-    mass_centre : (n, 2) mass centre of robot + target [m]
-    weights : (n, 4 N) adaptive weights ``W_i`` (empty without controller)
+    t : ndarray (n,)
+        Sample times [s].
+    qf, dqf : ndarray (n, 6)
+        Closed-chain coordinates and rates [m, rad, m/s, rad/s].
+    q : ndarray (n, 9)
+        Robot configuration [m, rad].
+    qm : ndarray (n, 3)
+        Target pose [m, m, rad].
+    tau : ndarray (n, 7)
+        Applied torques ``[tau0, tau1..tau6]``, held from ``t[k]`` to ``t[k+1]`` [N m].
+    qf_desired : ndarray (n, 6)
+        Desired configuration [m, rad].
+    momentum : ndarray (n, 3)
+        ``[px, py, Lz about O]`` of robot + target [N s, N m s].
+    energy : ndarray (n,)
+        Kinetic energy of robot + target [J].
+    closure : ndarray (n,)
+        Largest closure residual ``|c_R - c_L|`` [m or rad].
+    mass_centre : ndarray (n, 2)
+        Mass centre of robot + target [m].
+    weights : ndarray (n, 4 R)
+        Adaptive weights ``W_i`` (empty without controller) [rad/s^2].
     capture : CaptureResult
         The impact; for a compliant capture the whole of it, contact and lock: the rates
         after the lock, the impulse ``int F dt`` plus the lock's, the energy and momentum
         before the contact and after the lock.
     scenario : Scenario
+        The scenario that was run.
     contact : ContactPhase or None
         The compliant capture's contact phase at its own step (``None`` for the impulse
         model).
@@ -91,6 +105,7 @@ class Result:
         Returns
         -------
         ndarray, shape (n, 3)
+            The residuals at each sample [N s, N s, N m s].
         """
         p = self.momentum
         dist = self.scenario.disturbance
@@ -99,12 +114,12 @@ class Result:
         return np.abs(p - p[0] - np.c_[np.zeros((p.shape[0], 2)), impulse])
 
     def momentum_balance(self) -> np.ndarray:
-        """The largest :meth:`momentum_residuals` over the run (3,) [N s, N s, N m s]:
-        round-off for a correct run.
+        """The largest :meth:`momentum_residuals` over the run: round-off for a correct run.
 
         Returns
         -------
         ndarray, shape (3,)
+            ``[px, py, Lz]`` [N s, N s, N m s].
         """
         return self.momentum_residuals().max(axis=0)
 
@@ -165,6 +180,12 @@ class Result:
         ``t_control`` (else that state is the last sample, before the controller start).
         A compliant capture adds ``"contact"`` (:meth:`ContactPhase.summary`); its
         ``max_closure_residual`` is the closed chain's, after the lock.
+
+        Returns
+        -------
+        dict
+            The capture's impulses and energy, the state at ``t_control`` and at the end,
+            the closure and momentum checks and the peak torques (``summary.json``).
         """
         cap = self.capture
         sc = self.scenario
@@ -207,18 +228,25 @@ class Result:
 
 
 def check_result(result: Any, name: str = "result") -> Result:
-    """``result`` if it is a :class:`Result`, else an
-    :class:`~dualarm.validate.ArgumentTypeError` naming ``name``: the check of every
-    function that takes a run (metrics, figures, the video).
+    """Check that ``result`` is a :class:`Result`.
+
+    The check of every function that takes a run (metrics, figures, the video).
 
     Parameters
     ----------
     result : Any
+        What was passed as the run.
     name : str
         The argument's name, for the message.
 
     Returns
     -------
     Result
+        ``result``.
+
+    Raises
+    ------
+    dualarm.validate.ArgumentTypeError
+        ``result`` is not a :class:`Result` (the message names ``name``).
     """
     return instance(name, result, Result, "dualarm.Result (dualarm.simulate, dualarm.load_result)")

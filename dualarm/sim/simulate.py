@@ -42,6 +42,7 @@ def make_controller(scenario: Scenario) -> FuzzyHinfController | None:
     Parameters
     ----------
     scenario : Scenario
+        The scenario (its controller settings and nominal model).
 
     Returns
     -------
@@ -81,6 +82,7 @@ def simulate(
     Parameters
     ----------
     scenario : Scenario
+        What to run.
     model : Model, optional
         The plant, a model of the scenario's robot; default
         ``scenario.robot.model(scenario.params)``.
@@ -97,6 +99,8 @@ def simulate(
     Returns
     -------
     Result
+        The run, sampled every ``dt``; a run that diverges or leaves the arms' reach raises
+        instead.
 
     Raises
     ------
@@ -457,8 +461,10 @@ def _simulate_compiled(
 
 def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfController,
                     dist: Disturbance | None) -> np.ndarray:  # fmt: skip
-    """The parameter vector ``p`` of ``closed_loop_step``: the plant's parameters, the
-    controller's nominal ones, its constants and the disturbance, packed by field name.
+    """The parameter vector ``p`` of ``closed_loop_step``.
+
+    The plant's parameters, the controller's nominal ones, its constants and the
+    disturbance, packed by field name.
 
     Parameters
     ----------
@@ -474,6 +480,7 @@ def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfControll
     Returns
     -------
     ndarray
+        ``p``, in the kernel's layout.
     """
     return lay.params.pack(
         plant=np.fromiter(plant.parameters.values(), float),
@@ -484,15 +491,16 @@ def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfControll
 
 def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray,
                        t: float = 0.0) -> np.ndarray:  # fmt: skip
-    """The state ``x`` of ``closed_loop_step`` at ``(qf, dqf)`` [m, rad, m/s, rad/s],
-    at time ``t``, with zero adaptive weights and zero held torques.
+    """The state ``x`` of ``closed_loop_step`` at ``(qf, dqf)`` and time ``t``.
+
+    With zero adaptive weights and zero held torques.
 
     Parameters
     ----------
     lay : _StepLayouts
         The step's port layouts (:func:`_step_layouts`).
     qf, dqf : ndarray, shape (N,)
-        Closed-chain coordinates and rates.
+        Closed-chain coordinates and rates [m, rad, m/s, rad/s].
     t : float
         When the closed chain starts [s]: ``0`` after the impact map, the contact
         duration after a compliant capture's lock.
@@ -500,6 +508,7 @@ def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray,
     Returns
     -------
     ndarray
+        ``x``, in the kernel's layout.
     """
     return lay.state.pack(qf=qf, dqf=dqf, weights=np.zeros(lay.state.field("weights").shape),
                           t=t, tau=np.zeros(lay.state.field("tau").shape))  # fmt: skip
@@ -885,6 +894,7 @@ def simulate_many(
     Parameters
     ----------
     scenarios : iterable of Scenario
+        What to run.
     processes : int, optional
         Worker processes, 1 to :data:`MAX_PROCESSES` (default ``os.cpu_count()``; never
         more than there are scenarios); ``1`` runs in this process.
