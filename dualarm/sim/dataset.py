@@ -59,6 +59,7 @@ def labels(topology: Any) -> dict[str, list[str]]:
     Returns
     -------
     dict of str to list of str
+        Each label coordinate's name to its labels.
     """
     return {
         "xy": ["x", "y"],
@@ -73,7 +74,7 @@ def labels(topology: Any) -> dict[str, list[str]]:
 class Variable:
     """One variable of the file: columns ``cols`` of the Result array ``source``.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Variable name in the file.
@@ -248,14 +249,14 @@ def _take(array: np.ndarray, cols: slice | int | str | None) -> np.ndarray:
 class FileVariable:
     """One variable as it goes into the file: name, dimensions, values, attributes.
 
-    Attributes
+    Parameters
     ----------
     name : str
         Variable name.
     dims : tuple of str
         Its dimensions (a coordinate variable has its own name as its one dimension).
     values : numpy.ndarray
-        float64, or str labels for a label coordinate.
+        The values, float64, or str labels for a label coordinate.
     attrs : dict
         ``units``, ``long_name`` (and ``standard_name``, ``axis`` for ``time``).
     """
@@ -388,6 +389,7 @@ def check_format(ds: xr.Dataset) -> None:
     Parameters
     ----------
     ds : xarray.Dataset
+        A dataset read from a file.
 
     Raises
     ------

@@ -28,10 +28,11 @@ SETTLE_TOLERANCE = 1e-3
 
 @shared_docs
 def tracking_error(result: Result) -> np.ndarray:
-    """``qf_desired - qf`` on th0..th3, (n, 4) [rad].
+    """The tracking error ``qf_desired - qf`` on th0..th3.
 
     {params_result_returns}
     ndarray, shape (n, 4)
+        One column per controlled coordinate (any robot: ``N - 2``) [rad].
     """
     from .result import check_result
 
@@ -41,11 +42,13 @@ def tracking_error(result: Result) -> np.ndarray:
 
 @shared_docs
 def error_envelope(result: Result) -> np.ndarray:
-    r"""Largest ``|tracking error|`` over th0..th3 at each sample, (n,) [rad]:
+    r"""The largest ``|tracking error|`` over th0..th3 at each sample.
+
     :math:`\max_i |e_i(t_k)|`.
 
     {params_result_returns}
     ndarray, shape (n,)
+        The envelope [rad].
     """
     # Column by column: a max over a short last axis is ~2x slower in NumPy.
     return functools.reduce(np.maximum, np.abs(tracking_error(result)).T)
@@ -64,6 +67,7 @@ def final_error(result: Result, window: float = 1.0) -> float:
     Returns
     -------
     float
+        The largest error [rad].
     """
     from .result import check_result
 
@@ -100,10 +104,11 @@ def settle_time(result: Result, tolerance: float = SETTLE_TOLERANCE) -> float:
 
 @shared_docs
 def peak_torque(result: Result) -> float:
-    """Largest ``|tau|`` over time and actuators [N m].
+    """The largest ``|tau|`` over time and actuators.
 
     {params_result_returns}
     float
+        The peak torque [N m].
     """
     from .result import check_result
 
@@ -112,12 +117,13 @@ def peak_torque(result: Result) -> float:
 
 @shared_docs
 def peak_contact_force(result: Result) -> np.ndarray:
-    """``[left, right]``: the largest ``|[Fx, Fy]|`` on each hand during a compliant
-    capture's contact phase (:meth:`dualarm.ContactPhase.peak_force`) [N]; NaN for the
-    impulse model.
+    """The largest ``|[Fx, Fy]|`` on each hand during a compliant capture's contact phase.
+
+    :meth:`dualarm.ContactPhase.peak_force`; NaN for the impulse model.
 
     {params_result_returns}
     ndarray, shape (2,)
+        ``[left, right]`` [N].
     """
     from .result import check_result
 
