@@ -53,7 +53,7 @@ _UNITS = {"mm": "kg", "cx": "m", "cy": "m", "Im": "kg m^2"}
 class RunIdentification:
     """A run's identification and what is written beside it.
 
-    Attributes
+    Parameters
     ----------
     ident : Identification
         Over the requested window.
@@ -75,12 +75,20 @@ def identify_run(result: Result, rate: float = 100.0, noise: Any = None, seed: i
     Parameters
     ----------
     result : Result
-    rate, noise, seed, window
-        As :func:`dualarm.identify`.
+        A run, as :func:`dualarm.identify`'s.
+    rate : float
+        Measurement rate [Hz], as :func:`dualarm.identify`'s.
+    noise : array_like (4,), optional
+        Standard deviations of the measurement noise, as :func:`dualarm.identify`'s.
+    seed : int
+        Seed of the noise, as :func:`dualarm.identify`'s.
+    window : (float, float), optional
+        ``(t0, t1)`` [s], as :func:`dualarm.identify`'s.
 
     Returns
     -------
     RunIdentification
+        The identification over ``window``, over growing windows, and the run's truth.
     """
     result = check_result(result)
     ident = identify(result, rate=rate, noise=noise, seed=seed, window=window)
@@ -89,9 +97,10 @@ def identify_run(result: Result, rate: float = 100.0, noise: Any = None, seed: i
 
 
 def relative_errors(estimates: Mapping[str, float], truth: Mapping[str, float]) -> dict:
-    """``(estimate - true) / scale`` of each parameter: ``mm`` and ``Im`` by their true
-    values, the centre's ``cx``, ``cy`` by the true centre's distance ``|c|`` from the
-    grasp point (a component may be zero).
+    """The relative error ``(estimate - true) / scale`` of each parameter.
+
+    ``mm`` and ``Im`` scaled by their true values, the centre's ``cx``, ``cy`` by the true
+    centre's distance ``|c|`` from the grasp point (a component may be zero).
 
     Parameters
     ----------
@@ -101,6 +110,7 @@ def relative_errors(estimates: Mapping[str, float], truth: Mapping[str, float]) 
     Returns
     -------
     dict[str, float]
+        ``{"mm", "cx", "cy", "Im"}`` [1].
     """
     centre = math.hypot(truth["cx"], truth["cy"]) or 1.0
     scale = {"mm": abs(truth["mm"]), "cx": centre, "cy": centre, "Im": abs(truth["Im"])}
@@ -108,18 +118,22 @@ def relative_errors(estimates: Mapping[str, float], truth: Mapping[str, float]) 
 
 
 def identified_scenario(ident: Identification) -> Scenario:
-    """The run's scenario, named ``<name>-identified``, whose controller's nominal model
-    holds the estimates (:meth:`Identification.params` of the controller's nominal, the
-    robot's own numbers kept); a run without a controller gets the default settings
-    (:class:`~dualarm.sim.control.ControllerConfig` sized for the robot).
+    """The run's scenario with the estimates in its controller's nominal model.
+
+    Named ``<name>-identified``; the nominal model is :meth:`Identification.params` of the
+    controller's nominal, the robot's own numbers kept. A run without a controller gets
+    the default settings (:class:`~dualarm.sim.control.ControllerConfig` sized for the
+    robot).
 
     Parameters
     ----------
     ident : Identification
+        The identification of the run.
 
     Returns
     -------
     Scenario
+        The scenario, runnable as is (``dualarm run``).
 
     Raises
     ------
@@ -136,18 +150,21 @@ def identified_scenario(ident: Identification) -> Scenario:
 
 
 def format_identification(run: RunIdentification, source: str = "") -> str:
-    """The estimates with their standard errors beside the run's true values and the
-    relative errors (:func:`relative_errors`), as lines.
+    """The estimates with their standard errors beside the run's true values, as text.
+
+    With the relative errors (:func:`relative_errors`).
 
     Parameters
     ----------
     run : RunIdentification
+        The identification.
     source : str
         What was identified (a run directory and its id), for the first line.
 
     Returns
     -------
     str
+        The lines, joined.
     """
     ident, truth = run.ident, run.truth
     rel = relative_errors(ident.estimates, truth)
@@ -178,12 +195,14 @@ def format_identification(run: RunIdentification, source: str = "") -> str:
 
 def write_identification(run: RunIdentification, stage: Path, run_id: str,
                          source_run_id: str | None = None) -> list[str]:  # fmt: skip
-    """Write :data:`IDENTIFY_FILES` and ``manifest.json`` into ``stage``, each tagged
-    with ``run_id``.
+    """Write :data:`IDENTIFY_FILES` and ``manifest.json`` into ``stage``.
+
+    Each is tagged with ``run_id``.
 
     Parameters
     ----------
     run : RunIdentification
+        The identification.
     stage : pathlib.Path
         An existing directory.
     run_id : str

@@ -67,12 +67,14 @@ METRICS: dict[str, tuple[str, str]] = _metric_table("th0..th3")
 
 
 def controlled_names(topology: Any) -> tuple[str, ...]:
-    """The coordinates under control of a robot, over which the tracking metrics run:
+    """The coordinates under control of a robot, over which the tracking metrics run.
+
     ``th0`` and the independent joints (``qf[2:]``, :data:`dualarm.sim.metrics.CONTROLLED`).
 
     Parameters
     ----------
     topology : RobotTopology
+        The robot's topology.
 
     Returns
     -------
@@ -83,16 +85,20 @@ def controlled_names(topology: Any) -> tuple[str, ...]:
 
 
 def metrics_for(topology: Any) -> dict[str, tuple[str, str]]:
-    """:data:`METRICS` of a robot: the same names and units, the tracking metrics'
-    long names naming its controlled coordinates (:func:`controlled_names`).
+    """The :data:`METRICS` of a robot.
+
+    The same names and units, the tracking metrics' long names naming its controlled
+    coordinates (:func:`controlled_names`).
 
     Parameters
     ----------
     topology : RobotTopology
+        The robot's topology.
 
     Returns
     -------
     dict of str to (units, long name)
+        Each metric's name to its units and long name.
     """
     names = controlled_names(topology)
     return _metric_table(f"{names[0]}..{names[-1]}")
@@ -126,8 +132,9 @@ WORKER_CONFIG = {
 
 
 def sample_metrics(result) -> dict[str, float]:
-    """The metrics of one run (:data:`METRICS`), on its robot (the tracking ones over its
-    controlled coordinates, :func:`controlled_names`).
+    """The metrics of one run (:data:`METRICS`), on its robot.
+
+    The tracking ones over its controlled coordinates (:func:`controlled_names`).
 
     Parameters
     ----------
@@ -137,6 +144,7 @@ def sample_metrics(result) -> dict[str, float]:
     Returns
     -------
     dict of str to float
+        Each metric's name to its value, in the units of :data:`METRICS`.
     """
     from ..sim.result import check_result
 
@@ -157,10 +165,11 @@ def sample_metrics(result) -> dict[str, float]:
 
 
 def chunk_size(n: int) -> int:
-    """Samples per chunk for a study of ``n`` samples: 16 chunks or more, at most
-    :data:`MAX_CHUNK` samples each (it depends on ``n`` only, not on the workers). A
-    chunk is one task and one write: larger chunks cost the client less per sample,
-    smaller ones lose less to a kill.
+    """The number of samples per chunk for a study of ``n`` samples.
+
+    16 chunks or more, at most :data:`MAX_CHUNK` samples each (it depends on ``n`` only,
+    not on the workers). A chunk is one task and one write: larger chunks cost the client
+    less per sample, smaller ones lose less to a kill.
 
     Parameters
     ----------
@@ -170,6 +179,7 @@ def chunk_size(n: int) -> int:
     Returns
     -------
     int
+        Samples per chunk, >= 1.
     """
     return min(MAX_CHUNK, max(1, whole("n", n, 1) // 16))
 
@@ -259,9 +269,10 @@ def _lost_chunk(a: int, b: int, exc: BaseException) -> dict[str, Any]:
 
 
 def worker_identity(scenario: Any = None) -> tuple[str, str]:
-    """``(package version, SHA-256 of the kernel manifest)`` of this process, after
-    loading (and so verifying) the kernels of the study's robot and running two steps
-    with them.
+    """The package version and the kernel manifest's SHA-256 of this process.
+
+    After loading (and so verifying) the kernels of the study's robot and running two
+    steps with them.
 
     Parameters
     ----------
@@ -272,6 +283,7 @@ def worker_identity(scenario: Any = None) -> tuple[str, str]:
     Returns
     -------
     tuple of str
+        ``(package version, SHA-256 of the kernel manifest)``.
 
     Raises
     ------
@@ -295,12 +307,14 @@ def worker_identity(scenario: Any = None) -> tuple[str, str]:
 
 
 def usable_cores() -> int:
-    """The cores this process may run on (its CPU affinity where the system has one,
-    else ``os.cpu_count()``).
+    """The number of cores this process may run on.
+
+    Its CPU affinity where the system has one, else ``os.cpu_count()``.
 
     Returns
     -------
     int
+        At least 1.
     """
     try:
         return max(1, len(os.sched_getaffinity(0)))
@@ -384,9 +398,10 @@ def _verify_workers(client: Any, where: str, scenario: Any = None) -> int:
 class SweepStats:
     """What one call of :func:`run_sweep` did.
 
-    Attributes
+    Parameters
     ----------
     store : Path
+        The Zarr store.
     report : Path or None
         The report folder (``None``: not written).
     samples : int
@@ -420,16 +435,17 @@ class SweepStats:
 
 
 def report_path(store: str | Path) -> Path:
-    """Where the report of ``store`` goes: ``STORE.report`` beside it (``x.zarr`` ->
-    ``x.report``).
+    """Where the report of ``store`` goes: ``STORE.report`` beside it.
 
     Parameters
     ----------
     store : str or Path
+        The Zarr store.
 
     Returns
     -------
     Path
+        The report folder (``x.zarr`` -> ``x.report``).
     """
     store = file_path("store", store)
     if store.suffix == ".zarr":
@@ -563,7 +579,10 @@ def run_sweep(
 
     Returns
     -------
-    (xarray.Dataset, SweepStats)
+    ds : xarray.Dataset
+        The whole store (:func:`open_sweep`).
+    stats : SweepStats
+        What this call did.
     """
     from ..io import store as stores
 
@@ -632,12 +651,12 @@ def sweep(
     progress: bool = False,
     report: bool = True,
 ):
-    """Run a study: every sample of ``spec`` simulated on a Dask cluster, its metrics
-    recorded in the Zarr store ``store`` as each chunk finishes.
+    """Run a study: every sample of ``spec`` simulated on a Dask cluster.
 
-    The same call on an existing store of the same spec computes only what is missing
-    (a killed sweep resumes); a store of another spec is refused. A sample that fails
-    is recorded with its error (``status``, ``error``) and the sweep goes on.
+    Its metrics are recorded in the Zarr store ``store`` as each chunk finishes. The same
+    call on an existing store of the same spec computes only what is missing (a killed sweep
+    resumes); a store of another spec is refused. A sample that fails is recorded with its
+    error (``status``, ``error``) and the sweep goes on.
 
     Parameters
     ----------
@@ -675,8 +694,9 @@ def sweep(
 
 
 def open_sweep(store: str | Path):
-    """Read a sweep store, checked (layout, variables, every chunk against the store's
-    record of it), into memory.
+    """Read a sweep store into memory, checked.
+
+    The layout, the variables, every chunk against the store's record of it.
 
     Parameters
     ----------
