@@ -74,11 +74,11 @@ ENTRIES: dict[str, str] = {
     "controlled_run": "result : dualarm.Result\n"
     "    A simulated run (meaningful with a controller).",
     "ax": "ax : matplotlib.axes.Axes, optional\n    Where to draw; default: a new figure.",
-    "returns_axes": "Returns\n-------\nmatplotlib.axes.Axes",
+    "returns_axes": "Returns\n-------\nmatplotlib.axes.Axes\n    The axes drawn into.",
     "error_plot_params": "Parameters\n----------\n{controlled_run}\n{ax}\n\n{returns_axes}",
     "sweep_ds": "ds : xarray.Dataset\n    A sweep.",
     "varied_inputs": "inputs : list of str\n    The varied keys.",
-    "returns_figure": "Returns\n-------\nmatplotlib.figure.Figure",
+    "returns_figure": "Returns\n-------\nmatplotlib.figure.Figure\n    The figure drawn.",
     # Files.
     "atomic_file": "path : str or Path\n"
     "    The file (replaced if it exists); its directory must exist.",

@@ -89,7 +89,7 @@ def _tau_colours(n_left: int, n_right: int) -> list[str]:
 class Animation:
     """What :func:`animate` wrote.
 
-    Attributes
+    Parameters
     ----------
     path : Path
         The video file.
@@ -124,8 +124,7 @@ class Animation:
 
 
 def check_output(path: str | Path, what: str = "--out") -> str:
-    """The container for ``path`` (``"mp4"`` or ``"gif"``), if a video can be written
-    there, else a ``ValueError`` saying why.
+    """The container for ``path``, if a video can be written there.
 
     Parameters
     ----------
@@ -138,6 +137,7 @@ def check_output(path: str | Path, what: str = "--out") -> str:
     Returns
     -------
     str
+        ``"mp4"`` or ``"gif"``.
 
     Raises
     ------

@@ -48,10 +48,11 @@ def _axes(axes: Sequence[Axes] | np.ndarray | None, n: int, title: str,
 
 
 def plot_contact(result: Result, axes: Sequence[Axes] | None = None) -> np.ndarray:
-    """The spring-dampers' wrench on both hands against time during the contact phase:
-    the force ``|[Fx, Fy]|`` [N] (log scale) and the moment ``Mz`` [N m], with the
-    impulse model's mean force and moment over the same duration (the impact map's
-    impulse divided by it) for comparison.
+    """The spring-dampers' wrench on both hands against time during the contact phase.
+
+    The force ``|[Fx, Fy]|`` [N] (log scale) and the moment ``Mz`` [N m], with the impulse
+    model's mean force and moment over the same duration (the impact map's impulse divided
+    by it) for comparison.
 
     Parameters
     ----------
@@ -63,6 +64,7 @@ def plot_contact(result: Result, axes: Sequence[Axes] | None = None) -> np.ndarr
     Returns
     -------
     ndarray of Axes, shape (2,)
+        The panels: force, moment.
 
     Raises
     ------
@@ -104,11 +106,12 @@ def plot_contact(result: Result, axes: Sequence[Axes] | None = None) -> np.ndarr
 
 
 def plot_limit(limit: CaptureLimit, axes: Sequence[Axes] | None = None) -> np.ndarray:
-    """The stiff limit: against the linear stiffness (log scale), the peak force on each
-    hand with the impulse model's mean force over the contact duration, the impulse
-    duration ``|int F dt| / max |F|`` with the contact duration, and the difference of
-    the post-lock ``dqf`` from the impulsive run's (relative to its post-impact
-    ``|dqf|``), which falls towards zero: the impact map is the limit.
+    """The stiff limit: the compliant capture against the linear stiffness (log scale).
+
+    The peak force on each hand with the impulse model's mean force over the contact
+    duration, the impulse duration ``|int F dt| / max |F|`` with the contact duration, and
+    the difference of the post-lock ``dqf`` from the impulsive run's (relative to its
+    post-impact ``|dqf|``), which falls towards zero: the impact map is the limit.
 
     Parameters
     ----------
@@ -120,6 +123,7 @@ def plot_limit(limit: CaptureLimit, axes: Sequence[Axes] | None = None) -> np.nd
     Returns
     -------
     ndarray of Axes, shape (3,)
+        The panels: peak force, impulse duration, ``dqf`` difference.
     """
     from ..sim.contact import CaptureLimit
 
@@ -166,6 +170,7 @@ def write_contact_figure(result: Result, out_dir: str | Path,
     Returns
     -------
     Path
+        The written file.
     """
     ax = plot_contact(result)
     return _save(ax[0].figure, file_path("out_dir", out_dir) / "contact.png", run_id)
@@ -178,6 +183,7 @@ def write_limit_figure(limit: CaptureLimit, out_dir: str | Path,
     Parameters
     ----------
     limit : CaptureLimit
+        :func:`dualarm.sim.contact.capture_limit`'s result.
     out_dir : str or Path
         An existing directory.
     run_id : str, optional
@@ -186,6 +192,7 @@ def write_limit_figure(limit: CaptureLimit, out_dir: str | Path,
     Returns
     -------
     Path
+        The written file.
     """
     ax = plot_limit(limit)
     return _save(ax[0].figure, file_path("out_dir", out_dir) / "limit.png", run_id)

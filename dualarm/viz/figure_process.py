@@ -70,12 +70,14 @@ class FigureProcess:
 
     @staticmethod
     def available() -> bool:
-        """Whether a helper can overlap the run: ``fork`` exists and two or more cores
-        are usable.
+        """Whether a helper can overlap the run.
+
+        ``fork`` exists and two or more cores are usable.
 
         Returns
         -------
         bool
+            True when it can.
         """
         if "fork" not in multiprocessing.get_all_start_methods():
             return False

@@ -50,19 +50,22 @@ def _axes(axes: Sequence[Axes] | None, n: int, name: str) -> list[Axes]:
 
 def plot_balance_residuals(ident: Identification, axes: Sequence[Axes] | None = None
                            ) -> list[Axes]:  # fmt: skip
-    """The residuals of the three balances at the estimate over the window: linear
-    momentum ``px, py`` [N s], angular momentum about O [N m s], mass moment ``M r``
+    """The residuals of the three balances at the estimate over the window.
+
+    Linear momentum ``px, py`` [N s], angular momentum about O [N m s], mass moment ``M r``
     ``x, y`` [kg m] (round-off for noise-free data, the noise's trace otherwise).
 
     Parameters
     ----------
     ident : dualarm.Identification
+        The identification.
     axes : sequence of 3 matplotlib Axes, optional
         Default: a new figure.
 
     Returns
     -------
     list of matplotlib.axes.Axes
+        The panels, one per balance.
     """
     ident = _check(ident)
     axes = _axes(axes, 3, "axes")
@@ -86,8 +89,9 @@ def plot_balance_residuals(ident: Identification, axes: Sequence[Axes] | None = 
 def plot_window_estimates(windows: Sequence[Identification],
                           truth: Mapping[str, float] | None = None,
                           axes: Sequence[Axes] | None = None) -> list[Axes]:  # fmt: skip
-    """Each estimate (``mm``, ``cx``, ``cy``, ``Im``) against the window length, with its
-    1-sigma and 3-sigma bands and the true value (log-scaled lengths).
+    """Each estimate (``mm``, ``cx``, ``cy``, ``Im``) against the window length.
+
+    With its 1-sigma and 3-sigma bands and the true value (log-scaled lengths).
 
     Parameters
     ----------
@@ -102,6 +106,7 @@ def plot_window_estimates(windows: Sequence[Identification],
     Returns
     -------
     list of matplotlib.axes.Axes
+        The panels, one per estimate.
     """
     windows = [_check(w) for w in windows]
     instance("truth", truth, Mapping, "a mapping of mm, cx, cy, Im", optional=True)
@@ -134,8 +139,10 @@ def plot_window_estimates(windows: Sequence[Identification],
 def write_identification_figure(ident: Identification, windows: Sequence[Identification],
                                 path: Path, truth: Mapping[str, float] | None = None,
                                 run_id: str | None = None) -> Path:  # fmt: skip
-    """Write ``identification.png``: :func:`plot_balance_residuals` of ``ident`` (left)
-    and :func:`plot_window_estimates` of ``windows`` (right), atomically, Agg canvas.
+    """Write ``identification.png``, atomically, Agg canvas.
+
+    :func:`plot_balance_residuals` of ``ident`` (left) and :func:`plot_window_estimates` of
+    ``windows`` (right).
 
     Parameters
     ----------
@@ -153,6 +160,7 @@ def write_identification_figure(ident: Identification, windows: Sequence[Identif
     Returns
     -------
     pathlib.Path
+        ``path``.
     """
     _check(ident)
     path = file_path("path", path)

@@ -62,10 +62,12 @@ def _pareto_front(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 @shared_docs
 def plot_pareto(plan: CapturePlan, ax: Axes | None = None) -> Axes:
-    """Linear impulse ``|P_L| + |P_R|`` [N s] against ``|dth0|`` after the impact [rad/s]
-    (log scale) over the feasible sampled poses, coloured by the energy lost [J], with
-    their non-dominated front, the input scenario's pose, the local optima found and the
-    plan marked. A rate below the axis floor is drawn on the floor (and said so).
+    """The Pareto figure: linear impulse against base rate over the feasible sampled poses.
+
+    ``|P_L| + |P_R|`` [N s] against ``|dth0|`` after the impact [rad/s] (log scale),
+    coloured by the energy lost [J], with their non-dominated front, the input scenario's
+    pose, the local optima found and the plan marked. A rate below the axis floor is drawn
+    on the floor (and said so).
 
     Parameters
     ----------
@@ -148,10 +150,11 @@ def _angles_text(q: np.ndarray, plan: CapturePlan) -> str:
 def plot_plan_geometry(
     plan: CapturePlan, ax: Axes | np.ndarray | None = None, *, model: Model | None = None
 ) -> np.ndarray:
-    """The robot at the input scenario's pose and at the planned pose, side by side, on
-    the same target (same limits, x and y in metres): base, arms, the target's grasp bar,
-    the linear impulse on each hand (arrows, N s, one scale for both panels) and, in
-    each title, the three outputs of the impact.
+    """The robot at the input scenario's pose and at the planned pose, side by side.
+
+    On the same target (same limits, x and y in metres): base, arms, the target's grasp bar,
+    the linear impulse on each hand (arrows, N s, one scale for both panels) and, in each
+    title, the three outputs of the impact.
 
     Parameters
     ----------
@@ -165,6 +168,7 @@ def plot_plan_geometry(
     Returns
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2,)
+        The panels: the input's pose, the planned pose.
     """
     from ..sim.impact import capture
 
@@ -213,12 +217,15 @@ def plot_plan_geometry(
 
 def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = None,
                        run_id: str | None = None) -> list[Path]:  # fmt: skip
-    """Write ``pareto.png`` (:func:`plot_pareto`) and ``geometry.png``
-    (:func:`plot_plan_geometry`) into ``out_dir``, each atomically, Agg canvas.
+    """Write ``pareto.png`` and ``geometry.png`` into ``out_dir``.
+
+    :func:`plot_pareto` and :func:`plot_plan_geometry`, each written atomically, Agg
+    canvas.
 
     Parameters
     ----------
     plan : dualarm.CapturePlan
+        What :func:`dualarm.plan_capture` returned.
     out_dir : pathlib.Path
         An existing directory.
     model : dualarm.Model, optional
@@ -230,6 +237,7 @@ def write_plan_figures(plan: CapturePlan, out_dir: Path, model: Model | None = N
     Returns
     -------
     list of pathlib.Path
+        The written files.
     """
     _check_plan(plan, model)
     out_dir = file_path("out_dir", out_dir)

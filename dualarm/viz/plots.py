@@ -224,6 +224,7 @@ def plot_base_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarray
     Returns
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (3,)
+        The panels, top to bottom.
     """
     check_result(result)
     panels = (
@@ -256,6 +257,7 @@ def plot_joint_angles(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     Returns
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2,)
+        The panels: left arm, right arm.
     """
     check_result(result)
     q = np.unwrap(result.q[:, 3:], axis=0) * _DEG
@@ -285,6 +287,7 @@ def plot_target_attitude(result: Result, ax: AxesLike | None = None) -> np.ndarr
     Returns
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2,)
+        The panels: attitude, rate.
     """
     check_result(result)
     thm = np.unwrap(result.qm[:, 2])
@@ -414,12 +417,11 @@ def _clip_to_run(ax: Axes, sel: np.ndarray, after: np.ndarray) -> None:
 
 @shared_docs
 def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
-    """Applied torques over the whole run (left column) and around the controller onset
-    (right column).
+    """Applied torques over the whole run (left column) and around the controller onset.
 
-    Rows: the base attitude torque ``tau_0``, the left-arm joint torques
-    ``tau_1..tau_nL``, the right-arm joint torques ``tau_(nL+1)..tau_N`` (the paper's
-    ``tau_1..tau_3`` and ``tau_4..tau_6``), one line per torque, all in N m against
+    The right column shows the onset. Rows: the base attitude torque ``tau_0``, the left-arm
+    joint torques ``tau_1..tau_nL``, the right-arm joint torques ``tau_(nL+1)..tau_N`` (the
+    paper's ``tau_1..tau_3`` and ``tau_4..tau_6``), one line per torque, all in N m against
     ``t`` [s], drawn as steps (each held from ``t[k]`` to ``t[k+1]``). The onset transient
     is usually far larger than the rest of the run; a left panel is then scaled to the run
     after the transient (its peak printed in the panel) and the right column shows the
@@ -435,6 +437,7 @@ def plot_torques(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     Returns
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (3, 2)
+        The panels: a row per group of torques, the whole run then the onset.
     """
     check_result(result)
     t, tau = result.t, result.tau
@@ -566,6 +569,7 @@ def plot_checks(result: Result, ax: AxesLike | None = None) -> np.ndarray:
     Returns
     -------
     numpy.ndarray of matplotlib.axes.Axes, shape (2, 3)
+        The panels, row-major.
     """
     check_result(result)
     if ax is None:

@@ -64,8 +64,9 @@ def _grid(rows: int, cols: int, w: float, h: float, bottom: float = 0.55, gap_h:
 
 @shared_docs
 def plot_metrics(ds, metrics: list[str], inputs: list[str]) -> Figure:
-    """Each metric (rows) against each input (columns); the samples that failed are
-    marked below the panel's data (they have no metric).
+    """Each metric (rows) against each input (columns).
+
+    The samples that failed are marked below the panel's data (they have no metric).
 
     Parameters
     ----------
@@ -103,8 +104,10 @@ def plot_metrics(ds, metrics: list[str], inputs: list[str]) -> Figure:
 
 @shared_docs
 def plot_failures(ds, inputs: list[str]) -> Figure:
-    """The failure envelope: the samples that ran and those that failed, over every pair
-    of the first :data:`MAX_PAIRS` inputs (a strip per input when there is one).
+    """The failure envelope: the samples that ran and those that failed.
+
+    Over every pair of the first :data:`MAX_PAIRS` inputs (a strip per input when there is
+    one).
 
     Parameters
     ----------
@@ -150,8 +153,7 @@ def plot_failures(ds, inputs: list[str]) -> Figure:
 
 @shared_docs
 def plot_sobol(indices: dict) -> Figure:
-    """First (S1) and total (ST) order Sobol' indices of each metric, with their
-    confidence intervals.
+    """First (S1) and total (ST) order Sobol' indices of each metric, with confidence intervals.
 
     Parameters
     ----------
@@ -255,8 +257,7 @@ def _markdown(ds, inputs, metrics, indices, skipped) -> str:
 
 
 def replaceable(path: Path) -> str | None:
-    """``None`` when the folder ``path`` may be replaced by a report (it is one, or it is
-    empty), else why not.
+    """Whether the folder ``path`` may be replaced by a report: it is one, or it is empty.
 
     Parameters
     ----------
@@ -266,6 +267,7 @@ def replaceable(path: Path) -> str | None:
     Returns
     -------
     str or None
+        ``None`` when it may, else why not.
     """
     if not path.is_dir() or (path / "report.md").is_file() or not any(path.iterdir()):
         return None if path.is_dir() else "it is not a folder"
