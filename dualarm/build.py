@@ -62,7 +62,7 @@ _WHAT = "kernel directory"
 class BuildReport:
     """What :func:`build_kernels` did.
 
-    Attributes
+    Parameters
     ----------
     topology : RobotTopology
         The topology built for.
@@ -84,8 +84,9 @@ class BuildReport:
 
 
 def check_requirements(topology: RobotTopology) -> None:
-    """Refuse to build without SymPy, CasADi (and the rest of the ``[derive]`` extra),
-    the derivation (the package ``derive``) or a C compiler.
+    """Refuse to build without the ``[derive]`` extra, the derivation or a C compiler.
+
+    SymPy, CasADi and the rest of the ``[derive]`` extra, the package ``derive``.
 
     Parameters
     ----------
@@ -220,8 +221,7 @@ def _unchanged(topology: RobotTopology, directory: Path, t0: float) -> BuildRepo
 def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
                   out: str | os.PathLike[str] | None = None, progress: bool = False,
                   closed_loop: bool | None = None) -> BuildReport:  # fmt: skip
-    """Build the kernels of a robot's topology into a kernel directory (or find them
-    built).
+    """Build the kernels of a robot's topology into a kernel directory, or find them built.
 
     Parameters
     ----------
@@ -241,6 +241,7 @@ def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
     Returns
     -------
     BuildReport
+        The topology, the directory, whether anything was built, and the time taken.
 
     Raises
     ------
@@ -292,8 +293,10 @@ def build_kernels(robot: str | os.PathLike[str] | Mapping[str, Any],
 
 
 def ensure_kernels(robot: Any, source: str | None = None, progress: bool = False) -> Any:
-    """A robot's kernels, built first when they are not (``dualarm run`` of a scenario
-    naming a robot whose topology has no kernel directory yet).
+    """A robot's kernels, built first when they are not.
+
+    ``dualarm run`` of a scenario naming a robot whose topology has no kernel directory
+    yet, say.
 
     Parameters
     ----------

@@ -37,8 +37,10 @@ _received = False
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM received (under :func:`sigterm_raises`): raised where Ctrl-C's
-    ``KeyboardInterrupt`` would be, and handled the same way."""
+    """SIGTERM received (under :func:`sigterm_raises`).
+
+    Raised where Ctrl-C's ``KeyboardInterrupt`` would be, and handled the same way.
+    """
 
 
 def die_with_parent(parent: int, sig: int = signal.SIGKILL) -> bool:
@@ -95,8 +97,9 @@ def die_with_parent(parent: int, sig: int = signal.SIGKILL) -> bool:
 
 
 def raise_if_terminated() -> None:
-    """Raise :class:`Terminated` if a SIGTERM came under :func:`sigterm_raises` (its
-    exception may have been swallowed where the handler ran); call it before a step
+    """Raise :class:`Terminated` if a SIGTERM came under :func:`sigterm_raises`.
+
+    Its exception may have been swallowed where the handler ran; call this before a step
     that must not follow one, such as publishing an output directory.
 
     Raises

@@ -21,6 +21,7 @@ def enabled(quiet: bool = False) -> bool:
     Returns
     -------
     bool
+        True when a bar should be drawn.
     """
     return not quiet and sys.stderr.isatty()
 
@@ -44,6 +45,7 @@ def bar(total: float | None, desc: str, show: bool, unit: str = "it", **kwargs: 
     Returns
     -------
     tqdm.tqdm
+        The bar (a context manager; ``update(n)`` advances it).
     """
     if show:
         from tqdm.auto import tqdm  # a widget in a notebook, text on a terminal

@@ -86,6 +86,7 @@ def number(name: str, value: Any, minimum: float | None = None, strict: bool = T
     Returns
     -------
     float
+        ``value`` as a float.
 
     Raises
     ------
@@ -120,6 +121,7 @@ def whole(name: str, value: Any, minimum: int | None = None, maximum: int | None
     Returns
     -------
     int
+        ``value`` as a Python int.
 
     Raises
     ------
@@ -148,11 +150,14 @@ def flag(name: str, value: Any) -> bool:
     Parameters
     ----------
     name : str
+        Argument name for the message.
     value : Any
+        What was given.
 
     Returns
     -------
     bool
+        ``value`` as a Python bool.
     """
     if not isinstance(value, (bool, np.bool_)):
         raise ArgumentTypeError(f"{name}: expected true or false, got {show(value)}")
@@ -161,15 +166,18 @@ def flag(name: str, value: Any) -> bool:
 
 def instance(name: str, value: Any, kind: type | tuple[type, ...], label: str,
              optional: bool = False) -> Any:  # fmt: skip
-    """``value`` if it is a ``kind`` (or ``None`` when ``optional``), else an
-    :class:`ArgumentTypeError` naming ``name``.
+    """``value`` if it is a ``kind`` (or ``None`` when ``optional``).
+
+    Else an :class:`ArgumentTypeError` naming ``name``.
 
     Parameters
     ----------
     name : str
         Argument name for the message.
     value : Any
+        What was given.
     kind : type or tuple of type
+        The accepted types (``isinstance``).
     label : str
         What is expected, for the message (e.g. ``"dualarm.Scenario"``).
     optional : bool
@@ -193,12 +201,16 @@ def function(name: str, value: Any, optional: bool = True) -> Callable[..., Any]
     Parameters
     ----------
     name : str
+        Argument name for the message.
     value : Any
+        What was given.
     optional : bool
+        Whether ``None`` is accepted.
 
     Returns
     -------
     callable or None
+        ``value``.
     """
     if (value is None and optional) or callable(value):
         return value
@@ -207,18 +219,23 @@ def function(name: str, value: Any, optional: bool = True) -> Callable[..., Any]
 
 
 def choice(name: str, value: Any, options: Sequence[str]) -> str:
-    """One of the strings ``options``, else a ``ValueError`` listing them (an
-    :class:`ArgumentTypeError` when ``value`` is not a string).
+    """One of the strings ``options``, else a ``ValueError`` listing them.
+
+    An :class:`ArgumentTypeError` when ``value`` is not a string.
 
     Parameters
     ----------
     name : str
+        Field or argument name for the message.
     value : Any
+        What was given.
     options : sequence of str
+        The accepted strings.
 
     Returns
     -------
     str
+        ``value``.
     """
     listed = ", ".join(repr(o) for o in options)
     if not isinstance(value, str):
@@ -237,10 +254,12 @@ def file_path(name: str, value: Any) -> Path:
     name : str
         Argument name for the message.
     value : Any
+        What was given.
 
     Returns
     -------
     Path
+        ``value`` as a path.
 
     Raises
     ------
@@ -286,8 +305,9 @@ def _as_float_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray
 
 
 def array(name: str, value: Any, shape: tuple[int, ...], readonly: bool = False) -> np.ndarray:
-    """A finite float64 array of exactly ``shape``, of real numbers (not bools, not
-    complex, not strings).
+    """A finite float64 array of exactly ``shape``, of real numbers.
+
+    Not bools, not complex, not strings.
 
     Parameters
     ----------
