@@ -370,7 +370,8 @@ def test_hash_covers_what_the_entry_module_imports_not_a_scratch_file(tmp_path, 
 def test_hash_covers_the_traced_modules_through_the_import_system(tmp_path, manifest):
     d = _derive_dir(tmp_path, SOURCE)
     assert K.derive_sources_sha256(d, ["dualarm.sim.law"]) != K.derive_sources_sha256(d)
-    assert manifest["traced_modules"] == ["dualarm.sim.law", "dualarm.model.layout"]
+    assert manifest["traced_modules"] == ["dualarm.sim.law", "dualarm.model.layout",
+                                          "dualarm.model.topology"]
     with pytest.raises(K.KernelError, match="dualarm.nope"):
         K.derive_sources_sha256(d, ["dualarm.nope"])
 
