@@ -32,8 +32,9 @@ def _temp_name(path: Path, suffix: str = ".tmp") -> Path:
 
 
 def remove_stale_temporaries(path: Path) -> list[Path]:
-    """Remove the temporary files of :func:`atomic_path` that killed writers of ``path``
-    left beside it (their process, named in the file name, is gone).
+    """Remove the temporary files that killed writers of ``path`` left beside it.
+
+    Those of :func:`atomic_path` whose process, named in the file name, is gone.
 
     Parameters
     ----------
@@ -135,14 +136,13 @@ def atomic_write_text(path: str | Path, text: str, encoding: str = "utf-8") -> P
 @contextmanager
 @shared_docs
 def atomic_buffer(path: str | Path) -> Iterator[io.BytesIO]:
-    """A file in memory that becomes ``path`` (:func:`atomic_write_bytes`) when the
-    block succeeds.
+    """A file in memory that becomes ``path`` (:func:`atomic_write_bytes`) on success.
 
-    For writers that must not meet a full disk or a failing device themselves: HDF5
-    (h5py, h5netcdf) cannot close a file after a failed write, and the process ends in
-    a segmentation fault as it tries (h5py issue 914). Written in memory, the file
-    reaches the disk in one :func:`atomic_write_bytes`, where ``ENOSPC`` is an ordinary
-    ``OSError`` and nothing is left behind.
+    For writers that must not meet a full disk or a failing device themselves: HDF5 (h5py,
+    h5netcdf) cannot close a file after a failed write, and the process ends in a
+    segmentation fault as it tries (h5py issue 914). Written in memory, the file reaches the
+    disk in one :func:`atomic_write_bytes`, where ``ENOSPC`` is an ordinary ``OSError`` and
+    nothing is left behind.
 
     Parameters
     ----------
@@ -183,8 +183,9 @@ def _stage_name(beside: Path) -> Path:
 
 
 def remove_stale_stages(target: Path) -> list[Path]:
-    """Remove staging directories that killed runs left beside ``target`` (their process
-    is gone).
+    """Remove staging directories that killed runs left beside ``target``.
+
+    Their process is gone.
 
     Parameters
     ----------

@@ -62,7 +62,13 @@ DIGEST = "content_sha256"
 
 
 def git_revision() -> str:
-    """``git describe`` of the checkout the package runs from, or ``"unknown"``."""
+    """The ``git describe`` of the checkout the package runs from.
+
+    Returns
+    -------
+    str
+        The description, or ``"unknown"``.
+    """
     repo = Path(__file__).resolve().parents[2]
     try:
         out = subprocess.run(
@@ -75,7 +81,13 @@ def git_revision() -> str:
 
 
 def kernel_manifest_sha256() -> str:
-    """SHA-256 of the kernel manifest the package ships (which kernels made the run)."""
+    """SHA-256 of the kernel manifest the package ships (which kernels made the run).
+
+    Returns
+    -------
+    str
+        The hex digest.
+    """
     from ..model.kernels import generated_dir
 
     return hashlib.sha256((generated_dir() / "manifest.json").read_bytes()).hexdigest()
@@ -108,10 +120,11 @@ def provenance_attrs(run_id: str | None = None) -> dict[str, str]:
 
 
 def storage(var: FileVariable) -> dict[str, Any]:
-    """How ``var`` is stored (h5py's dataset options): variables of at least
-    :data:`_COMPRESS_FROM` values chunked (at most :data:`_CHUNK_ROWS` along ``time``),
-    zlib at :data:`ZLIB_LEVEL` with the shuffle filter and a Fletcher-32 checksum per
-    chunk; float variables with a NaN fill value (as xarray writes them), label
+    """How ``var`` is stored: h5py's dataset options.
+
+    Variables of at least :data:`_COMPRESS_FROM` values chunked (at most :data:`_CHUNK_ROWS`
+    along ``time``), zlib at :data:`ZLIB_LEVEL` with the shuffle filter and a Fletcher-32
+    checksum per chunk; float variables with a NaN fill value (as xarray writes them), label
     strings as UTF-8.
 
     Parameters
@@ -139,10 +152,11 @@ def storage(var: FileVariable) -> dict[str, Any]:
 
 
 def write_netcdf(result: Result, file: Path | BinaryIO, attrs: dict[str, Any]) -> None:
-    """Write the CF-1.10 NetCDF4 file of ``result`` (not atomically; see
-    :func:`save_result`): dimensions, coordinate variables, then the data variables of
-    :func:`dualarm.sim.dataset.file_layout`, each stored as :func:`storage` says, and the
-    global attributes with :data:`DIGEST`.
+    """Write the CF-1.10 NetCDF4 file of ``result``.
+
+    Not atomically; see :func:`save_result`. Dimensions, coordinate variables, then the data
+    variables of :func:`dualarm.sim.dataset.file_layout`, each stored as :func:`storage`
+    says, and the global attributes with :data:`DIGEST`.
 
     Parameters
     ----------
@@ -298,6 +312,7 @@ def open_result(path: str | Path) -> xr.Dataset:
     Returns
     -------
     xarray.Dataset
+        The result's variables, coordinates and attributes.
 
     Raises
     ------

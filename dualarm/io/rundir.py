@@ -29,8 +29,10 @@ MANIFEST = "manifest.json"
 
 
 class ResultError(ValueError):
-    """A result file or run directory that cannot be read: missing, damaged, or not a
-    dualarm result (the message names the file)."""
+    """A result file or run directory that cannot be read.
+
+    Missing, damaged, or not a dualarm result (the message names the file).
+    """
 
 
 def new_run_id() -> str:
@@ -39,6 +41,7 @@ def new_run_id() -> str:
     Returns
     -------
     str
+        The id.
     """
     return f"{datetime.now(UTC):%Y%m%dT%H%M%SZ}-{secrets.token_hex(4)}"
 
@@ -225,8 +228,9 @@ def _check_run_id(path: Path, run_id: str) -> None:
 
 
 def replaceable(directory: Path) -> str | None:
-    """``None`` if ``directory`` is a dualarm run directory that holds only the run's
-    files (a later run may replace it whole), else why not.
+    """Whether ``directory`` is a run directory that holds only the run's files.
+
+    A later run may then replace it whole.
 
     Parameters
     ----------
@@ -236,9 +240,9 @@ def replaceable(directory: Path) -> str | None:
     Returns
     -------
     str or None
-        Why not: no run manifest, or entries the manifest does not list (a user's
-        notes, a subdirectory, a symbolic link): a run never deletes what it did not
-        write.
+        ``None`` if it may be replaced; else why not: no run manifest, or entries the
+        manifest does not list (a user's notes, a subdirectory, a symbolic link): a run
+        never deletes what it did not write.
     """
     path = directory / MANIFEST
     try:
@@ -263,8 +267,10 @@ def replaceable(directory: Path) -> str | None:
 
 
 def refuse_inside_run(path: str | Path, what: str, instead: str) -> None:
-    """Refuse to write the file ``path`` into a run directory, whose ``manifest.json``
-    would no longer list every file (the run would fail its own check).
+    """Refuse to write the file ``path`` into a run directory.
+
+    Its ``manifest.json`` would no longer list every file (the run would fail its own
+    check).
 
     Parameters
     ----------

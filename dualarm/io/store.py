@@ -98,9 +98,10 @@ def _zarr_writing() -> Iterator[None]:
 
 
 def consolidate(path: str | Path) -> None:
-    """Consolidate the metadata of the store at ``path`` (``zarr.consolidate_metadata``):
-    after every write that changes metadata, so that ``xarray.open_zarr`` opens it
-    quietly and with one read.
+    """Consolidate the metadata of the store at ``path`` (``zarr.consolidate_metadata``).
+
+    After every write that changes metadata, so that ``xarray.open_zarr`` opens it quietly
+    and with one read.
 
     Parameters
     ----------
@@ -114,8 +115,9 @@ def consolidate(path: str | Path) -> None:
 
 
 def chunk_digest(name: str, index: int, values: np.ndarray) -> bytes:
-    """SHA-256 of the values of chunk ``index`` of variable ``name``, bound to both: the
-    same values at another place (a chunk file copied over another one) have another
+    """SHA-256 of the values of chunk ``index`` of variable ``name``, bound to both.
+
+    The same values at another place (a chunk file copied over another one) have another
     digest. Strings count by their text (fixed-width, ``StringDType`` and Python strings
     alike), floats with every NaN as one (Zarr leaves a chunk of NaN unwritten).
 
@@ -149,7 +151,7 @@ def chunk_digest(name: str, index: int, values: np.ndarray) -> bytes:
 class Layout:
     """What a store holds, by name: sample count, chunk length, inputs and metrics.
 
-    Attributes
+    Parameters
     ----------
     n : int
         Samples.
@@ -157,6 +159,7 @@ class Layout:
         Samples per chunk (the unit of work and of writing).
     {varied_inputs}
     metrics : list of str
+        The metrics.
     """
 
     n: int
@@ -170,6 +173,7 @@ class Layout:
         Returns
         -------
         list of (int, int)
+            ``(start, stop)`` of each chunk, in order.
         """
         return [(a, min(a + self.chunk, self.n)) for a in range(0, self.n, self.chunk)]
 
@@ -183,9 +187,10 @@ class Layout:
 class Damage:
     """A chunk file that does not hold what the store's record says it holds.
 
-    Attributes
+    Parameters
     ----------
     variable : str
+        The variable.
     chunk : int
         The chunk's index.
     samples : (int, int)
@@ -211,7 +216,7 @@ class Damage:
 class Audit:
     """What :meth:`SweepStore.audit` found.
 
-    Attributes
+    Parameters
     ----------
     done : ndarray (n_chunks,) of bool
         Chunks marked done whose every file holds what the record says.
@@ -227,16 +232,17 @@ class Audit:
     inputs: np.ndarray
 
     def damaged_chunks(self) -> list[int]:
-        """Indices of the chunks with damage, ascending.
+        """The indices of the chunks with damage, ascending.
 
         Returns
         -------
         list of int
+            The chunk indices.
         """
         return sorted({d.chunk for d in self.damage})
 
     def sample_done(self, layout: Layout) -> np.ndarray:
-        """:attr:`done` per sample, (n,) bool.
+        """:attr:`done` per sample.
 
         Parameters
         ----------
@@ -246,6 +252,7 @@ class Audit:
         Returns
         -------
         ndarray
+            Shape (n,), bool.
         """
         out = np.zeros(layout.n, bool)
         for k, (a, b) in enumerate(layout.chunks()):
@@ -268,6 +275,7 @@ def describe_damage(path: Path, damage: Sequence[Damage], remedy: str) -> str:
     Returns
     -------
     str
+        The line.
     """
     shown = "; ".join(str(d) for d in damage[:SHOW_DAMAGE])
     more = f"; and {len(damage) - SHOW_DAMAGE} more" if len(damage) > SHOW_DAMAGE else ""
@@ -296,6 +304,8 @@ def new_dataset(
     Returns
     -------
     xarray.Dataset
+        Dimension ``sample``: the inputs, the metrics (NaN), ``status`` (pending),
+        ``error``, ``computed_at``, ``done``; the global attributes.
     """
     import xarray as xr
 
@@ -342,8 +352,9 @@ class _Probe(Exception):
 
 
 def check_creatable(path: str | Path) -> None:
-    """Refuse, before any work, a new store that :func:`create` could not write at
-    ``path``: the same checks, and a staging folder made and removed beside it.
+    """Refuse, before any work, a new store that :func:`create` could not write at ``path``.
+
+    The same checks, and a staging folder made and removed beside it.
 
     Parameters
     ----------
@@ -366,8 +377,9 @@ def check_creatable(path: str | Path) -> None:
 
 @shared_docs
 def create(path: str | Path, ds, chunk: int) -> Path:
-    """Write a new store at ``path`` whole (staged beside it, then renamed into place),
-    with its record and consolidated metadata.
+    """Write a new store at ``path`` whole, with its record and consolidated metadata.
+
+    Staged beside it, then renamed into place.
 
     Parameters
     ----------
@@ -438,6 +450,7 @@ def read_layout(attrs: dict[str, Any]) -> Layout:
     Returns
     -------
     Layout
+        The sample count, the chunk length, the inputs and the metrics.
 
     Raises
     ------
@@ -511,17 +524,19 @@ class SweepStore:
         return sync(read_all())
 
     def chunk_file(self, name: str, k: int) -> str:
-        """The file of chunk ``k`` of variable ``name`` (or of :data:`RECORD`), relative to
-        the store (``energy_loss/c/3``).
+        """The file of chunk ``k`` of variable ``name`` (or of :data:`RECORD`).
 
         Parameters
         ----------
         name : str
+            The variable, or :data:`RECORD`.
         k : int
+            The chunk's index.
 
         Returns
         -------
         str
+            The path relative to the store (``energy_loss/c/3``).
         """
         array = self._record if name == RECORD else self._arrays[name]
         coords = (k, 0, 0) if name == RECORD else (k,)
@@ -536,13 +551,16 @@ class SweepStore:
         return Damage(name, k, self.layout.chunks()[k], file, why)
 
     def audit(self) -> Audit:
-        """Check every chunk against the record: every chunk file is read (all reads
-        concurrent, each file once); the inputs of every chunk, and every variable of the
-        chunks marked done, must hold what the record says.
+        """Check every chunk against the record.
+
+        Every chunk file is read (all reads concurrent, each file once); the inputs of
+        every chunk, and every variable of the chunks marked done, must hold what the
+        record says.
 
         Returns
         -------
         Audit
+            The chunks done, the damage found and the stored inputs.
         """
         lay = self.layout
         chunks = lay.chunks()
@@ -580,31 +598,35 @@ class SweepStore:
         return Audit(done=marked & ~bad, damage=damage, inputs=inputs)
 
     def done(self) -> np.ndarray:
-        """Which samples are done, (n,) bool: their chunk is marked done and holds what the
-        record says (a chunk whose mask cannot be read, or with damage, is not done: it is
-        computed and written again).
+        """Which samples are done: their chunk is marked done and holds what the record says.
+
+        A chunk whose mask cannot be read, or with damage, is not done: it is computed and
+        written again.
 
         Returns
         -------
         ndarray
+            Shape (n,), bool.
         """
         return self.audit().sample_done(self.layout)
 
     def pending(self) -> list[tuple[int, int]]:
-        """The chunks not done, ``[(start, stop), ...]``.
+        """The chunks not done.
 
         Returns
         -------
         list of (int, int)
+            ``(start, stop)`` of each, in order.
         """
         done = self.audit().done
         return [c for k, c in enumerate(self.layout.chunks()) if not done[k]]
 
     def reset(self, chunks: Sequence[int]) -> None:
-        """Put chunks back as a new store has them (damaged ones, before they are computed
-        again): not done, metrics NaN, ``status`` pending, no error, no time, and the
-        record of their inputs only. The inputs must be the spec's (:func:`resume`
-        checked them).
+        """Put chunks back as a new store has them.
+
+        Damaged ones, before they are computed again: not done, metrics NaN, ``status``
+        pending, no error, no time, and the record of their inputs only. The inputs must be
+        the spec's (:func:`resume` checked them).
 
         Parameters
         ----------
@@ -639,9 +661,10 @@ class SweepStore:
         self._record[k:k + 1] = row
 
     def write(self, start: int, values: dict[str, np.ndarray], done: bool = True) -> None:
-        """Record the chunk that starts at ``start``: every metric, ``status``, ``error``,
-        ``computed_at``, then their digests in the record, then (``done``) the ``done``
-        mask.
+        """Record the chunk that starts at ``start``.
+
+        Every metric, ``status``, ``error``, ``computed_at``, then their digests in the
+        record, then (``done``) the ``done`` mask.
 
         Parameters
         ----------
@@ -682,7 +705,8 @@ class SweepStore:
 
 def resume(path: str | Path, fingerprint: str,
            values: np.ndarray) -> tuple[SweepStore, Audit] | None:  # fmt: skip
-    """The store at ``path`` opened to go on with this spec, and its :class:`Audit`;
+    """The store at ``path`` opened to go on with this spec, and its :class:`Audit`.
+
     ``None`` when there is nothing at ``path`` (a new store is to be made). A store of
     another spec, anything else there, or inputs that are not the spec's are refused.
 
@@ -697,7 +721,8 @@ def resume(path: str | Path, fingerprint: str,
 
     Returns
     -------
-    (SweepStore, Audit) or None
+    tuple of (SweepStore, Audit) or None
+        The open store and what its audit found; ``None``: nothing at ``path``.
 
     Raises
     ------
@@ -739,8 +764,9 @@ def resume(path: str | Path, fingerprint: str,
 
 
 def open_sweep(path: str | Path):
-    """Read a sweep store, checked (layout, every variable, every chunk against the
-    store's record), into memory.
+    """Read a sweep store into memory, checked.
+
+    The layout, every variable, every chunk against the store's record.
 
     Parameters
     ----------
