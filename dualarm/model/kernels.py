@@ -121,7 +121,8 @@ class KernelError(RuntimeError):
         super().__init__(message)
 
 
-class Kernel(Protocol):
+# A Protocol is never instantiated: no constructor parameters to document.
+class Kernel(Protocol):  # numpydoc ignore=PR01
     """What :meth:`KernelLibrary.bind` returns (an ``_kcall.Kernel``).
 
     Calling it with the kernel's unbound inputs, in order, returns its output (an
@@ -198,6 +199,7 @@ def extension_path() -> Path:
     Returns
     -------
     Path
+        The extension module's file.
 
     Raises
     ------
@@ -236,6 +238,7 @@ def kernel_dir(topology: Any) -> Path:
     Returns
     -------
     Path
+        The directory (it need not exist).
     """
     return kernels_root() / _topology(topology).key
 
@@ -661,8 +664,9 @@ def _import_extension(path: Path, remedy: str) -> ModuleType:
 
 
 def extension_module() -> ModuleType:
-    """The extension ``dualarm._kernels``, checked against its build record, then loaded
-    (once per process).
+    """The extension ``dualarm._kernels``, checked against its build record, then loaded.
+
+    Once per process.
 
     Returns
     -------
@@ -799,14 +803,13 @@ class KernelLibrary:
 
     @classmethod
     def from_directory(cls, directory: str | os.PathLike[str]) -> KernelLibrary:
-        """The kernels of a kernel directory (``dualarm build``), checked as the shipped
-        ones are, and more.
+        """The kernels of a kernel directory, checked as the shipped ones are, and more.
 
-        Its ``manifest.json`` (format, layouts, ports; the derive hash when the
-        directory's parent holds ``derive/``), every C file against the SHA-256 the
-        manifest gives it, the extension ``_kernels<EXT_SUFFIX>`` against its build
-        record (before it is loaded), the record's and the compiled-in manifest hash
-        against the manifest; every kernel's ports when it is first bound.
+        A directory ``dualarm build`` wrote: its ``manifest.json`` (format, layouts, ports;
+        the derive hash when the directory's parent holds ``derive/``), every C file against
+        the SHA-256 the manifest gives it, the extension ``_kernels<EXT_SUFFIX>`` against
+        its build record (before it is loaded), the record's and the compiled-in manifest
+        hash against the manifest; every kernel's ports when it is first bound.
 
         Parameters
         ----------
@@ -855,11 +858,12 @@ class KernelLibrary:
         return manifest_topology(self.manifest)
 
     def names(self) -> list[str]:
-        """Names of the kernels, in manifest order.
+        """The names of the kernels, in manifest order.
 
         Returns
         -------
         list of str
+            The kernel names.
         """
         return list(self._kernels)
 
@@ -889,6 +893,7 @@ class KernelLibrary:
         Returns
         -------
         Layout
+            The layout, as the manifest declares it.
 
         Raises
         ------
@@ -1041,8 +1046,9 @@ def _check_directory(directory: Path) -> tuple[dict[str, Any], str]:
 
 
 def check_kernel_dir(directory: str | os.PathLike[str]) -> dict[str, Any]:
-    """Check a kernel directory without loading it: what
-    :meth:`KernelLibrary.from_directory` checks before it imports the extension (the
+    """Check a kernel directory without loading it.
+
+    What :meth:`KernelLibrary.from_directory` checks before it imports the extension (the
     manifest, every C file, the extension against its build record, the record's
     manifest hash), the compiled-in hash aside (the record's SHA-256 covers it).
 
@@ -1085,8 +1091,10 @@ def paper_topology() -> Any:
 
 
 def kernels_for(topology: Any) -> KernelLibrary:
-    """The kernels of a topology: the shipped ones for the paper's, else its kernel
-    directory (:func:`kernel_dir`, written by ``dualarm build``).
+    """The kernels of a topology.
+
+    The shipped ones for the paper's, else its kernel directory (:func:`kernel_dir`,
+    written by ``dualarm build``).
 
     One library per kernel set and process: a directory is loaded again only when its
     ``manifest.json`` was replaced (a new build).
@@ -1099,6 +1107,7 @@ def kernels_for(topology: Any) -> KernelLibrary:
     Returns
     -------
     KernelLibrary
+        The topology's kernels, loaded and checked.
 
     Raises
     ------

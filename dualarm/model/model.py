@@ -39,8 +39,10 @@ from .robot import RobotDescription, RobotTopology, read_robot
 class ClosureError(ValueError):
     """A pose of the independent joints whose closed chain the second arm cannot reach.
 
-    Attributes
+    Parameters
     ----------
+    message : str
+        What was asked and why it is out of reach.
     distance : float
         ``r``, from the second arm's joint ``N - 2`` to the wrist point the closure asks
         for (the paper's ``|O4 O6|``, right shoulder to right wrist) [m].
@@ -97,8 +99,10 @@ class Robot:
 
     @property
     def is_paper(self) -> bool:
-        """Whether this is the paper's robot (its topology and numbers): its parameters
-        are then given as a :class:`Params` (the paper's 26 names)."""
+        """Whether this is the paper's robot (its topology and numbers).
+
+        Its parameters are then given as a :class:`Params` (the paper's 26 names).
+        """
         return self._paper
 
     def __repr__(self) -> str:
@@ -138,8 +142,9 @@ class Robot:
             return self._kernels
 
     def model(self, params: Params | Mapping[str, Any] | None = None) -> Model:
-        """The model of this robot, bound to one parameter set (the same object for an
-        equal set).
+        """The model of this robot, bound to one parameter set.
+
+        The same object for an equal set.
 
         Parameters
         ----------
@@ -154,6 +159,7 @@ class Robot:
         Returns
         -------
         Model
+            The robot's model with those parameters.
 
         Raises
         ------
@@ -361,8 +367,10 @@ class Model:
 
     @property
     def parameters(self) -> dict[str, float]:
-        """The kernels' parameter vector by name (:attr:`RobotTopology.param_names`)
-        [kg, kg m^2, m, rad]: a new dict."""
+        """The kernels' parameter vector by name (:attr:`RobotTopology.param_names`).
+
+        In [kg, kg m^2, m, rad]; a new dict.
+        """
         return dict(zip(self.topology.param_names, self._p.tolist(), strict=True))
 
     def __repr__(self) -> str:
@@ -387,7 +395,7 @@ class Model:
         return self._mass(q)
 
     def bias(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        r"""Coriolis and centrifugal terms :math:`H(q, \dot q)\dot q` (nq,) [N, N m].
+        r"""The Coriolis and centrifugal terms :math:`H(q, \dot q)\dot q` (nq,) [N, N m].
 
         :math:`h_i = \sum_{jk}\Gamma_{ijk}\dot q_j\dot q_k` with the Christoffel symbols of
         :math:`D`; no gravity in orbit.
@@ -399,8 +407,9 @@ class Model:
         return self._bias(q, dq)
 
     def coriolis_matrix(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        r"""Christoffel Coriolis matrix :math:`C(q,\dot q)` (nq, nq): :math:`C\dot q = H\dot q`
-        and :math:`\dot D - 2C` is skew-symmetric.
+        r"""The Christoffel Coriolis matrix :math:`C(q,\dot q)` (nq, nq).
+
+        :math:`C\dot q = H\dot q` and :math:`\dot D - 2C` is skew-symmetric.
 
         {params_q_dq_returns}
         ndarray, shape (nq, nq)
@@ -409,8 +418,9 @@ class Model:
         return self._k["coriolis_matrix"](q, dq)
 
     def hand_poses(self, q: np.ndarray) -> np.ndarray:
-        """Hand poses ``[xL, yL, phiL, xR, yR, phiR]`` (6,) [m, rad]: tips of
-        each arm's last link (the paper's 3 and 6).
+        """Hand poses ``[xL, yL, phiL, xR, yR, phiR]`` (6,) [m, rad].
+
+        The tips of each arm's last link (the paper's 3 and 6).
 
         {params_q_returns}
         ndarray, shape (6,)
@@ -419,8 +429,9 @@ class Model:
         return self._k["hand_poses"](q)
 
     def hand_jacobian(self, q: np.ndarray) -> np.ndarray:
-        """Hand Jacobian ``J = d hand_poses / dq`` (6, nq), Eq. (1); ``J_L = J[:3]``,
-        ``J_R = J[3:]``.
+        """Hand Jacobian ``J = d hand_poses / dq`` (6, nq), Eq. (1).
+
+        ``J_L = J[:3]``, ``J_R = J[3:]``.
 
         {params_q_returns}
         ndarray, shape (6, nq)
@@ -449,8 +460,9 @@ class Model:
         return self._Dm.copy()
 
     def target_grasp_poses(self, qm: np.ndarray) -> np.ndarray:
-        """Grasp-frame poses ``[g1, thm + ga1, g2, thm + ga2]`` (6,) as the hands see
-        them (the paper's ``[gL, thm, gR, thm + pi]``).
+        """Grasp-frame poses ``[g1, thm + ga1, g2, thm + ga2]`` (6,) as the hands see them.
+
+        The paper's ``[gL, thm, gR, thm + pi]``.
 
         {params_qm_returns}
         ndarray, shape (6,)
@@ -469,13 +481,15 @@ class Model:
 
     # ------------------------------------------------------------------ closure
     def closure_jacobians(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r"""``(G_L (3, N - 3), G_R (3, 3))`` of Eq. (10), :math:`G_L\dot\theta_L = G_R\dot\theta_R`,
-        in the base frame.
+        r"""The closure Jacobians ``G_L``, ``G_R`` of Eq. (10), in the base frame.
+
+        :math:`G_L\dot\theta_L = G_R\dot\theta_R`.
 
         {params_q_returns}
-        G_L, G_R : ndarray, shape (3, 3)
-            Closure Jacobians of the independent joints (3, N - 3) and of the
-            second arm's last three (3, 3) (rows in [m, m, 1]).
+        G_L : ndarray, shape (3, N - 3)
+            Closure Jacobian of the independent joints (rows in [m, m, 1]).
+        G_R : ndarray, shape (3, 3)
+            Closure Jacobian of the second arm's last three joints (rows in [m, m, 1]).
         """
         return self._k["closure_jacobians"](q)
 
@@ -490,9 +504,10 @@ class Model:
 
     @property
     def reach(self) -> tuple[float, float]:
-        """``(|l_{N-2} - l_{N-1}|, l_{N-2} + l_{N-1})``: the wrist distances the second
-        arm's links ``N - 2`` and ``N - 1`` can span (the paper's ``(|l4 - l5|, l4 +
-        l5)``) [m]."""
+        """The wrist distances the second arm's links ``N - 2`` and ``N - 1`` can span [m].
+
+        ``(|l_{N-2} - l_{N-1}|, l_{N-2} + l_{N-1})`` (the paper's ``(|l4 - l5|, l4 + l5)``).
+        """
         return self._reach
 
     def _check_reach(self, r: float, qf) -> None:
@@ -515,9 +530,10 @@ class Model:
             )
 
     def solve_closure(self, qf: np.ndarray) -> np.ndarray:
-        r"""Full robot configuration ``q`` (nq,) of the closed chain, the second arm's
-        last three joints from the closed-form angle solver (law of cosines, on the robot's
-        elbow branch; the paper's :math:`\theta_5 \ge 0`).
+        r"""The full robot configuration ``q`` (nq,) of the closed chain.
+
+        The second arm's last three joints from the closed-form angle solver (law of
+        cosines, on the robot's elbow branch; the paper's :math:`\theta_5 \ge 0`).
 
         {params_qf_returns}
         ndarray, shape (nq,)
@@ -606,8 +622,9 @@ class Model:
         return self._reached(qf, *self._k["generalized_force"](qf, tau))
 
     def velocity_maps(self, qf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r"""``(U^T (nq, nqf), T_m (3, nqf))``: :math:`\dot q = U^T\dot q_f`,
-        :math:`\dot q_m = T_m\dot q_f`.
+        r"""The velocity maps ``U^T`` and ``T_m`` of the closed chain.
+
+        :math:`\dot q = U^T\dot q_f`, :math:`\dot q_m = T_m\dot q_f`.
 
         {params_qf_returns}
         Ut : ndarray, shape (nq, nqf)
@@ -663,8 +680,10 @@ class Model:
     def momentum(
         self, q: np.ndarray, dq: np.ndarray, qm: np.ndarray, dqm: np.ndarray
     ) -> np.ndarray:
-        r"""``[px, py, Lz]`` (3,) of robot + target: linear momentum [N s] and angular
-        momentum about O [N m s], :math:`L_O = \sum m_k r_k\times\dot r_k + I_k\dot\phi_k`.
+        r"""The momentum ``[px, py, Lz]`` of robot + target.
+
+        Linear momentum [N s] and angular momentum about O [N m s],
+        :math:`L_O = \sum m_k r_k\times\dot r_k + I_k\dot\phi_k`.
 
         {params_state_returns}
         ndarray, shape (3,)
@@ -699,9 +718,10 @@ class Model:
         return self._k["mass_centre"](q, qm)
 
     def joint_positions(self, q: np.ndarray) -> np.ndarray:
-        """Points for drawing the robot (2, nq) [m]: O0, the first arm's joints and
-        hand, the second arm's joints and hand (the paper's O0, O1, O2, O3, pL, O4, O5, O6,
-        pR).
+        """The points for drawing the robot (2, nq) [m].
+
+        O0, the first arm's joints and hand, the second arm's joints and hand (the paper's
+        O0, O1, O2, O3, pL, O4, O5, O6, pR).
 
         {params_q_returns}
         ndarray, shape (2, nq)
@@ -732,8 +752,9 @@ class Model:
         return self._k["capture_map"](q, dq, dqm)
 
     def capture_map_jacobian(self, q: np.ndarray, dq: np.ndarray, dqm: np.ndarray) -> tuple:
-        """:meth:`capture_map` and its exact derivatives with respect to ``q`` (CasADi's
-        algorithmic differentiation at derive time, compiled).
+        """:meth:`capture_map` and its exact derivatives with respect to ``q``.
+
+        CasADi's algorithmic differentiation at derive time, compiled.
 
         {params_impact_returns}
         impulse : ndarray, shape (6,)
@@ -752,7 +773,13 @@ class Model:
         return self._k["capture_map_jacobian"](q, dq, dqm)
 
     def summary(self) -> str:
-        """Kernels, their shapes and op counts, as text."""
+        """The kernels, their shapes and op counts, as text.
+
+        Returns
+        -------
+        str
+            A table, one line per kernel.
+        """
         lines = [f"{'kernel':24s} {'inputs':34s} {'outputs':34s} {'ops':>6s}"]
         for name in self.kernels.names():
             info = self.kernels.info(name)

@@ -124,7 +124,7 @@ def _point(name: str, value: Any, size: int) -> tuple[float, ...]:
 
 def check_parameters(topology: RobotTopology, values: Any,
                      where: str = "params") -> dict[str, float]:  # fmt: skip
-    """Parameters of ``topology`` by name, checked as a robot file checks their fields.
+    """Check parameters of ``topology`` by name, as a robot file checks their fields.
 
     Masses, inertias and lengths within :data:`~dualarm.model.params.PARAM_RANGES` of
     their unit; shoulders, grasp positions and mass centres along a link (``c_k``)
@@ -381,8 +381,9 @@ class RobotDescription:
         return self.arms[0].links + self.arms[1].links
 
     def parameters(self) -> dict[str, float]:
-        """The kernels' parameter vector by name, in the order of
-        :attr:`RobotTopology.param_names` [kg, kg m^2, m, rad].
+        """The kernels' parameter vector by name [kg, kg m^2, m, rad].
+
+        In the order of :attr:`RobotTopology.param_names`.
 
         Returns
         -------
@@ -402,11 +403,17 @@ class RobotDescription:
         return out
 
     def parameter_vector(self) -> np.ndarray:
-        """:meth:`parameters` as a float array (``14 + 4 N``,)."""
+        """The kernels' parameter vector: :meth:`parameters` as a float array.
+
+        Returns
+        -------
+        ndarray (14 + 4 N,)
+            The values, in the order of :attr:`RobotTopology.param_names`.
+        """
         return np.fromiter(self.parameters().values(), dtype=float)
 
     def with_parameters(self, values: Mapping[str, Any], where: str = "params") -> RobotDescription:
-        """This robot with some of its numbers replaced, by parameter name.
+        """Replace some of this robot's numbers, by parameter name.
 
         Parameters
         ----------
@@ -444,8 +451,9 @@ class RobotDescription:
                                 elbow=self.elbow)  # fmt: skip
 
     def to_mapping(self) -> dict[str, Any]:
-        """The robot file's document: what :func:`read_robot` reads back to an equal
-        description (every link's ``com`` and the ``elbow`` written out).
+        """The robot file's document: what :func:`read_robot` reads back to an equal description.
+
+        Every link's ``com`` and the ``elbow`` written out.
 
         Returns
         -------
@@ -476,6 +484,7 @@ class RobotDescription:
         Returns
         -------
         str
+            The TOML text.
         """
         return tomli_w.dumps(self.to_mapping())
 
@@ -593,12 +602,12 @@ def robots_dir() -> Path:
 
 
 def packaged_robots() -> tuple[str, ...]:
-    """Names of the packaged robots (``robots/<name>.toml``), sorted.
+    """The names of the packaged robots (``robots/<name>.toml``), sorted.
 
     Returns
     -------
     tuple of str
-        e.g. ``("four_three", "paper")``.
+        The names, e.g. ``("four_three", "paper")``.
     """
     return tuple(sorted(p.stem for p in robots_dir().glob("*.toml") if p.is_file()))
 
@@ -614,6 +623,7 @@ def packaged_robot_path(name: str) -> Path:
     Returns
     -------
     Path
+        The robot file in the installed package.
 
     Raises
     ------
@@ -649,6 +659,7 @@ def read_robot(source: str | os.PathLike[str] | Mapping[str, Any],
     Returns
     -------
     RobotDescription
+        The checked description.
 
     Raises
     ------
