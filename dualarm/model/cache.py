@@ -56,13 +56,15 @@ def lookup(name: str, key: str) -> str | None:
     Returns
     -------
     str or None
+        The record; ``None`` when there is none (or the file does not read).
     """
     return _records(cache_dir() / name).get(key)
 
 
 def store(name: str, key: str, value: str) -> None:
-    """Keep ``value`` as record ``key`` of cache file ``name`` (atomically: a temporary
-    file renamed over it); any ``OSError`` is ignored.
+    """Keep ``value`` as record ``key`` of cache file ``name``.
+
+    Atomically: a temporary file renamed over it; any ``OSError`` is ignored.
 
     Parameters
     ----------

@@ -50,9 +50,11 @@ def wrap(angle: Any) -> Any:
 
 
 def chain_residual(topology: Any, values: Mapping[str, float], q: np.ndarray) -> np.ndarray:
-    """:func:`closure_residual` of any robot: how far the second hand is from its grasp
-    frame, the target held by the first hand, ``[dx, dy, dphi]`` in the base frame [m, m,
-    rad], angle wrapped (MODEL.md, "Any robot of a robot file").
+    """:func:`closure_residual` of any robot.
+
+    How far the second hand is from its grasp frame, the target held by the first hand,
+    ``[dx, dy, dphi]`` in the base frame [m, m, rad], angle wrapped (MODEL.md, "Any robot
+    of a robot file").
 
     Parameters
     ----------
@@ -84,8 +86,10 @@ def chain_residual(topology: Any, values: Mapping[str, float], q: np.ndarray) ->
 
 
 def closure_residual(params: Params, q: np.ndarray) -> np.ndarray:
-    """How far the right hand is from the target's right grasp point, the target held
-    by the left hand: ``[dx, dy, dphi]`` in the base frame [m, m, rad], angle wrapped.
+    """How far the right hand is from the target's right grasp point.
+
+    The target held by the left hand: ``[dx, dy, dphi]`` in the base frame [m, m, rad],
+    angle wrapped.
 
     Parameters
     ----------

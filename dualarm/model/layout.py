@@ -78,6 +78,7 @@ class Field:
         Returns
         -------
         str
+            The label.
         """
         if not self.shape:
             return self.name
@@ -154,6 +155,7 @@ class Layout:
         Returns
         -------
         Field
+            Its name, shape, doc and nested layout.
 
         Raises
         ------
@@ -167,7 +169,7 @@ class Layout:
         return self.fields[list(self._offsets).index(name)]
 
     def offset(self, name: str) -> int:
-        """Index of the first entry of field ``name``.
+        """The index of the first entry of field ``name``.
 
         Parameters
         ----------
@@ -177,13 +179,16 @@ class Layout:
         Returns
         -------
         int
+            The offset into the vector.
         """
         self.field(name)
         return self._offsets[name]
 
     def matches(self, other: Layout) -> bool:
-        """Whether ``other`` lays out the same vector: the same field names, shapes and
-        nested layouts, in the same order (names of the layouts and docs aside).
+        """Whether ``other`` lays out the same vector.
+
+        The same field names, shapes and nested layouts, in the same order (names of the
+        layouts and docs aside).
 
         Parameters
         ----------
@@ -193,6 +198,7 @@ class Layout:
         Returns
         -------
         bool
+            True when they match.
         """
         return [(f.name, f.shape, f.layout) for f in self.fields] == [
             (f.name, f.shape, f.layout) for f in other.fields
@@ -271,7 +277,7 @@ class Layout:
         Returns
         -------
         ndarray, shape (size,)
-            float64, fields in vector order (matrices row-major).
+            The vector, float64, fields in vector order (matrices row-major).
 
         Raises
         ------
@@ -314,6 +320,7 @@ class Layout:
         Returns
         -------
         str
+            The line.
         """
         body = "[" + ", ".join(f.label() for f in self.fields) + "]"
         return body if symbol is None else f"{symbol}[{self.size}] = {body}"
@@ -321,13 +328,15 @@ class Layout:
     # ----------------------------------------------------------------- manifest
 
     def to_manifest(self) -> dict[str, Any]:
-        """The manifest entry: ``{"doc", "size", "fields": [{"name", "offset", "size",
-        "shape", "doc"[, "layout"]}, ...]}``.
+        """The manifest entry of the layout.
+
+        ``{"doc", "size", "fields": [{"name", "offset", "size", "shape", "doc"[,
+        "layout"]}, ...]}``.
 
         Returns
         -------
         dict
-            JSON-ready.
+            The entry, JSON-ready.
         """
         fields = []
         for f in self.fields:
@@ -357,6 +366,7 @@ class Layout:
         Returns
         -------
         Layout
+            The layout.
 
         Raises
         ------

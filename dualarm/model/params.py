@@ -53,8 +53,10 @@ def _read_text(path: Path, what: str) -> str:
 
 
 def read_toml(path: str | Path, what: str) -> dict[str, Any]:
-    """Parse a TOML file; a missing, unreadable, non-UTF-8 or malformed file is a
-    ``ValueError`` naming ``what`` and the path.
+    """Parse a TOML file.
+
+    A missing, unreadable, non-UTF-8 or malformed file is a ``ValueError`` naming ``what``
+    and the path.
 
     Parameters
     ----------
@@ -132,7 +134,7 @@ class Params:
     ``d0 > a``: checked here, so a scenario's ``[params]``, a parameter file and the
     Python API accept the same values.
 
-    Attributes
+    Parameters
     ----------
     a : float
         Half the shoulder distance [m]; shoulders at ``(-a, b)``, ``(+a, b)`` in the base
@@ -143,9 +145,9 @@ class Params:
         Distances from the target's mass centre to the left and right grasp points [m].
     l1, l2, l3, l4, l5, l6 : float
         Link lengths [m] (1-3 left arm, 4-6 right arm).
-    m0, m1, ..., m6, mm : float
+    m0, m1, m2, m3, m4, m5, m6, mm : float
         Masses of base, links and target [kg].
-    I0, I1, ..., I6, Im : float
+    I0, I1, I2, I3, I4, I5, I6, Im : float
         Rotational inertias about the mass centres [kg m^2].
     """
 
@@ -188,7 +190,13 @@ class Params:
     # ------------------------------------------------------------------ constructors
     @classmethod
     def paper(cls) -> Params:
-        """The parameters of the paper (Sec. 4), with MODEL.md's ``a = 1 m``."""
+        """The parameters of the paper (Sec. 4), with MODEL.md's ``a = 1 m``.
+
+        Returns
+        -------
+        Params
+            The defaults.
+        """
         return cls()
 
     @classmethod
@@ -257,8 +265,9 @@ class Params:
         return self.l3 + self.dL + self.dR + self.l6
 
     def kernel_parameters(self) -> dict[str, float]:
-        """The kernels' parameter vector by name, in the order :data:`KERNEL_PARAM_NAMES`
-        (``manifest.json["parameters"]``): the paper's robot as the general one.
+        """The kernels' parameter vector by name: the paper's robot as the general one.
+
+        In the order :data:`KERNEL_PARAM_NAMES` (``manifest.json["parameters"]``).
 
         Shoulders ``(sx1, sy1) = (-a, b)``, ``(sx2, sy2) = (a, b)``, ``b = sqrt(d0^2 -
         a^2)``; mass centres ``c_k = l_k / 2``; grasp frames ``(gx1, gy1, ga1) = (-dL, 0,
@@ -281,16 +290,38 @@ class Params:
         return out
 
     def as_vector(self) -> np.ndarray:
-        """The kernels' parameter vector ``p`` (38,): :meth:`kernel_parameters`' values,
-        order :data:`KERNEL_PARAM_NAMES`."""
+        """The kernels' parameter vector ``p``.
+
+        Returns
+        -------
+        ndarray (38,)
+            :meth:`kernel_parameters`' values, in the order :data:`KERNEL_PARAM_NAMES`.
+        """
         return np.fromiter(self.kernel_parameters().values(), dtype=float)
 
     def as_dict(self) -> dict[str, float]:
-        """Parameter name -> value [m, kg, kg m^2], in the order :data:`PARAM_NAMES`."""
+        """The parameters by name.
+
+        Returns
+        -------
+        dict of str to float
+            Name -> value [m, kg, kg m^2], in the order :data:`PARAM_NAMES`.
+        """
         return {n: getattr(self, n) for n in PARAM_NAMES}
 
     def replace(self, **changes: float) -> Params:
-        """A copy with some fields changed (validated)."""
+        """A copy with some fields changed (validated).
+
+        Parameters
+        ----------
+        **changes : float
+            Parameter names and their new values.
+
+        Returns
+        -------
+        Params
+            The copy.
+        """
         return dataclasses.replace(self, **changes)
 
 

@@ -86,8 +86,10 @@ class RobotTopology:
 
     @property
     def independent_joints(self) -> tuple[int, ...]:
-        """Joints kept after capture: the first arm's, then the second arm's first
-        ``n_right - 3``."""
+        """The joints kept after capture.
+
+        The first arm's, then the second arm's first ``n_right - 3``.
+        """
         first, second = self.arms
         return first + second[:-3]
 
@@ -129,6 +131,8 @@ class RobotTopology:
 
     @property
     def key(self) -> str:
-        """A short stable name of the topology, ``"<n_left>+<n_right>-<elbow>"`` (the
-        paper's: ``"3+3-positive"``)."""
+        """A short stable name of the topology, ``"<n_left>+<n_right>-<elbow>"``.
+
+        The paper's: ``"3+3-positive"``.
+        """
         return f"{self.n_left}+{self.n_right}-{self.elbow}"
