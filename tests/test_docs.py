@@ -1,10 +1,12 @@
 """Every public function, class and method has a docstring that documents its parameters.
 
 Public means: a name in ``dualarm.__all__``, or a name without a leading ``_`` defined in
-one of :data:`MODULES` (``obj.__module__`` is that module); for a class, also the public
-methods, classmethods, staticmethods and properties written in its body. A parameter is
-documented when it is listed in the numpydoc ``Parameters`` section of the docstring,
-which this file parses itself (:func:`documented_parameters`).
+one of :data:`MODULES` (``obj.__module__`` is that module: every public module of the
+package but the command line's); for a class, also the public methods, classmethods,
+staticmethods and properties written in its body. A parameter is documented when it is
+listed in the numpydoc ``Parameters`` section of the docstring, which this file parses
+itself (:func:`documented_parameters`). tests/test_docstrings.py runs numpydoc's own
+validation over the same walk (:data:`API`).
 """
 
 from __future__ import annotations
@@ -12,32 +14,27 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import inspect
+import pkgutil
 import re
 
 import dualarm
 
-MODULES = (
-    "dualarm.validate",
-    "dualarm.model.params",
-    "dualarm.model.kernels",
-    "dualarm.model.model",
-    "dualarm.model.robot",
-    "dualarm.sim.law",
-    "dualarm.sim.control",
-    "dualarm.sim.scenario",
-    "dualarm.sim.impact",
-    "dualarm.sim.simulate",
-    "dualarm.sim.result",
-    "dualarm.sim.dataset",
-    "dualarm.sim.sensitivity",
-    "dualarm.sim.identify",
-    "dualarm.studies.sweep",
-    "dualarm.studies.identification",
-    "dualarm.io.fsio",
-    "dualarm.io.results",
-    "dualarm.viz.plots",
-    "dualarm.viz.identplots",
-)
+#: Modules whose names are not an API: the command line's implementation (its commands
+#: and options are documented from the parser, ``dualarm --help`` and docs/cli.md).
+NOT_API = ("dualarm.cli",)
+
+
+def public_modules() -> tuple[str, ...]:
+    """Every module of the package whose dotted name has no part with a leading ``_``."""
+    names = [
+        m.name
+        for m in pkgutil.walk_packages(dualarm.__path__, "dualarm.")
+        if not m.ispkg and not any(part.startswith("_") for part in m.name.split("."))
+    ]
+    return tuple(sorted(name for name in names if name not in NOT_API))
+
+
+MODULES = public_modules()
 
 _UNDERLINE = re.compile(r"^-{3,}$")
 _SKIPPED_KINDS = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
