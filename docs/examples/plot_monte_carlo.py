@@ -25,11 +25,13 @@ hundreds or thousands.
 # are the scenario file's own (``params.mm``: the target's mass [kg], ``params.Im``: its
 # inertia [kg m^2], ``dq_target[2]``: its spin before the capture [rad/s]); ``[fixed]``
 # shortens every run: the controller starts at 1 s and the run ends at 2.5 s.
+import logging
 import tempfile
 from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
+import pandas as pd
 from distributed import LocalCluster
 
 import dualarm
@@ -65,17 +67,21 @@ for key, dist in spec.vary.items():
 tmp = tempfile.TemporaryDirectory()
 store = Path(tmp.name, "study.zarr")
 with LocalCluster(
-    n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
+    n_workers=1,
+    threads_per_worker=1,
+    processes=False,
+    dashboard_address=None,
+    silence_logs=logging.ERROR,
 ) as cluster:
     ds = dualarm.sweep(spec, store, scheduler=cluster.scheduler_address, report=False)
-print(ds[[*spec.vary, "energy_loss", "impulse_norm_left", "status"]].to_dataframe().head())
+ds[[*spec.vary, "energy_loss", "impulse_norm_left", "status"]].to_dataframe().head()
 
 # %%
 # Every sample ran (``status == "ok"``); a failed one would hold its error class and
 # message, and the sweep would have gone on. The store is complete and checked: opening
 # it again verifies every chunk against the store's own record.
 status, count = np.unique(ds["status"].values.astype(str), return_counts=True)
-print("status:", {s: int(c) for s, c in zip(status, count, strict=True)})
+print("status:", {str(s): int(c) for s, c in zip(status, count, strict=True)})
 again = dualarm.open_sweep(store)
 print("read back equal:", bool((again["energy_loss"] == ds["energy_loss"]).all()))
 
@@ -107,10 +113,13 @@ fig.suptitle(f"{spec.n_samples} samples of the paper's capture")
 # :func:`dualarm.sensitivity` returns both with the half-widths of their 95 % bootstrap
 # confidence intervals.
 indices = {metric: dualarm.sensitivity(ds, metric) for metric, _ in metrics}
-for metric, si in indices.items():
-    print(metric)
-    print(si.to_dataframe().round(3))
+pd.concat({metric: si.to_dataframe() for metric, si in indices.items()}).round(3)
 
+# %%
+# As bars with their confidence intervals: the spin and the inertia share the variance
+# of both metrics, the mass explains next to none of it. With ``N = 8`` the estimates
+# are rough (their intervals are wide, and an ``ST`` below its ``S1``, impossible for the
+# exact indices, is within them); the ranking is what such a small study can tell.
 fig, axes = plt.subplots(1, len(metrics), figsize=(10, 3.8), sharey=True, layout="constrained")
 x = np.arange(len(inputs))
 for ax, (metric, label) in zip(axes, metrics, strict=True):
