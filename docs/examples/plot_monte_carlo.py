@@ -63,15 +63,13 @@ for key, dist in spec.vary.items():
 # ``if __name__ == "__main__":``.) Starting worker processes takes longer than these 40
 # short runs, so here the sweep is given a running cluster instead, by its address, as
 # it would be given one on other machines (``scheduler="tcp://node1:8786"``): a cluster
-# of one worker thread inside this process.
+# of one worker thread inside this process. (Its scheduler and worker log into this
+# process's logging; the first line keeps their errors only.)
+logging.getLogger("distributed").setLevel(logging.ERROR)
 tmp = tempfile.TemporaryDirectory()
 store = Path(tmp.name, "study.zarr")
 with LocalCluster(
-    n_workers=1,
-    threads_per_worker=1,
-    processes=False,
-    dashboard_address=None,
-    silence_logs=logging.ERROR,
+    n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None
 ) as cluster:
     ds = dualarm.sweep(spec, store, scheduler=cluster.scheduler_address, report=False)
 ds[[*spec.vary, "energy_loss", "impulse_norm_left", "status"]].to_dataframe().head()
