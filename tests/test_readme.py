@@ -1,4 +1,10 @@
-"""The README's example runs, and its capture numbers are today's numbers."""
+"""The README is the front door: short, its examples run as written, its links land.
+
+The paper's capture in numbers moved to docs/getting_started.md with its check
+(``tests/test_docs_pages.py``, which also runs the pages' own examples); the README
+links into those pages, and every link must reach a file and, with a ``#fragment``, a
+heading of it (GitHub's anchors).
+"""
 
 from __future__ import annotations
 
@@ -7,10 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
-
-import dualarm
 
 REPO = Path(__file__).resolve().parents[1]
 README = (REPO / "README.md").read_text()
@@ -22,6 +25,20 @@ def python_blocks(text: str) -> list[str]:
 
 
 BLOCKS = python_blocks(README)
+#: The issue's bound on the front door's length.
+MAX_README_LINES = 200
+
+
+def anchor(heading: str) -> str:
+    """GitHub's (and MyST's) anchor of a Markdown heading: lower case, every character
+    but letters, digits, ``_``, ``-`` and spaces dropped, spaces to ``-``."""
+    return re.sub(r"[^\w\- ]", "", heading.strip().lower()).replace(" ", "-")
+
+
+def headings(text: str) -> set[str]:
+    """The anchors of a Markdown text's ``#`` headings (outside code fences)."""
+    text = re.sub(r"^```.*?^```", "", text, flags=re.S | re.M)
+    return {anchor(h) for h in re.findall(r"^#{1,6} (.+)$", text, re.M)}
 
 
 def test_the_readme_has_python_examples():
@@ -41,21 +58,26 @@ def test_every_python_block_runs_verbatim_from_the_repo_root(tmp_path, i):
     assert run.returncode == 0, f"README block {i} failed:\n{code}\n{run.stderr[-3000:]}"
 
 
-def test_capture_numbers_in_readme_are_current():
-    model = dualarm.load_model()
-    sc = dualarm.Scenario.paper()
-    cap = dualarm.capture(
-        model, sc.q_capture, sc.dq_robot, model.target_pose(sc.q_capture[:6]), sc.dq_target
+def test_the_readme_is_the_front_door():
+    assert len(README.splitlines()) <= MAX_README_LINES
+    for part in ("make run", "make test", "CITATION.cff", "docs/getting_started.md"):
+        assert part in README, part
+
+
+def test_the_anchor_rule():
+    assert anchor("The paper's capture in numbers") == "the-papers-capture-in-numbers"
+    assert anchor("The adaptive law and its sign (Eqs. 32-38)") == (
+        "the-adaptive-law-and-its-sign-eqs-32-38"
     )
-    table = README[README.index("## The paper's capture in numbers") :]
-    table = table[: table.index("\n## ")]
-    px, py, mz = cap.impulse[:3]
-    for text in (
-        f"[{px:+.4f} N s, {py:+.4f} N s, {mz:+.4f} N m s]",
-        f"{cap.energy_loss:.4f} J of {cap.energy_before:.4f} J",
-        f"{cap.base_rate_jump:+.6f} rad/s",
-        f"{np.hypot(*cap.mean_impact_force(0.01)[:2]):.1f} N per hand",
-    ):
-        assert text.replace("+", "") in table.replace("+", ""), text
-    r = dualarm.simulate(sc.replace(t_end=sc.t_control))
-    assert f"{np.degrees(r.qf[-1, 2]):+.4f} deg" in table
+
+
+def test_every_relative_link_of_the_readme_lands():
+    links = re.findall(r"\]\(([^)\s]+)\)", README)
+    local = [link for link in links if not re.match(r"[a-z]+:", link)]
+    assert len(local) >= 10, local  # the feature list links into the site's pages
+    for link in local:
+        path, _, fragment = link.partition("#")
+        target = REPO / path
+        assert target.exists(), f"README links to {link}: no such file"
+        if fragment:
+            assert fragment in headings(target.read_text()), f"README links to {link}: no heading"
