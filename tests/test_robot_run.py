@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import built_kernel_root
+from conftest import built_kernel_root, mujoco_follow_error
 
 import dualarm
 from dualarm.cli import main as cli_main
@@ -216,17 +216,8 @@ def test_export_mjcf_of_the_4_3_robot_follows_simulate_for_2_s(scenario, tmp_pat
     np.testing.assert_array_equal(model.key(mjcf.KEYFRAME).qpos, qpos)
     np.testing.assert_array_equal(model.key(mjcf.KEYFRAME).qvel, qvel)
 
-    run = dualarm.simulate(scenario.replace(controller=None, t_control=2.0, t_end=2.0))
+    eq, ev, run = mujoco_follow_error(scenario.replace(controller=None, t_end=2.0), out)
     np.testing.assert_array_equal(run.tau, 0.0)
-    plant = scenario.robot.model(scenario.params)
-    data = mujoco.MjData(model)
-    mujoco.mj_resetDataKeyframe(model, data, model.key(mjcf.KEYFRAME).id)
-    eq = ev = 0.0
-    for k in range(len(run.t) - 1):
-        mujoco.mj_step(model, data)
-        Ut, Tm = plant.velocity_maps(run.qf[k + 1])
-        eq = max(eq, np.abs(data.qpos - np.r_[run.q[k + 1], run.qm[k + 1]]).max())
-        ev = max(ev, np.abs(data.qvel - np.r_[Ut @ run.dqf[k + 1], Tm @ run.dqf[k + 1]]).max())
     assert eq < MJCF_DRIFT_TOL and ev < MJCF_DRIFT_TOL, (eq, ev)
     assert np.abs(run.q[-1, 2:] - run.q[0, 2:]).max() > 1e-2  # it moved, far above the tol
 
