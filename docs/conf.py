@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import builtins
 import importlib
+import inspect
 import logging
 import re
 import sys
@@ -26,6 +27,9 @@ matplotlib.use("Agg")
 DOCS = Path(__file__).resolve().parent
 ROOT = DOCS.parent
 import dualarm  # noqa: E402  (after the backend)
+
+sys.path.insert(0, str(DOCS / "api"))
+import apipages  # noqa: E402
 
 # -- Project -------------------------------------------------------------------------
 
@@ -66,7 +70,6 @@ exclude_patterns = [
     "auto_examples/*.codeobj.json",
 ]
 nitpicky = True  # also -n in make docs
-default_role = "py:obj"
 
 # -- MyST ----------------------------------------------------------------------------
 
@@ -82,17 +85,17 @@ html_show_sourcelink = False
 
 # -- autodoc, autosummary, numpydoc --------------------------------------------------
 
-autodoc_default_options = {
-    "members": True,
-    "member-order": "bysource",
-    "show-inheritance": True,
-}
+# The API pages are written by docs/api/apipages.py from the public names; a class's
+# page lists its members (docs/_templates/autosummary/class.rst).
+autodoc_default_options = {"member-order": "bysource", "show-inheritance": True}
 # The numpydoc sections give each parameter's type, shape and unit; the signature
 # stays the call as written (its hints repeat the docstring, less precisely).
 autodoc_typehints = "none"
 autodoc_class_signature = "mixed"
 autodoc_preserve_defaults = True
-autosummary_generate = True
+# autosummary writes a page per name of the tables on the API pages only (they exist
+# before it runs: docs/api/apipages.py writes them at config-inited)
+autosummary_generate = [f"api/generated/{group.page}.rst" for group in apipages.GROUPS]
 autosummary_imported_members = False
 autosummary_ignore_module_all = False
 
@@ -184,7 +187,7 @@ def _external_owner(target: str) -> str | None:
     for name, packages in EXTERNAL_PACKAGES.items():
         if packages is None:
             if ("." not in target and hasattr(builtins, target)) or (
-                "." in target and top in sys.stdlib_module_names
+                top in sys.stdlib_module_names
             ):
                 return name
         elif top in packages:
@@ -202,6 +205,94 @@ def _external_fallback(app: Any, domain: Any, node: Any) -> bool | None:
     if owner is None or owner in app.env.intersphinx_named_inventory:
         return None
     return True if _imports(target) else None
+
+
+# -- The API reference's aliases ----------------------------------------------------
+#
+# An object is documented once (``dualarm.simulate``); a reference to another path to
+# it (``dualarm.sim.simulate.simulate``, ``dualarm.viz.plot_torques``, or a short name
+# inside its defining module's docstrings) resolves to that entry. Only paths that are
+# the same object: anything else stays a broken reference.
+
+API_ALIASES: dict[str, str] = {}
+
+
+API_OBJECTS: dict[str, Any] = {}
+
+
+def _context_modules(node: Any) -> list[str]:
+    """The modules a short name in `node`'s docstring may be relative to: the one it is
+    documented in (``py:module``), and, on the page of one documented name, the module
+    that defines it (``dualarm.identify``'s docstring names ``CONDITION_LIMIT`` of
+    ``dualarm.sim.identify``)."""
+    modules = [node.get("py:module")]
+    doc = node.get("refdoc", "")
+    if doc.startswith("api/generated/"):
+        obj = API_OBJECTS.get(doc.removeprefix("api/generated/"))
+        modules.append(getattr(obj, "__module__", None))
+    return [m for m in dict.fromkeys(modules) if m]
+
+
+def _resolve_alias(app: Any, env: Any, node: Any, contnode: Any) -> Any:
+    """``missing-reference``: the documented entry of another path to the same object,
+    or of a short name relative to the docstring's defining module."""
+    if node.get("refdomain") != "py":
+        return None
+    target = node.get("reftarget", "")
+    cls = node.get("py:class")
+    candidates = [target]
+    for module in _context_modules(node):
+        if cls:
+            candidates.append(f"{module}.{cls}.{target}")
+        candidates.append(f"{module}.{target}")
+    domain = env.get_domain("py")
+    for candidate in candidates:
+        parts = candidate.split(".")
+        new = candidate
+        for split in range(len(parts), 0, -1):
+            head = ".".join(parts[:split])
+            if head in API_ALIASES:
+                new = ".".join([API_ALIASES[head], *parts[split:]])
+                break
+        if new == target:
+            continue  # what Sphinx itself did not find
+        found = domain.resolve_xref(
+            env, node["refdoc"], app.builder, node["reftype"], new, node, contnode
+        )
+        if found is not None:
+            return found
+    return None
+
+
+def _no_type_docstring(
+    app: Any, what: str, name: str, obj: Any, options: Any, lines: list[str]
+) -> None:
+    """``autodoc-process-docstring``: a constant without a doc comment of its own shows
+    no docstring, rather than its type's (``A_DI``, an array, is not numpy.ndarray)."""
+    if what in ("data", "attribute") and not inspect.isclass(obj) and lines:
+        text = " ".join(" ".join(lines).split())
+        inherited = (getattr(obj, "__doc__", None) or "", type(obj).__doc__ or "")
+        if any(text in " ".join(doc.split()) for doc in inherited):
+            lines.clear()
+
+
+def _skip_foreign(app: Any, what: str, name: str, obj: Any, skip: bool, options: Any) -> Any:
+    """``autodoc-skip-member``: a class attribute that is another package's function
+    (``NumpyOps.exp = staticmethod(numpy.exp)``) is not documented as a member."""
+    module = getattr(obj, "__module__", None) or ""
+    if what == "class" and callable(obj) and not module.startswith("dualarm"):
+        return True
+    return None
+
+
+def _write_api_pages(app: Any, config: Any) -> None:
+    """``config-inited``: docs/api/generated/ from the public names (before autosummary
+    reads the sources for the pages it writes)."""
+    found = apipages.write_pages(DOCS / "api" / "generated")
+    API_ALIASES.clear()
+    API_ALIASES.update(apipages.aliases(found))
+    API_OBJECTS.clear()
+    API_OBJECTS.update(found.objects)
 
 
 # -- sphinx-gallery ------------------------------------------------------------------
@@ -277,5 +368,9 @@ def setup(app: Any) -> dict[str, Any]:
     # the logger intersphinx's modules log through (sphinx.ext.intersphinx._shared.LOGGER)
     sphinx_logging.getLogger("sphinx.ext.intersphinx").logger.addFilter(_OfflineInventory())
     app.connect("warn-missing-reference", _external_fallback)
+    app.connect("config-inited", _write_api_pages)
+    app.connect("missing-reference", _resolve_alias)
+    app.connect("autodoc-skip-member", _skip_foreign)
+    app.connect("autodoc-process-docstring", _no_type_docstring, priority=100)  # before numpydoc
     _patch_argparse()
     return {"parallel_read_safe": True, "parallel_write_safe": True}

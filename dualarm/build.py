@@ -2,7 +2,7 @@
 
 The kernels depend only on the robot's topology (links per arm, elbow branch): the robot's
 numbers are their parameter vector. :func:`build_kernels` derives them (SymPy), generates
-them (CasADi) and compiles them (:mod:`dualarm.model._compile`, the routine ``setup.py``
+them (CasADi) and compiles them (``dualarm.model._compile``, the routine ``setup.py``
 uses for the shipped kernels) into the kernel directory of the topology
 (:func:`dualarm.model.kernels.kernel_dir`), where
 :func:`~dualarm.model.kernels.kernels_for` finds them: the C files, ``manifest.json``,

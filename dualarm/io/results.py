@@ -122,7 +122,7 @@ def provenance_attrs(run_id: str | None = None) -> dict[str, str]:
 def storage(var: FileVariable) -> dict[str, Any]:
     """How ``var`` is stored: h5py's dataset options.
 
-    Variables of at least :data:`_COMPRESS_FROM` values chunked (at most :data:`_CHUNK_ROWS`
+    Variables of at least ``_COMPRESS_FROM`` values chunked (at most ``_CHUNK_ROWS``
     along ``time``), zlib at :data:`ZLIB_LEVEL` with the shuffle filter and a Fletcher-32
     checksum per chunk; float variables with a NaN fill value (as xarray writes them), label
     strings as UTF-8.

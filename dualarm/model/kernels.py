@@ -34,7 +34,8 @@ Environment
 -----------
 DUALARM_KERNELS
     The root of the built kernel directories (``dualarm build``), for building and
-    loading alike; default ``kernels/`` of the per-user cache (:func:`cache.cache_dir`).
+    loading alike; default ``kernels/`` of the per-user cache
+    (:func:`~dualarm.model.cache.cache_dir`).
 DUALARM_ALLOW_STALE_DERIVE
     Set to ``1`` to skip the check that ``generated/`` was written from the current
     ``derive/`` sources and the law it traces (made only in a source checkout; it
@@ -220,7 +221,7 @@ def kernels_root() -> Path:
     Returns
     -------
     Path
-        ``$DUALARM_KERNELS`` if set, else ``kernels`` in :func:`cache.cache_dir`.
+        ``$DUALARM_KERNELS`` if set, else ``kernels`` in :func:`~dualarm.model.cache.cache_dir`.
     """
     env = os.environ.get(KERNELS_ENV)
     return Path(env) if env else cache.cache_dir() / "kernels"

@@ -315,7 +315,7 @@ class Layout:
         Parameters
         ----------
         symbol : str, optional
-            Prefix ``symbol[size] = `` to the field list.
+            Prefix ``symbol[size] =`` and a space to the field list.
 
         Returns
         -------

@@ -115,7 +115,7 @@ class Robot:
 
     @property
     def kernels(self) -> KernelLibrary:
-        """The kernels of :attr:`topology`, loaded and checked once.
+        """The kernels of the robot's ``topology``, loaded and checked once.
 
         Returns
         -------
@@ -288,8 +288,8 @@ def load_model(params: Params | None = None) -> Model:
 class Model:
     """A robot + target model for one parameter set: its robot's kernels, bound.
 
-    Sized by the robot (:attr:`nq` ``= 3 + N``, :attr:`nqf` ``= N``, :attr:`ntau` ``=
-    N + 1``, read from the kernels' ports). Usually made by :meth:`Robot.model` (or
+    Sized by the robot (``nq = 3 + N``, ``nqf = N``, ``ntau = N + 1``, read from the
+    kernels' ports). Usually made by :meth:`Robot.model` (or
     :func:`load_model` for the paper's robot), which hands out one model per parameter
     set.
 

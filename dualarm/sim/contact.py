@@ -851,7 +851,7 @@ def capture_limit(scenario: Scenario,
     Raises
     ------
     ValueError
-        A stiffness not a number > 0; the capture does not run (as :func:`simulate`).
+        A stiffness not a number > 0; the capture does not run (as :func:`dualarm.simulate`).
     """
     from ..validate import instance, number
     from .simulate import simulate

@@ -172,7 +172,7 @@ class ControllerConfig:
     blend_time : float
         ``0``: the desired configuration is a constant from the controller start (the
         paper). ``T > 0``: a quintic reference from the state at the controller start to
-        the desired configuration in ``T`` seconds (:func:`dualarm.law.reference`), so
+        the desired configuration in ``T`` seconds (:func:`dualarm.sim.law.reference`), so
         the law starts without a step [s].
     period : float or None
         Sample period of the law [s]: it runs at the sample instants from the measured

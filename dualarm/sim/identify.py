@@ -746,7 +746,7 @@ def identify(result: Result, rate: float = 100.0, noise: Any = None, seed: int =
     of their first-order covariance under the noise model (the balances share the
     measurements: a 5 x 5 ``Sigma_k`` per sample) and the normal equations corrected
     for the noise in the regressors (errors in variables: plain least squares would pull
-    the estimates towards zero), see :func:`_corrected`. The covariance of ``theta`` is
+    the estimates towards zero), see ``_corrected``. The covariance of ``theta`` is
     ``s^2 H^-1`` (``H`` the normal matrix, ``s^2`` the weighted residuals' variance over
     ``5 n - 9`` degrees of freedom: from the residuals and the design); that of ``[mm,
     cx, cy, Im]`` follows by the delta method:

@@ -1,6 +1,6 @@
 r"""The control law, written once for two backends.
 
-:class:`dualarm.control.FuzzyHinfController` evaluates these functions with NumPy (the
+:class:`dualarm.FuzzyHinfController` evaluates these functions with NumPy (the
 readable reference path); ``derive/`` traces the very same functions with CasADi
 symbols into the compiled closed-loop RK4 kernel. So the two paths cannot drift apart:
 this module is hashed into ``manifest.json`` with the derive sources, and the runtime
@@ -9,7 +9,7 @@ refuses a compiled kernel traced from another version of it.
 Only scalar arithmetic, ``exp``, ``fmax``/``fmin``, ``where``, one small linear solve
 and one bounded least-squares solve are used, through an ``ops`` object
 (:class:`NumpyOps` here, a CasADi twin in ``derive/``). The equations are those of
-:mod:`dualarm.control` (Eqs. 24-39 with MODEL.md's signs).
+:mod:`dualarm.sim.control` (Eqs. 24-39 with MODEL.md's signs).
 
 The law is sampled: :func:`command_stage` and :func:`finish_stage` (joined by
 :func:`control_terms`) run at the sample instants, from the measured state, and give

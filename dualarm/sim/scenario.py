@@ -59,7 +59,7 @@ SIZES = {"q_capture": 9, "dq_robot": 9, "dq_target": 3, "qf_desired": 6}
 #: Keys every scenario file holds (``*_deg`` variants for the vectors).
 REQUIRED = ("q_capture", "dq_robot", "dq_target", "t_control", "t_end", "dt")
 #: Floats a run of the paper's robot records per sample besides the adaptive weights: the
-#: arrays of :class:`dualarm.simulate.Result` (t 1, qf 6, dqf 6, q 9, qm 3, tau 7,
+#: arrays of :class:`dualarm.Result` (t 1, qf 6, dqf 6, q 9, qm 3, tau 7,
 #: qf_desired 6, momentum 3, energy 1, closure 1, mass_centre 2); ``15 + 5 N`` for a
 #: robot of ``N`` joints.
 RECORD_FLOATS = 45

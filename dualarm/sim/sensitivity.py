@@ -31,7 +31,7 @@ def sensitivity(ds, metric: str, num_resamples: int = 100, conf_level: float = 0
     ds : xarray.Dataset
         A sweep (:func:`open_sweep`) whose every sample has a finite ``metric``.
     metric : str
-        One of :data:`METRICS`.
+        One of :data:`dualarm.studies.sweep.METRICS`.
     num_resamples : int
         Bootstrap resamples of the confidence intervals, 1 to :data:`MAX_RESAMPLES`
         (and at most :data:`MAX_BOOTSTRAP_DRAWS` over the base samples: SALib draws

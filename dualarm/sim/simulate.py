@@ -88,7 +88,7 @@ def simulate(
         ``scenario.robot.model(scenario.params)``.
     engine : {"auto", "compiled", "numpy"}
         ``"compiled"``: each phase (free motion, control) is one C loop over the
-        closed-loop RK4 kernel traced from :mod:`dualarm.law`; ``"numpy"``: the readable
+        closed-loop RK4 kernel traced from :mod:`dualarm.sim.law`; ``"numpy"``: the readable
         reference loop in Python; ``"auto"``: compiled unless the scenario asks for the
         full fuzzy grid (the compiled kernel has the paper's three rules).
     progress : callable, optional
@@ -471,7 +471,7 @@ def step_parameters(plant: Model, lay: _StepLayouts, law_ctrl: FuzzyHinfControll
     plant : Model
         The simulated robot and target.
     lay : _StepLayouts
-        The step's port layouts (:func:`_step_layouts`).
+        The step's port layouts (``_step_layouts``).
     law_ctrl : FuzzyHinfController
         The controller whose law the step evaluates.
     dist : Disturbance or None
@@ -498,7 +498,7 @@ def initial_step_state(lay: _StepLayouts, qf: np.ndarray, dqf: np.ndarray,
     Parameters
     ----------
     lay : _StepLayouts
-        The step's port layouts (:func:`_step_layouts`).
+        The step's port layouts (``_step_layouts``).
     qf, dqf : ndarray, shape (N,)
         Closed-chain coordinates and rates [m, rad, m/s, rad/s].
     t : float

@@ -30,7 +30,7 @@ Im``) for the paper's robot, and the robot's general names
 (:attr:`~dualarm.model.robot.RobotTopology.param_names`: ``m0, I0, sx1, sy1, sx2, sy2,
 l1..lN, c1..cN, m1..mN, I1..IN, mm, Im, gx1, gy1, ga1, gx2, gy2, ga2``, units by
 :func:`~dualarm.model.robot.parameter_unit`) for any other; an absent one means the
-robot file's number (the paper's :meth:`Params.paper`).
+robot file's number (the paper's :meth:`dualarm.Params.paper`).
 
 The sample values come from the seed alone: a unit hypercube (numpy's ``Generator``
 for ``random``, SALib's Saltelli scheme (``SALib.sample.sobol``, scrambled Sobol'

@@ -8,10 +8,10 @@ samples with the installed kernels and returns their metrics only (never a traje
 the client records each finished chunk in the store (:mod:`dualarm.io.store`) at once,
 so a killed sweep keeps what it finished and the same call computes only what is
 missing. A sample whose scenario does not validate or whose run fails is recorded with
-its error, and the sweep goes on. :func:`sensitivity` gives the Sobol' indices of a
+its error, and the sweep goes on. :func:`dualarm.sensitivity` gives the Sobol' indices of a
 ``method = "sobol"`` sweep (SALib).
 
-The metrics of a sample (:data:`METRICS`): the capture's (:class:`CaptureResult`) and
+The metrics of a sample (:data:`METRICS`): the capture's (:class:`dualarm.CaptureResult`) and
 the tracking numbers of :mod:`dualarm.sim.metrics`, over the robot's controlled
 coordinates (:func:`metrics_for`: th0..th3 for the paper's robot, th0..th(N-3) for one of
 ``N`` joints). A study runs on any robot: its scenario names the robot, the workers load

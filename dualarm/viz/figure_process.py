@@ -7,8 +7,8 @@ is sent (:func:`dualarm.viz.plots.write_figures`, which forks its own workers fr
 helper, so Matplotlib is imported once) while this process writes the result file.
 
 This module imports no Matplotlib: the process that starts the helper never does. The
-helper ends with its parent, however the parent ends (:func:`dualarm.lifetime.
-die_with_parent`), and leaves Ctrl-C to it.
+helper ends with its parent, however the parent ends
+(:func:`dualarm.lifetime.die_with_parent`), and leaves Ctrl-C to it.
 """
 
 from __future__ import annotations

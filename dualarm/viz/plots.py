@@ -493,7 +493,7 @@ def _free_energy_drift(result: Result) -> float:
 
 def _plot_momentum(ax_p: Axes, ax_l: Axes, result: Result) -> None:
     """Linear momentum drift (log) and the angular momentum balance (log), as
-    :meth:`Result.momentum_residuals` has them (the external torques integrated)."""
+    :meth:`dualarm.Result.momentum_residuals` has them (the external torques integrated)."""
     t, mom = result.t, result.momentum
     residual = result.momentum_residuals()
     ax_p.semilogy(t, _log_floor(residual[:, 0]), color="C0", label=r"$|p_x - p_x(0)|$")
@@ -554,7 +554,7 @@ def plot_checks(result: Result, ax: AxesLike | None = None) -> np.ndarray:
 
     Panels, row-major: linear momentum drift ``|p - p(0)|`` [N s] (log); the angular
     momentum balance about O, ``|L_z - L_z(0) - int (tau0 + tau_ext) dt|`` [N m s] (log;
-    :meth:`Result.momentum_residuals`, the external torques integrated); kinetic energy
+    :meth:`dualarm.Result.momentum_residuals`, the external torques integrated); kinetic energy
     of robot + target [J]; the largest closure residual [m or rad] (log); the system
     mass-centre drift ``|r_c - r_c(0)|`` [m] (log); a text panel with the capture's
     impulses [N s, N m s], its energy loss [J] and the largest drifts. Log-scale values

@@ -1,0 +1,459 @@
+"""The API reference's pages, made from the package's public names (docs/conf.py).
+
+The only list written by hand is :data:`GROUPS`: which page each public module is on.
+The names come from the code: ``dualarm.__all__`` (documented as ``dualarm.<name>``,
+on the page of the module that defines it), then each module's ``__all__`` and the
+functions, classes and constants it defines whose names do not start with ``_``
+(:func:`public_names`). Each object is listed once: a name that ``dualarm`` or another module also
+exports is documented where it is listed first (``dualarm``'s first, then its defining
+module's), and every other path to it is an alias that cross-references resolve to
+(:func:`aliases`, used by docs/conf.py's ``missing-reference`` hook).
+
+:func:`write_pages` writes ``docs/api/generated/<group>.rst`` (autosummary tables; the
+autosummary extension writes one page per name beside them) when their text changed,
+and removes the pages of names that no longer exist. A public module on no page, or on
+two, is an error: the build fails naming it.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import inspect
+import pkgutil
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+#: The packages whose modules the reference documents (their modules not starting
+#: with ``_``).
+PACKAGES = ("dualarm.model", "dualarm.sim", "dualarm.io", "dualarm.viz", "dualarm.studies")
+#: The helper modules beside them that the docstrings refer to (the command line has
+#: its own page, docs/cli.md).
+HELPERS = ("dualarm.build", "dualarm.validate", "dualarm.progress", "dualarm.lifetime")
+#: A module-level constant's name (``METRICS``, ``MAX_CHUNK``).
+CONSTANT = re.compile(r"[A-Z][A-Z0-9]*(_[A-Z0-9]+)*")
+
+
+@dataclass(frozen=True)
+class Group:
+    """One page of the API reference.
+
+    Parameters
+    ----------
+    page : str
+        The page's name, ``docs/api/generated/<page>.rst``.
+    title : str
+        Its title.
+    intro : str
+        Its first paragraph (reStructuredText).
+    modules : tuple of str
+        The modules on it, in order.
+    """
+
+    page: str
+    title: str
+    intro: str
+    modules: tuple[str, ...] = field(default=())
+
+
+GROUPS: tuple[Group, ...] = (
+    Group(
+        "package",
+        "The dualarm package",
+        "The top-level package and its subpackages: what each layer holds.",
+        (),
+    ),
+    Group(
+        "model",
+        "Model",
+        "A robot's parameters, its file and topology, the compiled kernels and the model "
+        "on them: dynamics, kinematics and the closed chain's closure.",
+        (
+            "dualarm.model.model",
+            "dualarm.model.params",
+            "dualarm.model.robot",
+            "dualarm.model.topology",
+            "dualarm.model.geometry",
+            "dualarm.model.kernels",
+            "dualarm.model.layout",
+            "dualarm.model.cache",
+        ),
+    ),
+    Group(
+        "simulation",
+        "Simulation and control",
+        "A scenario, the time loop, its result, the controller and its law, and the "
+        "metrics of a run.",
+        (
+            "dualarm.sim.scenario",
+            "dualarm.sim.simulate",
+            "dualarm.sim.result",
+            "dualarm.sim.control",
+            "dualarm.sim.law",
+            "dualarm.sim.metrics",
+        ),
+    ),
+    Group(
+        "capture",
+        "Capture and contact",
+        "The impact map of an impulsive capture and the compliant contact phase with its lock.",
+        ("dualarm.sim.impact", "dualarm.sim.contact"),
+    ),
+    Group(
+        "identification",
+        "Identification",
+        "The captured target's mass, mass centre and inertia from the robot's own "
+        "measurements, and the files of ``dualarm identify``.",
+        ("dualarm.sim.identify", "dualarm.studies.identification"),
+    ),
+    Group(
+        "planning",
+        "Planning",
+        "The capture planner: the pose the robot should take when its hands close on the target.",
+        ("dualarm.sim.plan",),
+    ),
+    Group(
+        "studies",
+        "Studies",
+        "Sweeps and Monte Carlo studies on Dask: the study spec, the sweep and its Sobol' indices.",
+        ("dualarm.sim.study", "dualarm.studies.sweep", "dualarm.sim.sensitivity"),
+    ),
+    Group(
+        "files",
+        "Results and files",
+        "Results on disk (``result.nc``) and as xarray datasets, run directories, the "
+        "studies' Zarr store, the MuJoCo model file and atomic writes.",
+        (
+            "dualarm.io.results",
+            "dualarm.sim.dataset",
+            "dualarm.io.rundir",
+            "dualarm.io.store",
+            "dualarm.io.mjcf",
+            "dualarm.io.fsio",
+        ),
+    ),
+    Group(
+        "figures",
+        "Figures",
+        "The figures of a run, a plan, a compliant capture, an identification and a "
+        "study's report, and the animation.",
+        (
+            "dualarm.viz.plots",
+            "dualarm.viz.contactplots",
+            "dualarm.viz.planplots",
+            "dualarm.viz.identplots",
+            "dualarm.viz.report",
+            "dualarm.viz.animate",
+            "dualarm.viz.figure_process",
+        ),
+    ),
+    Group(
+        "helpers",
+        "Helpers",
+        "Building a robot's kernels, the checks of arguments, progress bars and the "
+        "lifetime of processes.",
+        HELPERS,
+    ),
+)
+
+#: Values too common to tell apart by identity (two modules' ``0`` or ``"x"`` are the
+#: same object): never aliased.
+_PLAIN = (bool, int, float, complex, str, bytes, type(None))
+
+
+def public_modules() -> list[str]:
+    """Every module of :data:`PACKAGES` whose name does not start with ``_``.
+
+    Returns
+    -------
+    list of str
+        Dotted module names, sorted.
+    """
+    found = []
+    for package in PACKAGES:
+        path = importlib.import_module(package).__path__
+        found += [f"{package}.{m.name}" for m in pkgutil.iter_modules(path)]
+    public = [name for name in found if not name.rpartition(".")[2].startswith("_")]
+    return sorted([*public, *HELPERS])
+
+
+def public_names(module: ModuleType) -> list[str]:
+    """The public names of `module`: its ``__all__``, and what it defines.
+
+    What a module defines: its functions and classes, and the upper-case names
+    (:data:`CONSTANT`) it assigns at module level, none starting with ``_``. Its docstrings
+    refer to them (``MAX_SAMPLES``) also where its ``__all__`` (the names of a ``*``
+    import) does not list them.
+
+    Parameters
+    ----------
+    module : module
+
+    Returns
+    -------
+    list of str
+        The names of ``__all__`` in its order, then the others in the order of
+        definition.
+    """
+    tree = ast.parse(Path(inspect.getfile(module)).read_text())
+    assigned = set()
+    for node in tree.body:
+        targets = node.targets if isinstance(node, ast.Assign) else []
+        if isinstance(node, ast.AnnAssign):
+            targets = [node.target]
+        assigned |= {t.id for t in targets if isinstance(t, ast.Name)}
+    defined = [
+        name
+        for name, obj in vars(module).items()
+        if not name.startswith("_")
+        and (
+            (
+                (inspect.isfunction(obj) or inspect.isclass(obj))
+                and obj.__module__ == module.__name__
+            )
+            or (name in assigned and len(name) > 1 and CONSTANT.fullmatch(name))
+        )
+    ]
+    return list(dict.fromkeys([*getattr(module, "__all__", ()), *defined]))
+
+
+@dataclass
+class Listing:
+    """What the API reference documents.
+
+    Parameters
+    ----------
+    top : dict of str to list of str
+        The ``dualarm.<name>`` entries on each page (key: the page).
+    modules : dict of str to list of tuple
+        Each page's modules, each with the full names of the entries under it.
+    documented : dict of int to str
+        The documented full name of each listed object, by ``id``.
+    objects : dict of str to object
+        Each documented full name's object.
+    """
+
+    top: dict[str, list[str]]
+    modules: dict[str, list[tuple[str, list[str]]]]
+    documented: dict[int, str]
+    objects: dict[str, Any]
+
+    @property
+    def names(self) -> list[str]:
+        """Every documented full name, in page order."""
+        return [
+            *(n for page in self.top.values() for n in page),
+            *(n for page in self.modules.values() for _, names in page for n in names),
+        ]
+
+
+def _home(obj: Any, name: str, exporters: list[str]) -> str | None:
+    """The module whose page a ``dualarm.<name>`` entry goes on."""
+    defined = getattr(obj, "__module__", None)
+    if defined in exporters:
+        return defined
+    return exporters[0] if exporters else None
+
+
+def listing() -> Listing:
+    """Group the public names into pages.
+
+    Returns
+    -------
+    Listing
+
+    Raises
+    ------
+    ValueError
+        When a public module is on no page or on two, or a page names a module that
+        does not exist.
+    """
+    import dualarm
+
+    on_pages = [m for g in GROUPS for m in g.modules]
+    twice = sorted({m for m in on_pages if on_pages.count(m) > 1})
+    modules = public_modules()
+    missing = sorted(set(modules) - set(on_pages))
+    unknown = sorted(set(on_pages) - set(modules))
+    if twice or missing or unknown:
+        raise ValueError(
+            "docs/api/apipages.py GROUPS: "
+            + "; ".join(
+                f"{what}: {', '.join(names)}"
+                for what, names in (
+                    ("on two pages", twice),
+                    ("on no page", missing),
+                    ("not a public module", unknown),
+                )
+                if names
+            )
+        )
+    page_of = {m: g.page for g in GROUPS for m in g.modules}
+    loaded = {m: importlib.import_module(m) for m in on_pages}
+
+    top: dict[str, list[str]] = {g.page: [] for g in GROUPS}
+    documented: dict[int, str] = {}
+    objects: dict[str, Any] = {}
+    for name in dualarm.__all__:
+        obj = getattr(dualarm, name)
+        exporters = [m for m in on_pages if getattr(loaded[m], name, None) is obj]
+        home = _home(obj, name, exporters)
+        full = f"dualarm.{name}"
+        top[page_of[home] if home else "package"].append(full)
+        documented[id(obj)] = full
+        objects[full] = obj
+
+    listed: dict[str, list[tuple[str, list[str]]]] = {g.page: [] for g in GROUPS}
+    for group in GROUPS:
+        for modname in group.modules:
+            module = loaded[modname]
+            entries = []
+            for name in public_names(module):
+                obj = getattr(module, name)
+                plain = isinstance(obj, _PLAIN)
+                if not plain and id(obj) in documented:
+                    continue
+                full = f"{modname}.{name}"
+                entries.append(full)
+                objects[full] = obj
+                if not plain:
+                    documented[id(obj)] = full
+            listed[group.page].append((modname, entries))
+    return Listing(top, listed, documented, objects)
+
+
+def aliases(found: Listing) -> dict[str, str]:
+    """Every other path to a documented object, and the name it is documented as.
+
+    ``dualarm.sim.simulate.simulate`` -> ``dualarm.simulate``,
+    ``dualarm.viz.plot_torques`` -> ``dualarm.viz.plots.plot_torques``.
+
+    Parameters
+    ----------
+    found : Listing
+
+    Returns
+    -------
+    dict of str to str
+    """
+    import dualarm
+
+    result = {}
+    modules = [dualarm, *(importlib.import_module(p) for p in PACKAGES)]
+    modules += [importlib.import_module(m) for m in public_modules()]
+    for module in modules:
+        names = set(vars(module)) | set(getattr(module, "__all__", ()))
+        for name in names:
+            if name.startswith("_"):
+                continue
+            try:
+                obj = getattr(module, name)
+            except AttributeError:
+                continue
+            if isinstance(obj, _PLAIN) or id(obj) not in found.documented:
+                continue
+            path, full = f"{module.__name__}.{name}", found.documented[id(obj)]
+            if path != full and found.objects.get(full) is obj:
+                result[path] = full
+    for full, obj in found.objects.items():  # where a class or function was defined
+        canonical = f"{getattr(obj, '__module__', '')}.{getattr(obj, '__qualname__', '')}"
+        if canonical != full and (inspect.isclass(obj) or inspect.isfunction(obj)):
+            result.setdefault(canonical, full)
+    return result
+
+
+def _heading(text: str, mark: str) -> list[str]:
+    return [text, mark * len(text), ""]
+
+
+def _table(module: str, names: list[str]) -> list[str]:
+    """An autosummary table of `names` (full names, in `module`) with a page each."""
+    if not names:
+        return []
+    return [
+        f".. currentmodule:: {module}",
+        "",
+        ".. autosummary::",
+        "   :toctree: .",
+        "   :nosignatures:",
+        "",
+        *(f"   {name.removeprefix(module + '.')}" for name in names),
+        "",
+    ]
+
+
+def page_text(group: Group, found: Listing) -> str:
+    """The reStructuredText of `group`'s page.
+
+    Parameters
+    ----------
+    group : Group
+    found : Listing
+
+    Returns
+    -------
+    str
+    """
+    lines = [
+        ".. This page is written by docs/api/apipages.py at every build: do not edit.",
+        "",
+        *_heading(group.title, "="),
+        group.intro,
+        "",
+    ]
+    if group.page == "package":
+        for module in ("dualarm", *PACKAGES):
+            lines += [
+                *_heading(f"``{module}``", "-"),
+                f".. automodule:: {module}",
+                "",
+            ]
+        if found.top[group.page]:
+            lines += [
+                *_heading("Also in ``dualarm``", "-"),
+                *_table("dualarm", found.top[group.page]),
+            ]
+        return "\n".join(lines)
+    if found.top[group.page]:
+        lines += [*_heading("In ``dualarm``", "-"), *_table("dualarm", found.top[group.page])]
+    for module, names in found.modules[group.page]:
+        lines += [
+            *_heading(f"``{module}``", "-"),
+            f".. automodule:: {module}",
+            "",
+            *_table(module, names),
+        ]
+    return "\n".join(lines)
+
+
+def write_pages(out: Path) -> Listing:
+    """Write the pages into `out` (each only when its text changed); remove stale ones.
+
+    A page of one name (``<full name>.rst``, written by autosummary) whose name is no
+    longer documented is removed, so that no page outlives its name.
+
+    Parameters
+    ----------
+    out : Path
+        ``docs/api/generated``.
+
+    Returns
+    -------
+    Listing
+        What the pages document.
+    """
+    found = listing()
+    out.mkdir(parents=True, exist_ok=True)
+    keep = {f"{g.page}.rst" for g in GROUPS} | {f"{n}.rst" for n in found.names}
+    for group in GROUPS:
+        path = out / f"{group.page}.rst"
+        text = page_text(group, found)
+        if not path.exists() or path.read_text() != text:
+            path.write_text(text)
+    for stale in out.glob("*.rst"):
+        if stale.name not in keep:
+            stale.unlink()
+    return found
