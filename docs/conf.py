@@ -70,6 +70,9 @@ exclude_patterns = [
     "auto_examples/*.codeobj.json",
 ]
 nitpicky = True  # also -n in make docs
+# Quotes and ellipses become typographic, but never dashes: "--out" stays two hyphens
+# (options in the pages and the command line's help).
+smartquotes_action = "qe"
 
 # -- MyST ----------------------------------------------------------------------------
 
