@@ -54,7 +54,6 @@ extensions = [
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 root_doc = "index"
-templates_path = ["_templates"]
 exclude_patterns = [
     "_build",
     "Thumbs.db",
@@ -88,19 +87,17 @@ html_show_sourcelink = False
 
 # -- autodoc, autosummary, numpydoc --------------------------------------------------
 
-# The API pages are written by docs/api/apipages.py from the public names; a class's
-# page lists its members (docs/_templates/autosummary/class.rst).
+# The API pages are written by docs/api/apipages.py from the public names; a class is
+# documented with its members there.
 autodoc_default_options = {"member-order": "bysource", "show-inheritance": True}
 # The numpydoc sections give each parameter's type, shape and unit; the signature
 # stays the call as written (its hints repeat the docstring, less precisely).
 autodoc_typehints = "none"
 autodoc_class_signature = "mixed"
 autodoc_preserve_defaults = True
-# autosummary writes a page per name of the tables on the API pages only (they exist
-# before it runs: docs/api/apipages.py writes them at config-inited)
-autosummary_generate = [f"api/generated/{group.page}.rst" for group in apipages.GROUPS]
-autosummary_imported_members = False
-autosummary_ignore_module_all = False
+# The API pages' summary tables link to the entries below them on the same page
+# (docs/api/apipages.py writes the pages at config-inited): no page per name.
+autosummary_generate = False
 
 numpydoc_show_class_members = False  # autodoc's :members: lists them once
 numpydoc_class_members_toctree = False
@@ -225,14 +222,19 @@ API_OBJECTS: dict[str, Any] = {}
 
 def _context_modules(node: Any) -> list[str]:
     """The modules a short name in `node`'s docstring may be relative to: the one it is
-    documented in (``py:module``), and, on the page of one documented name, the module
-    that defines it (``dualarm.identify``'s docstring names ``CONDITION_LIMIT`` of
-    ``dualarm.sim.identify``)."""
+    documented in (``py:module``), and the module whose docstring it is (autodoc's
+    source is ``<file>:docstring of <module>.<name>``): ``dualarm.identify``'s
+    docstring names ``CONDITION_LIMIT`` of ``dualarm.sim.identify``."""
     modules = [node.get("py:module")]
-    doc = node.get("refdoc", "")
-    if doc.startswith("api/generated/"):
-        obj = API_OBJECTS.get(doc.removeprefix("api/generated/"))
-        modules.append(getattr(obj, "__module__", None))
+    documented = re.search(r"docstring of (\S+)", node.source or "")
+    if documented:
+        parts = documented.group(1).split(".")
+        for split in range(len(parts), 0, -1):
+            name = ".".join(parts[:split])
+            obj = API_OBJECTS.get(name)
+            if name in sys.modules or obj is not None:
+                modules.append(name if name in sys.modules else getattr(obj, "__module__", None))
+                break
     return [m for m in dict.fromkeys(modules) if m]
 
 
@@ -277,6 +279,12 @@ def _no_type_docstring(
         inherited = (getattr(obj, "__doc__", None) or "", type(obj).__doc__ or "")
         if any(text in " ".join(doc.split()) for doc in inherited):
             lines.clear()
+
+
+def _no_object_base(app: Any, name: str, obj: Any, options: Any, bases: list) -> None:
+    """``autodoc-process-bases``: "Bases: object" says nothing; other bases stay."""
+    if bases == [object]:
+        bases.clear()
 
 
 def _skip_foreign(app: Any, what: str, name: str, obj: Any, skip: bool, options: Any) -> Any:
@@ -374,6 +382,7 @@ def setup(app: Any) -> dict[str, Any]:
     app.connect("config-inited", _write_api_pages)
     app.connect("missing-reference", _resolve_alias)
     app.connect("autodoc-skip-member", _skip_foreign)
+    app.connect("autodoc-process-bases", _no_object_base)
     app.connect("autodoc-process-docstring", _no_type_docstring, priority=100)  # before numpydoc
     _patch_argparse()
     return {"parallel_read_safe": True, "parallel_write_safe": True}

@@ -22,7 +22,7 @@ import dualarm
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 #: Directories of generated or non-page files (docs/.gitignore's, the gallery's sources).
-NOT_PAGES = ("_build", "auto_examples", "gen_modules", "api/generated", "examples", "_templates")
+NOT_PAGES = ("_build", "auto_examples", "gen_modules", "api/generated", "examples")
 #: The pages every site has (the shared layout of issue 22).
 LAYOUT = (
     "getting_started",

@@ -9,9 +9,10 @@ exports is documented where it is listed first (``dualarm``'s first, then its de
 module's), and every other path to it is an alias that cross-references resolve to
 (:func:`aliases`, used by docs/conf.py's ``missing-reference`` hook).
 
-:func:`write_pages` writes ``docs/api/generated/<group>.rst`` (autosummary tables; the
-autosummary extension writes one page per name beside them) when their text changed,
-and removes the pages of names that no longer exist. A public module on no page, or on
+:func:`write_pages` writes ``docs/api/generated/<group>.rst`` when its text changed:
+each module's docstring, a summary table of its names, then each name documented in
+full. One page per group, not per name: the site's navigation (on every page) stays
+small, and so does the build's time. A public module on no page, or on
 two, is an error: the build fails naming it.
 """
 
@@ -369,20 +370,47 @@ def _heading(text: str, mark: str) -> list[str]:
     return [text, mark * len(text), ""]
 
 
-def _table(module: str, names: list[str]) -> list[str]:
-    """An autosummary table of `names` (full names, in `module`) with a page each."""
+def directive(obj: Any) -> str:
+    """The autodoc directive that documents `obj`.
+
+    Parameters
+    ----------
+    obj : object
+
+    Returns
+    -------
+    str
+        ``autoclass`` (with its members), ``autoexception``, ``autofunction`` or
+        ``autodata``.
+    """
+    if inspect.isclass(obj):
+        return "autoexception" if issubclass(obj, BaseException) else "autoclass"
+    if inspect.isfunction(obj) or inspect.isbuiltin(obj):
+        return "autofunction"
+    return "autodata"
+
+
+def _entries(module: str, names: list[str], found: Listing) -> list[str]:
+    """A summary table of `names` (full names, in `module`), then each one documented."""
     if not names:
         return []
-    return [
+    short = [name.removeprefix(module + ".") for name in names]
+    lines = [
         f".. currentmodule:: {module}",
         "",
         ".. autosummary::",
-        "   :toctree: .",
         "   :nosignatures:",
         "",
-        *(f"   {name.removeprefix(module + '.')}" for name in names),
+        *(f"   {name}" for name in short),
         "",
     ]
+    for name, full in zip(short, names, strict=True):
+        kind = directive(found.objects[full])
+        lines += [f".. {kind}:: {name}"]
+        if kind == "autoclass":
+            lines += ["   :members:", "   :undoc-members:"]
+        lines += [""]
+    return lines
 
 
 def page_text(group: Group, found: Listing) -> str:
@@ -414,26 +442,26 @@ def page_text(group: Group, found: Listing) -> str:
         if found.top[group.page]:
             lines += [
                 *_heading("Also in ``dualarm``", "-"),
-                *_table("dualarm", found.top[group.page]),
+                *_entries("dualarm", found.top[group.page], found),
             ]
         return "\n".join(lines)
     if found.top[group.page]:
-        lines += [*_heading("In ``dualarm``", "-"), *_table("dualarm", found.top[group.page])]
+        lines += [
+            *_heading("In ``dualarm``", "-"),
+            *_entries("dualarm", found.top[group.page], found),
+        ]
     for module, names in found.modules[group.page]:
         lines += [
             *_heading(f"``{module}``", "-"),
             f".. automodule:: {module}",
             "",
-            *_table(module, names),
+            *_entries(module, names, found),
         ]
     return "\n".join(lines)
 
 
 def write_pages(out: Path) -> Listing:
     """Write the pages into `out` (each only when its text changed); remove stale ones.
-
-    A page of one name (``<full name>.rst``, written by autosummary) whose name is no
-    longer documented is removed, so that no page outlives its name.
 
     Parameters
     ----------
@@ -447,7 +475,7 @@ def write_pages(out: Path) -> Listing:
     """
     found = listing()
     out.mkdir(parents=True, exist_ok=True)
-    keep = {f"{g.page}.rst" for g in GROUPS} | {f"{n}.rst" for n in found.names}
+    keep = {f"{g.page}.rst" for g in GROUPS}
     for group in GROUPS:
         path = out / f"{group.page}.rst"
         text = page_text(group, found)
