@@ -149,8 +149,8 @@ class ControllerConfig:
         ``"grid"``: all ``3^5 = 243`` combinations.
     centres : ndarray (3, 5)
         Membership centres ``a^k_j`` per rule k and input ``j`` of
-        ``y = [q, dq, q_d, dq_d, ddq_d]``, as offsets from ``[q_d, 0, q_d, 0, 0]`` of the
-        subsystem's desired value at the start of control [rad, rad/s, rad/s^2].
+        ``y = [q, dq, q_d, dq_d, ddq_d]``, as offsets from ``[q*, 0, q*, 0, 0]``, the
+        subsystem's goal ``q*`` (the desired configuration) [rad, rad/s, rad/s^2].
     widths : ndarray (3, 5)
         Membership widths ``b^k_j`` (> 0).
     Z : ndarray (N, N)
@@ -164,8 +164,9 @@ class ControllerConfig:
     use_fuzzy, use_robust : bool
         Switches for the ablation (PD only = both off).
     nominal : Params or dict
-        The controller's own model (never the plant's): sets the input scale
-        ``m_i = Mbar_ii(q_d)`` and the kinematics of ``G_R^-1 G_L`` in ``Omega``. For the
+        The controller's own model (never the plant's): sets the input scale ``M_s``
+        (its reduced inertia of ``th0..th(N-3)`` at the goal, ``x0, y0`` eliminated;
+        ``taubar = M_s v``) and the kinematics of ``G_R^-1 G_L`` in ``Omega``. For the
         paper's robot a :class:`Params` (default :meth:`Params.paper`); for another robot
         a mapping of its parameter names (``RobotTopology.param_names``) replacing its
         description's numbers (default ``{}``: the robot file's numbers).
