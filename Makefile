@@ -32,8 +32,8 @@ derive: $(STAMP)
 ## test: lint, check generated/ is what derive writes, run the test suite on TEST_JOBS
 ## pytest-xdist workers (the tests that need the SymPy derivation share one worker, which
 ## derives once); `make test TEST_JOBS=0` runs it in a single process. Every physics check
-## runs; the end-to-end process tests (marker `slow`: wheel, clusters, kills, the README's
-## examples) run with `make test-all`, which CI runs (`TESTS=all`).
+## runs; the end-to-end process tests (marker `slow`: wheel, clusters, kills, the README's and
+## the docs pages' examples) run with `make test-all`, which CI runs (`TESTS=all`).
 TEST_JOBS ?= auto
 TESTS ?= fast
 TEST_SELECT := $(if $(filter all,$(TESTS)),,-m "not slow")

@@ -415,7 +415,7 @@ def test_sweep_on_a_running_scheduler_and_workers(tmp_path):
                               "--no-dashboard"], stdout=logs, stderr=logs)  # fmt: skip
     from dualarm.studies.sweep import WORKER_MALLOC_ENV
 
-    # as the README has it: no task profiler, malloc thresholds kept
+    # as docs/howto/studies.md has it: no task profiler, malloc thresholds kept
     env = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False",
            **WORKER_MALLOC_ENV}  # fmt: skip
     worker = subprocess.Popen([str(dask), "worker", address, "--nthreads", "1", "--nworkers", "1",
