@@ -101,8 +101,61 @@ autosummary_generate = False
 
 numpydoc_show_class_members = False  # autodoc's :members: lists them once
 numpydoc_class_members_toctree = False
-numpydoc_xref_param_type = False
 numpydoc_attributes_as_param_list = True
+# The types of the Parameters, Returns, ... sections link to their entries: dualarm's
+# own classes (by their documented and every other name, from the API listing) and the
+# external types the docstrings use (through intersphinx). Only these words: the rest of
+# a type ("shape (nq,)", "optional") stays text. numpydoc's own defaults that point at
+# labels or glossary terms of other sites (":term:`numpy:array_like`") are replaced by
+# objects, so that offline they fall back like any other external reference.
+numpydoc_xref_param_type = True
+numpydoc_xref_ignore = "all"
+API = apipages.listing()
+EXTERNAL_TYPES = {
+    "None": "None",
+    "True": "True",
+    "False": "False",
+    "bool": "bool",
+    "boolean": "bool",
+    "int": "int",
+    "float": "float",
+    "complex": "complex",
+    "str": "str",
+    "string": "str",
+    "bytes": "bytes",
+    "list": "list",
+    "tuple": "tuple",
+    "dict": "dict",
+    "set": "set",
+    "callable": "collections.abc.Callable",
+    "iterable": "collections.abc.Iterable",
+    "sequence": "collections.abc.Sequence",
+    "Sequence": "collections.abc.Sequence",
+    "mapping": "collections.abc.Mapping",
+    "Mapping": "collections.abc.Mapping",
+    "generator": "collections.abc.Generator",
+    "contextmanager": "contextlib.contextmanager",
+    "namedtuple": "collections.namedtuple",
+    "Any": "typing.Any",
+    "Path": "pathlib.Path",
+    "pathlib.Path": "pathlib.Path",
+    "os.PathLike": "os.PathLike",
+    "array": "numpy.ndarray",
+    "ndarray": "numpy.ndarray",
+    "np.ndarray": "numpy.ndarray",
+    "numpy.ndarray": "numpy.ndarray",
+    "array_like": "numpy.typing.ArrayLike",
+    "array-like": "numpy.typing.ArrayLike",
+    "scalar": "scalar",  # numpy's default: a label, not an object (left as text)
+    "numpy": "numpy",
+    "Axes": "matplotlib.axes.Axes",
+    "matplotlib.axes.Axes": "matplotlib.axes.Axes",
+    "Figure": "matplotlib.figure.Figure",
+    "matplotlib.figure.Figure": "matplotlib.figure.Figure",
+    "xarray.Dataset": "xarray.Dataset",
+    "xarray.DataArray": "xarray.DataArray",
+}
+numpydoc_xref_aliases = {**apipages.type_aliases(API), **EXTERNAL_TYPES}
 
 # -- Intersphinx, online and offline -------------------------------------------------
 #
@@ -299,7 +352,7 @@ def _skip_foreign(app: Any, what: str, name: str, obj: Any, skip: bool, options:
 def _write_api_pages(app: Any, config: Any) -> None:
     """``config-inited``: docs/api/generated/ from the public names (before autosummary
     reads the sources for the pages it writes)."""
-    found = apipages.write_pages(DOCS / "api" / "generated")
+    found = apipages.write_pages(DOCS / "api" / "generated", API)
     API_ALIASES.clear()
     API_ALIASES.update(apipages.aliases(found))
     API_OBJECTS.clear()

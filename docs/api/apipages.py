@@ -366,6 +366,31 @@ def aliases(found: Listing) -> dict[str, str]:
     return result
 
 
+def type_aliases(found: Listing) -> dict[str, str]:
+    """numpydoc's type words for dualarm's classes, each to its documented entry.
+
+    Every class and exception is named by its documented name, every other path to it
+    (:func:`aliases`) and its own name where that is unique (``Scenario``, ``Result``;
+    not ``Target``, which is two classes).
+
+    Parameters
+    ----------
+    found : Listing
+
+    Returns
+    -------
+    dict of str to str
+    """
+    classes = {full: obj for full, obj in found.objects.items() if inspect.isclass(obj)}
+    words = {full: full for full in classes}
+    words.update({path: full for path, full in aliases(found).items() if full in classes})
+    short: dict[str, set[str]] = {}
+    for full, obj in classes.items():
+        short.setdefault(obj.__name__, set()).add(full)
+    words.update({name: fulls.pop() for name, fulls in short.items() if len(fulls) == 1})
+    return words
+
+
 def _heading(text: str, mark: str) -> list[str]:
     return [text, mark * len(text), ""]
 
@@ -460,20 +485,22 @@ def page_text(group: Group, found: Listing) -> str:
     return "\n".join(lines)
 
 
-def write_pages(out: Path) -> Listing:
+def write_pages(out: Path, found: Listing | None = None) -> Listing:
     """Write the pages into `out` (each only when its text changed); remove stale ones.
 
     Parameters
     ----------
     out : Path
         ``docs/api/generated``.
+    found : Listing, optional
+        What to write (default: :func:`listing`).
 
     Returns
     -------
     Listing
         What the pages document.
     """
-    found = listing()
+    found = listing() if found is None else found
     out.mkdir(parents=True, exist_ok=True)
     keep = {f"{g.page}.rst" for g in GROUPS}
     for group in GROUPS:
