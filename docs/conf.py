@@ -2,9 +2,10 @@
 
 The build is strict (``sphinx-build -W --keep-going -n``): every warning, and every
 reference that does not resolve, fails it. Pages are Markdown (MyST); the API reference
-is autodoc + numpydoc, its lists made from ``__all__`` (:mod:`docs.api` below); the
-command line comes from :func:`dualarm.cli.build_parser` (sphinx-argparse); the gallery
-(sphinx-gallery) runs every example of ``docs/examples`` at build time.
+is autodoc + numpydoc, its pages written from the public names (``__all__`` and what
+each module defines) by docs/api/apipages.py; the command line comes from
+``dualarm.cli.build_parser()`` (sphinx-argparse); the gallery (sphinx-gallery) runs
+every example of docs/examples at build time.
 """
 
 from __future__ import annotations
@@ -25,7 +26,6 @@ import matplotlib
 matplotlib.use("Agg")
 
 DOCS = Path(__file__).resolve().parent
-ROOT = DOCS.parent
 import dualarm  # noqa: E402  (after the backend)
 
 sys.path.insert(0, str(DOCS / "api"))
@@ -267,10 +267,8 @@ def _external_fallback(app: Any, domain: Any, node: Any) -> bool | None:
 # inside its defining module's docstrings) resolves to that entry. Only paths that are
 # the same object: anything else stays a broken reference.
 
-API_ALIASES: dict[str, str] = {}
-
-
-API_OBJECTS: dict[str, Any] = {}
+API_ALIASES: dict[str, str] = apipages.aliases(API)
+API_OBJECTS: dict[str, Any] = API.objects
 
 
 def _context_modules(node: Any) -> list[str]:
@@ -350,13 +348,9 @@ def _skip_foreign(app: Any, what: str, name: str, obj: Any, skip: bool, options:
 
 
 def _write_api_pages(app: Any, config: Any) -> None:
-    """``config-inited``: docs/api/generated/ from the public names (before autosummary
-    reads the sources for the pages it writes)."""
-    found = apipages.write_pages(DOCS / "api" / "generated", API)
-    API_ALIASES.clear()
-    API_ALIASES.update(apipages.aliases(found))
-    API_OBJECTS.clear()
-    API_OBJECTS.update(found.objects)
+    """``config-inited``: docs/api/generated/ from the public names, before Sphinx looks
+    for the sources (a page whose text is unchanged is not written, so not read again)."""
+    apipages.write_pages(DOCS / "api" / "generated", API)
 
 
 # -- sphinx-gallery ------------------------------------------------------------------
@@ -375,7 +369,6 @@ sphinx_gallery_conf = {
     "backreferences_dir": "gen_modules/backreferences",
     "matplotlib_animations": True,
     "show_memory": False,
-    "plot_gallery": "True",
 }
 
 # -- sphinx-argparse -----------------------------------------------------------------
