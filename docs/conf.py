@@ -43,7 +43,6 @@ version = ".".join(release.split(".")[:2])
 
 extensions = [
     "sphinx.ext.autodoc",
-    "sphinx.ext.autosummary",
     "numpydoc",
     "sphinx.ext.intersphinx",
     "sphinx.ext.mathjax",
@@ -89,15 +88,12 @@ html_show_sourcelink = False
 
 # The API pages are written by docs/api/apipages.py from the public names; a class is
 # documented with its members there.
-autodoc_default_options = {"member-order": "bysource", "show-inheritance": True}
+autodoc_default_options = {"member-order": "bysource"}
 # The numpydoc sections give each parameter's type, shape and unit; the signature
 # stays the call as written (its hints repeat the docstring, less precisely).
 autodoc_typehints = "none"
 autodoc_class_signature = "mixed"
 autodoc_preserve_defaults = True
-# The API pages' summary tables link to the entries below them on the same page
-# (docs/api/apipages.py writes the pages at config-inited): no page per name.
-autosummary_generate = False
 
 numpydoc_show_class_members = False  # autodoc's :members: lists them once
 numpydoc_class_members_toctree = False
@@ -332,12 +328,6 @@ def _no_type_docstring(
             lines.clear()
 
 
-def _no_object_base(app: Any, name: str, obj: Any, options: Any, bases: list) -> None:
-    """``autodoc-process-bases``: "Bases: object" says nothing; other bases stay."""
-    if bases == [object]:
-        bases.clear()
-
-
 def _skip_foreign(app: Any, what: str, name: str, obj: Any, skip: bool, options: Any) -> Any:
     """``autodoc-skip-member``: a class attribute that is another package's function
     (``NumpyOps.exp = staticmethod(numpy.exp)``) is not documented as a member."""
@@ -428,7 +418,6 @@ def setup(app: Any) -> dict[str, Any]:
     app.connect("config-inited", _write_api_pages)
     app.connect("missing-reference", _resolve_alias)
     app.connect("autodoc-skip-member", _skip_foreign)
-    app.connect("autodoc-process-bases", _no_object_base)
     app.connect("autodoc-process-docstring", _no_type_docstring, priority=100)  # before numpydoc
     _patch_argparse()
     return {"parallel_read_safe": True, "parallel_write_safe": True}

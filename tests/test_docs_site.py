@@ -111,15 +111,17 @@ def test_every_public_name_is_documented_once(apipages: ModuleType) -> None:
     objects = [found.objects[n] for n in names]
     shared = [n for n, o in zip(names, objects, strict=True) if not isinstance(o, apipages._PLAIN)]
     assert len({id(found.objects[n]) for n in shared}) == len(shared), "an object twice"
-    # each on its page: the text the build writes holds the table entry
+    # each on its page: the text the build writes holds its table row and its entry
     for group in apipages.GROUPS:
         text = apipages.page_text(group, found)
-        for name in found.top[group.page]:
-            assert f"\n   {name.removeprefix('dualarm.')}\n" in text
-        for module, entries in found.modules[group.page]:
-            assert f".. automodule:: {module}\n" in text
+        sections = [("dualarm", found.top[group.page]), *found.modules[group.page]]
+        for module, entries in sections:
+            if module != "dualarm":
+                assert f".. automodule:: {module}\n" in text
             for name in entries:
-                assert f"\n   {name.removeprefix(module + '.')}\n" in text
+                short = name.removeprefix(module + ".")
+                assert f":py:obj:`{short} <{name}>`" in text
+                assert re.search(rf"\n\.\. auto(class|exception|function|data):: {short}\n", text)
 
 
 def test_every_public_module_is_on_one_page(apipages: ModuleType) -> None:

@@ -19,10 +19,12 @@ two, is an error: the build fails naming it.
 from __future__ import annotations
 
 import ast
+import functools
 import importlib
 import inspect
 import pkgutil
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import ModuleType
@@ -415,25 +417,58 @@ def directive(obj: Any) -> str:
     return "autodata"
 
 
+@functools.cache
+def _attribute_docs(module: str) -> dict[str, list[str]]:
+    """The ``#:`` doc comments of `module`'s module-level names."""
+    from sphinx.pycode import ModuleAnalyzer
+
+    docs = ModuleAnalyzer.for_module(module).find_attr_docs()
+    return {name: list(lines) for (scope, name), lines in docs.items() if scope == ""}
+
+
+def summary(full: str, found: Listing) -> str:
+    """The one-line summary of the documented name `full`: its docstring's first
+    paragraph (for a constant, its ``#:`` comment's), on one line.
+
+    Parameters
+    ----------
+    full : str
+    found : Listing
+
+    Returns
+    -------
+    str
+        Empty when there is none.
+    """
+    obj = found.objects[full]
+    module, _, name = full.rpartition(".")
+    if directive(obj) == "autodata":
+        homes = [module] if module != "dualarm" else []
+        homes += [m for m in public_modules() if getattr(sys.modules.get(m), name, None) is obj]
+        text = next((_attribute_docs(m)[name] for m in homes if name in _attribute_docs(m)), [])
+        text = "\n".join(text)
+    else:
+        text = inspect.getdoc(obj) or ""
+    return " ".join(text.strip().split("\n\n")[0].split())
+
+
 def _entries(module: str, names: list[str], found: Listing) -> list[str]:
     """A summary table of `names` (full names, in `module`), then each one documented."""
     if not names:
         return []
     short = [name.removeprefix(module + ".") for name in names]
-    lines = [
-        f".. currentmodule:: {module}",
-        "",
-        ".. autosummary::",
-        "   :nosignatures:",
-        "",
-        *(f"   {name}" for name in short),
-        "",
-    ]
+    lines = [f".. currentmodule:: {module}", "", ".. list-table::", "   :class: autosummary", ""]
     for name, full in zip(short, names, strict=True):
-        kind = directive(found.objects[full])
+        lines += [f"   * - :py:obj:`{name} <{full}>`", f"     - {summary(full, found)}".rstrip()]
+    lines += [""]
+    for name, full in zip(short, names, strict=True):
+        obj = found.objects[full]
+        kind = directive(obj)
         lines += [f".. {kind}:: {name}"]
         if kind == "autoclass":
             lines += ["   :members:", "   :undoc-members:"]
+        if inspect.isclass(obj) and obj.__bases__ != (object,):
+            lines += ["   :show-inheritance:"]
         lines += [""]
     return lines
 
