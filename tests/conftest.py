@@ -181,6 +181,9 @@ def built_kernel_root(tmp_path_factory, *robots, closed_loop: bool | None = None
     from dualarm.build import build_kernels
     from dualarm.model import kernels, model
 
+    # The shared root holds whole sets only: another module's build of a different set of
+    # one topology would rebuild it under a process that has loaded it.
+    assert fresh or closed_loop is None, "a model-only kernel set needs fresh=True"
     root = tmp_path_factory.mktemp("kernels") if fresh else shared_kernel_root(tmp_path_factory)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv(kernels.KERNELS_ENV, str(root))

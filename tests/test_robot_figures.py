@@ -249,11 +249,12 @@ def test_animate_writes_the_frames_of_the_run(result, run_dir, tmp_path, capsys)
 
 @pytest.fixture(scope="module")
 def two_five(kernel_root) -> dualarm.Robot:
-    """The 2 + 5 robot of tests/conftest.py, its model kernels (no closed-loop step: none
-    is simulated here) built into the module's kernel root."""
+    """The 2 + 5 robot of tests/conftest.py, its kernels built into the session's kernel
+    root (the whole set, as every module builds it there: a model-only set would be
+    built again under a process that has loaded it)."""
     from dualarm.build import build_kernels
 
-    build_kernels(TWO_FIVE, closed_loop=False)
+    build_kernels(TWO_FIVE)
     return dualarm.load_robot(TWO_FIVE)
 
 
