@@ -304,7 +304,8 @@ def ensure_kernels(robot: Any, source: str | None = None, progress: bool = False
         The robot (:func:`dualarm.load_robot`).
     source : str, optional
         How the user names the robot (a file's path, a packaged name), for the message
-        when the kernels cannot be built here; default the robot's name.
+        when the kernels cannot be built here; default the robot's name if it is a
+        packaged robot's, else ``ROBOT.toml``.
     progress : bool
         Show the build's progress bar on stderr.
 
@@ -332,7 +333,11 @@ def ensure_kernels(robot: Any, source: str | None = None, progress: bool = False
         missing = "no kernels" in str(exc)
         if not missing:
             raise
-        name = robot.name if source is None else source
+        if source is None:
+            from .model.robot import packaged_robots
+
+            source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
+        name = source
         try:
             check_requirements(robot.topology)
         except KernelError:

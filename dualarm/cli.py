@@ -290,12 +290,9 @@ def _other_robot(scenario: Scenario, args: argparse.Namespace) -> None:
     """A run (or a video) of a robot that is not the paper's: its kernels, built first
     when they are not (or one line naming the command)."""
     from .build import ensure_kernels
-    from .model.robot import packaged_robots
     from .progress import enabled
 
-    robot = scenario.robot
-    source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
-    ensure_kernels(robot, source=source, progress=enabled(args.quiet))
+    ensure_kernels(scenario.robot, progress=enabled(args.quiet))
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -389,7 +386,6 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     scenario's robot (its kernels, for the capture, built first when they are not)."""
     from .build import ensure_kernels
     from .io.mjcf import check_mjcf_path, write_mjcf
-    from .model.robot import packaged_robots
     from .progress import enabled
     from .sim.scenario import Scenario
 
@@ -397,8 +393,7 @@ def cmd_export_mjcf(args: argparse.Namespace) -> int:
     scenario = Scenario.paper() if args.scenario is None else Scenario.from_toml(args.scenario)
     robot = scenario.robot
     if not robot.is_paper:
-        source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
-        ensure_kernels(robot, source=source, progress=enabled(False))
+        ensure_kernels(robot, progress=enabled(False))
     try:
         write_mjcf(scenario, out)
     except OSError as exc:
@@ -493,7 +488,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .build import ensure_kernels
     from .io.fsio import staged_directory
     from .io.rundir import new_run_id
-    from .model.robot import packaged_robots
     from .progress import enabled
     from .sim.plan import check_joint_limits, plan_capture
     from .sim.scenario import Scenario
@@ -511,8 +505,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     check_joint_limits(limits, scenario.robot)  # before any build
     robot = scenario.robot
     if not robot.is_paper:
-        source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
-        ensure_kernels(robot, source=source, progress=enabled(False))
+        ensure_kernels(robot, progress=enabled(False))
     out = args.out if args.out is not None else Path("out") / (
         safe_component(scenario.name) + "-plan")  # fmt: skip
     run_id = new_run_id()
@@ -545,7 +538,6 @@ def cmd_capture_limit(args: argparse.Namespace) -> int:
     from .build import ensure_kernels
     from .io.fsio import atomic_write_text, staged_directory
     from .io.rundir import MANIFEST, new_run_id, write_manifest
-    from .model.robot import packaged_robots
     from .progress import enabled
     from .sim.contact import capture_limit
     from .sim.scenario import Scenario
@@ -554,8 +546,7 @@ def cmd_capture_limit(args: argparse.Namespace) -> int:
     scenario = Scenario.from_toml(args.scenario)
     robot = scenario.robot
     if not robot.is_paper:
-        source = robot.name if robot.name in packaged_robots() else "ROBOT.toml"
-        ensure_kernels(robot, source=source, progress=enabled(False))
+        ensure_kernels(robot, progress=enabled(False))
     out = args.out if args.out is not None else Path("out") / (
         safe_component(scenario.name) + "-limit")  # fmt: skip
     run_id = new_run_id()

@@ -253,7 +253,7 @@ def test_a_robot_without_kernels_is_built_first_after_every_check(tmp_path, caps
     err = capsys.readouterr().err
     assert err.startswith("dualarm: error: no kernels here: run `dualarm build four_three`")
     assert err.count("\n") == 1, err
-    assert calls == [("four_three", "four_three")]
+    assert calls == [("four_three", None)]  # ensure_kernels names the robot itself
     assert not (tmp_path / "o.zarr").exists()
 
 

@@ -605,11 +605,8 @@ def run_sweep(
         _check_report_path(report_path(store))
     if build and not spec.scenario.robot.is_paper:
         from ..build import ensure_kernels
-        from ..model.robot import packaged_robots
 
-        robot = spec.scenario.robot
-        ensure_kernels(robot, source=robot.name if robot.name in packaged_robots()
-                       else "ROBOT.toml", progress=progress)  # fmt: skip
+        ensure_kernels(spec.scenario.robot, progress=progress)
     worker_identity(spec.scenario)  # stale, damaged or missing kernels refused before work
     n = len(values)
     damage = found[1].damage if found else []
